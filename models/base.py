@@ -1,0 +1,116 @@
+"""The base LightningModule every representation method builds on.
+
+A method implements three things:
+
+* ``__init__`` (calling ``self.save_hyperparameters()``) building its modules;
+* ``_shared_step(batch, stage) -> dict[str, Tensor]`` returning named scalars, ``"loss"`` among them in training;
+* ``encoder()`` returning the :mod:`srlfd.nn` encoder to export to the registry.
+
+The base logs every returned scalar as ``{stage}/{name}``, wires Adam (``param_groups()`` lets a method give parts
+of the network their own learning rate), and supplies the card fields the export needs.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+__all__ = ["RepresentationModule"]
+
+
+class RepresentationModule(L.LightningModule):
+    """Base of every method in ``srlfd.models``.
+
+    Attributes subclasses set:
+        method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…).
+        experiment: ``"ballistic"``, ``"reacher"`` or ``"reacher-noisy"``.
+        monitor: the validation metric that selects the checkpoint to export (``mode="min"``).
+    """
+
+    method: str = "unknown"
+    monitor: str = "val/loss"
+
+    def __init__(self, experiment: str = "unknown", lr: float = 1e-4) -> None:
+        super().__init__()
+        self.experiment = experiment
+        self.lr = lr
+
+    # --- what a method implements -------------------------------------------------------------------------
+    def _shared_step(self, batch: Any, stage: str) -> dict[str, Tensor]:
+        raise NotImplementedError
+
+    def encoder(self) -> nn.Module:
+        raise NotImplementedError
+
+    def export_name(self) -> str:
+        """Default registry name: ``<method>-<experiment>-s<state_dim>``."""
+        from srlfd.nn import state_dim_of
+
+        return f"{self.method}-{self.experiment}-s{state_dim_of(self.encoder())}"
+
+    def card_fields(self) -> dict[str, Any]:
+        """Fields this method contributes to its registry card (extend in subclasses)."""
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        return {
+            "method": self.method,
+            "experiment": self.experiment,
+            "dataset_id": getattr(dm, "dataset_id", None),
+            "hparams": dict(self.hparams),
+        }
+
+    def quality_metrics(self) -> dict[str, float]:
+        """Representation-quality metrics measured at export (methods on images override this)."""
+        return {}
+
+    # --- Lightning plumbing ---------------------------------------------------------------------------------
+    def training_step(self, batch: Any, batch_idx: int) -> Tensor:
+        out = self._shared_step(batch, "train")
+        self.log_dict({f"train/{k}": v for k, v in out.items()}, prog_bar=True, batch_size=self._batch_size(batch))
+        return out["loss"]
+
+    def validation_step(self, batch: Any, batch_idx: int) -> None:
+        out = self._shared_step(batch, "val")
+        self.log_dict({f"val/{k}": v for k, v in out.items()}, prog_bar=True, sync_dist=True,
+                      batch_size=self._batch_size(batch))
+
+    def test_step(self, batch: Any, batch_idx: int) -> None:
+        out = self._shared_step(batch, "test")
+        self.log_dict({f"test/{k}": v for k, v in out.items()}, sync_dist=True, batch_size=self._batch_size(batch))
+
+    @staticmethod
+    def _batch_size(batch: Any) -> int | None:
+        first = batch[0] if isinstance(batch, (list, tuple)) else batch
+        if isinstance(first, dict):
+            first = next(iter(first.values()))
+        return int(first.shape[0]) if isinstance(first, Tensor) else None
+
+    def param_groups(self) -> list[dict[str, Any]]:
+        """Optimiser parameter groups; default: every parameter at ``self.lr``."""
+        return [{"params": [p for p in self.parameters() if p.requires_grad], "lr": self.lr}]
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(self.param_groups())
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        # `srlfd export CKPT` rebuilds the module from this, without unpickling any class.
+        cls = type(self)
+        checkpoint["srlfd_class_path"] = f"{cls.__module__}.{cls.__qualname__}"
+
+    @torch.no_grad()
+    def evaluate(self, dataloader: Any) -> dict[str, float]:
+        """Mean of ``_shared_step(batch, "val")`` over ``dataloader`` (weighted by batch size), for the card."""
+        was_training = self.training
+        self.eval()
+        sums: dict[str, float] = {}
+        n_total = 0
+        for batch in dataloader:
+            batch = self.transfer_batch_to_device(batch, self.device, 0)
+            n = self._batch_size(batch) or 1
+            for k, v in self._shared_step(batch, "val").items():
+                sums[k] = sums.get(k, 0.0) + float(v) * n
+            n_total += n
+        self.train(was_training)
+        return {f"val/{k}": v / max(n_total, 1) for k, v in sums.items()}

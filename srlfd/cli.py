@@ -1,0 +1,101 @@
+"""The ``srlfd`` command line: one entry point for every phase.
+
+``fit | validate | test | predict`` are LightningCLI subcommands in subclass mode (a config's
+``model.class_path`` / ``data.class_path`` picks the classes). Every other command lives in the module named in
+``COMMANDS``, which provides ``add_arguments(parser)`` and ``run(args) -> int | None``; it is imported only when
+used, so ``srlfd --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from srlfd.errors import SrlfdError
+
+LIGHTNING_COMMANDS = {
+    "fit": "train a representation method from a config (LightningCLI): srlfd fit --config configs/...yaml",
+    "validate": "run validation of a method on its datamodule (LightningCLI)",
+    "test": "run the test loop (LightningCLI)",
+    "predict": "run the predict loop (LightningCLI)",
+}
+#: command -> (module implementing it, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "zoo": ("srlfd.zoo", "list and show the encoders in the registry (the model zoo)"),
+    "export": ("srlfd.export", "export the encoder of a Lightning checkpoint to the registry"),
+    "transfer": ("srlfd.transfer", "learn a new task on a frozen encoder: tracker (ballistic) | sac (Reacher)"),
+    "reproduce": ("srlfd.reproduce", "run a whole paper experiment and print its table: ballistic | reacher"),
+    "compare": ("srlfd.compare", "tables and plots (mean ± std over seeds) from TensorBoard runs"),
+    "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
+    "oracle": ("srlfd.oracles", "train / evaluate the oracle policies of the preliminary phase"),
+}
+EPILOG = """\
+examples:
+  srlfd reproduce ballistic --budget quick         # the paper's Table 2, in minutes on a laptop
+  srlfd fit --config configs/ballistic/srlfd.yaml  # train one method (LightningCLI; --help for every key)
+  srlfd zoo list                                   # encoders in the registry, with their cards
+  srlfd transfer tracker --encoder srlfd-ballistic-s4-k6
+  srlfd compare runs/transfer --out report/
+  tensorboard --logdir runs/
+"""
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="srlfd",
+        description="State Representation Learning from Demonstration: train representations, load them by name "
+        "from the model zoo, and transfer them to new tasks.",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    from srlfd import __version__
+
+    parser.add_argument("--version", action="version", version=f"srlfd {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, help_ in {**LIGHTNING_COMMANDS, **{k: v[1] for k, v in COMMANDS.items()}}.items():
+        sub.add_parser(name, help=help_, add_help=False)
+    return parser
+
+
+def lightning_main(args: Sequence[str]) -> None:
+    """LightningCLI in subclass mode; TensorBoard under ``runs/`` is the default logger."""
+    from srlfd.lightning_cli import SrlfdCLI
+
+    SrlfdCLI(args=list(args))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help", "--version"):
+        _top_parser().parse_args(argv or ["--help"])
+        return 0
+    command, rest = argv[0], argv[1:]
+    try:
+        if command in LIGHTNING_COMMANDS:
+            lightning_main(argv)
+            return 0
+        if command not in COMMANDS:
+            import difflib
+
+            close = difflib.get_close_matches(command, [*LIGHTNING_COMMANDS, *COMMANDS], n=3)
+            hint = f" (did you mean {', '.join(close)}?)" if close else ""
+            print(f"srlfd: unknown command {command!r}{hint}; see `srlfd --help`", file=sys.stderr)
+            return 2
+        module = importlib.import_module(COMMANDS[command][0])
+        parser = argparse.ArgumentParser(prog=f"srlfd {command}", description=COMMANDS[command][1],
+                                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        module.add_arguments(parser)
+        args = parser.parse_args(rest)
+        return int(module.run(args) or 0)
+    except SrlfdError as e:
+        print(f"srlfd {command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"srlfd {command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,245 @@
+"""Encoders and heads shared by every method and runner.
+
+Encoder contract (see the README's "Contracts"): an ``nn.Module`` with
+
+* ``obs_shape`` (tuple) and ``obs_dtype`` (str, e.g. ``"uint8"``): one raw observation as the env emits it;
+* ``latent_dim`` (int): size of ``forward(obs)``'s output;
+* ``init_args`` (dict): the keyword arguments that rebuild the module (the registry stores them on the card);
+* frame encoders: ``forward(obs) -> (B, latent_dim)``; the policy state is ``[phi(o_{t-1}), phi(o_t)]``;
+* recurrent encoders (``recurrent = True``): ``initial_state(batch_size)`` and ``forward(obs, state) -> state``;
+  the policy state is ``s_t`` itself.
+
+Encoders take raw observations (uint8 images, metres) and normalise inside, so a runner never needs to know how
+they were trained.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+from torch import Tensor, nn
+
+__all__ = [
+    "Encoder",
+    "FrameEncoder",
+    "RecurrentEncoder",
+    "ConvEncoder",
+    "LinearRecurrentEncoder",
+    "HeadBank",
+    "mlp",
+    "state_dim_of",
+]
+
+
+class Encoder(nn.Module):
+    """Base class of every exportable encoder. Subclasses call ``super().__init__(**init_args)``."""
+
+    recurrent: bool = False
+    obs_shape: tuple[int, ...]
+    obs_dtype: str
+    latent_dim: int
+
+    def __init__(self, **init_args: Any) -> None:
+        super().__init__()
+        # Stored verbatim on the registry card, so the module can be rebuilt without pickle.
+        self.init_args: dict[str, Any] = dict(init_args)
+
+    @property
+    def state_dim(self) -> int:
+        """Size of the state a downstream learner sees."""
+        return state_dim_of(self)
+
+
+def state_dim_of(encoder: nn.Module) -> int:
+    """``2 * latent_dim`` for frame encoders (two stacked frames), ``latent_dim`` for recurrent ones."""
+    latent = int(encoder.latent_dim)  # type: ignore[arg-type]
+    return latent if getattr(encoder, "recurrent", False) else 2 * latent
+
+
+class FrameEncoder(Encoder):
+    """Maps one observation to a latent vector: ``forward(obs: (B, *obs_shape)) -> (B, latent_dim)``."""
+
+    def encode_pair(self, prev_obs: Tensor, obs: Tensor) -> Tensor:
+        """The paper's state ``[phi(o_{t-1}), phi(o_t)]``, shape ``(B, 2 * latent_dim)``, in one forward pass."""
+        both = self(torch.cat([prev_obs, obs], dim=0))
+        return torch.cat(both.chunk(2, dim=0), dim=1)
+
+
+class RecurrentEncoder(Encoder):
+    """``s_t = phi([o_t, s_{t-1}])``: ``forward(obs: (B, obs_dim), state: (B, S)) -> (B, S)``."""
+
+    recurrent = True
+
+    def initial_state(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
+        raise NotImplementedError
+
+    def unroll(self, obs: Tensor, state: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
+        """Run the recursion over a sequence ``obs: (B, T, obs_dim)``; returns every state, ``(B, T, S)``."""
+        if state is None:
+            state = self.initial_state(obs.shape[0], generator=generator).to(obs)
+        states = []
+        for t in range(obs.shape[1]):
+            state = self(obs[:, t], state)
+            states.append(state)
+        return torch.stack(states, dim=1)
+
+
+class ConvEncoder(FrameEncoder):
+    """The paper's image encoder phi (§4): conv 32@8x8/4 → conv 64@4x4/2 → conv 32@3x3/1 → FC to ``latent_dim``.
+
+    Args:
+        latent_dim: output size per frame (S/2 for a state of size S).
+        obs_shape: ``(H, W, C)`` of the uint8 images the env emits.
+        init_std: if set, every weight is drawn from N(0, init_std) and biases are zero (the random-network
+            baseline uses 0.02); otherwise PyTorch's default initialisation.
+        seed: seed of that initialisation, so a random network is reproducible from its card.
+    """
+
+    def __init__(
+        self,
+        latent_dim: int,
+        obs_shape: Sequence[int] = (64, 64, 3),
+        init_std: float | None = None,
+        seed: int | None = None,
+    ) -> None:
+        obs_shape = tuple(int(s) for s in obs_shape)
+        assert len(obs_shape) == 3, f"obs_shape must be (H, W, C), got {obs_shape}"
+        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
+        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape), init_std=init_std, seed=seed)
+        self.obs_shape = obs_shape
+        self.obs_dtype = "uint8"
+        self.latent_dim = int(latent_dim)
+        h, w, c = obs_shape
+        self.conv = nn.Sequential(
+            nn.Conv2d(c, 32, kernel_size=8, stride=4),
+            nn.ReLU(),
+            nn.Conv2d(32, 64, kernel_size=4, stride=2),
+            nn.ReLU(),
+            nn.Conv2d(64, 32, kernel_size=3, stride=1),
+            nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            n_flat = self.conv(torch.zeros(1, c, h, w)).shape[1]
+        self.fc = nn.Linear(n_flat, self.latent_dim)
+        if init_std is not None:
+            gaussian_init_(self, init_std, seed)
+
+    def forward(self, obs: Tensor) -> Tensor:
+        assert obs.shape[1:] == self.obs_shape, (
+            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
+            "pass a batch of HWC images as the env emits them"
+        )
+        x = obs.permute(0, 3, 1, 2).float() / 255.0  # HWC uint8 → CHW in [0, 1]
+        return self.fc(self.conv(x))
+
+
+class LinearRecurrentEncoder(RecurrentEncoder):
+    """The ballistic phi (§5): one linear layer ``(obs_dim + state_dim) → state_dim``.
+
+    Args:
+        state_dim: S_d, the size of the state (and of ``latent_dim``).
+        obs_dim: size of one measurement (2: the projectile's x, y in metres).
+        s0_var: variance of the initial state s_0 ~ N(0, s0_var · I) (paper: 0.02).
+        init_std: if set, weights ~ N(0, init_std), biases zero (random baseline: 0.02).
+        seed: seed of that initialisation.
+    """
+
+    def __init__(
+        self,
+        state_dim: int,
+        obs_dim: int = 2,
+        s0_var: float = 0.02,
+        init_std: float | None = None,
+        seed: int | None = None,
+    ) -> None:
+        assert state_dim > 0, f"state_dim must be positive, got {state_dim}"
+        super().__init__(state_dim=state_dim, obs_dim=obs_dim, s0_var=s0_var, init_std=init_std, seed=seed)
+        self.obs_shape = (int(obs_dim),)
+        self.obs_dtype = "float32"
+        self.latent_dim = int(state_dim)
+        self.s0_std = math.sqrt(s0_var)
+        self.linear = nn.Linear(obs_dim + state_dim, state_dim)
+        if init_std is not None:
+            gaussian_init_(self, init_std, seed)
+
+    def initial_state(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
+        device = self.linear.weight.device
+        if generator is not None and generator.device != device:
+            return (torch.randn(batch_size, self.latent_dim, generator=generator) * self.s0_std).to(device)
+        return torch.randn(batch_size, self.latent_dim, generator=generator, device=device) * self.s0_std
+
+    def forward(self, obs: Tensor, state: Tensor) -> Tensor:
+        return self.linear(torch.cat([obs, state], dim=-1))
+
+
+def gaussian_init_(module: nn.Module, std: float, seed: int | None = None) -> None:
+    """Weights ~ N(0, std), biases 0 — the paper's random-network initialisation."""
+    gen = torch.Generator().manual_seed(seed) if seed is not None else None
+    with torch.no_grad():
+        for name, p in module.named_parameters():
+            if name.endswith("bias"):
+                p.zero_()
+            else:
+                p.copy_(torch.randn(p.shape, generator=gen) * std)
+
+
+def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+    """A plain MLP ``in_dim → hidden... → out_dim`` with ``activation`` between layers."""
+    layers: list[nn.Module] = []
+    d = in_dim
+    for h in hidden:
+        layers += [nn.Linear(d, h), activation()]
+        d = h
+    layers.append(nn.Linear(d, out_dim))
+    return nn.Sequential(*layers)
+
+
+class HeadBank(nn.Module):
+    """K independent MLP heads evaluated together with batched matmuls (no Python loop over heads).
+
+    Args:
+        n_heads: K, the number of heads (one per task / oracle).
+        in_dim: size of the state the heads read.
+        hidden: hidden layer sizes (ballistic: ``(32,)``; Reacher: ``(256, 256)``).
+        out_dim: action size.
+        activation: ``"relu"`` or ``"leaky_relu"``.
+
+    ``forward(x: (K', N, in_dim), heads: (K',) long) -> (K', N, out_dim)``: group ``k`` of ``N`` samples goes
+    through head ``heads[k]``. Each layer is initialised like ``nn.Linear``.
+    """
+
+    def __init__(
+        self, n_heads: int, in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu"
+    ) -> None:
+        super().__init__()
+        assert n_heads > 0, f"n_heads must be positive, got {n_heads}"
+        assert activation in ("relu", "leaky_relu"), f"activation must be 'relu' or 'leaky_relu', got {activation!r}"
+        self.n_heads = n_heads
+        self.activation = activation
+        dims = [in_dim, *hidden, out_dim]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for d_in, d_out in zip(dims[:-1], dims[1:], strict=True):
+            w = torch.empty(n_heads, d_in, d_out)
+            b = torch.empty(n_heads, 1, d_out)
+            bound = 1.0 / math.sqrt(d_in)  # nn.Linear's default: U(-1/sqrt(fan_in), 1/sqrt(fan_in))
+            nn.init.uniform_(w, -bound, bound)
+            nn.init.uniform_(b, -bound, bound)
+            self.weights.append(nn.Parameter(w))
+            self.biases.append(nn.Parameter(b))
+
+    def forward(self, x: Tensor, heads: Tensor) -> Tensor:
+        assert x.dim() == 3 and x.shape[0] == heads.shape[0], (
+            f"expected x of shape (K', N, in_dim) with K' = len(heads) = {heads.shape[0]}, got {tuple(x.shape)}"
+        )
+        act = nn.functional.relu if self.activation == "relu" else nn.functional.leaky_relu
+        n_layers = len(self.weights)
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b[heads], x, w[heads])
+            if i < n_layers - 1:
+                x = act(x)
+        return x

@@ -1,0 +1,61 @@
+"""``srlfd zoo list [PATTERN] [--markdown]`` and ``srlfd zoo show NAME``: the registry's cards."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+from srlfd.registry import find_entry, list_encoders, read_card
+
+#: quality / metric keys shown in the table, in order (absent ones print as "—")
+TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "transfer")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True)
+    ls = sub.add_parser("list", help="one line per encoder")
+    ls.add_argument("pattern", nargs="?", default=None, help="glob or substring of names, e.g. 'srlfd-*-s16'")
+    ls.add_argument("--markdown", action="store_true", help="print a Markdown table (the README's zoo table)")
+    ls.add_argument("--registry", default=None, help="only this folder instead of the search path")
+    show = sub.add_parser("show", help="print one card as JSON")
+    show.add_argument("name")
+    show.add_argument("--registry", default=None)
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):  # e.g. transfer: {"tracking_error_mean": …}
+        return ", ".join(f"{k}={_fmt(x)}" for k, x in v.items())
+    return str(v)
+
+
+def _row(card: dict[str, Any]) -> list[str]:
+    vals = {**card.get("metrics", {}), **card.get("quality", {})}
+    return [card["name"], card["method"], card["experiment"], str(card["state_dim"]),
+            *(_fmt(vals.get(k, card.get(k))) for k in TABLE_METRICS)]
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "show":
+        print(json.dumps(read_card(find_entry(args.name, args.registry)), indent=2))
+        return 0
+    cards = list_encoders(args.pattern, registry=args.registry)
+    header = ["name", "method", "experiment", "state", *TABLE_METRICS]
+    rows = [_row(c) for c in cards]
+    if args.markdown:
+        print("| " + " | ".join(header) + " |")
+        print("|" + "|".join(" --- " for _ in header) + "|")
+        for r in rows:
+            print("| " + " | ".join(r) + " |")
+        return 0
+    if not rows:
+        print("no encoders found (search path: $SRLFD_REGISTRY, ./checkpoints, the shipped zoo)")
+        return 0
+    widths = [max(len(x) for x in col) for col in zip(header, *rows, strict=False)]
+    for r in [header, *rows]:
+        print("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)))
+    return 0
