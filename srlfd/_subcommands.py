@@ -11,7 +11,12 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
     """``table``: name -> (module, help). The chosen module's ``run`` is stored as ``args._run``."""
     sub = parser.add_subparsers(dest="subcommand", required=True, metavar="SUBCOMMAND")
     for name, (module_name, help_) in table.items():
-        module = importlib.import_module(module_name)
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as e:
+            if e.name != module_name:  # a real missing dependency: let it surface
+                raise
+            continue  # not built in this checkout
         p = sub.add_parser(name, help=help_, description=help_,
                            formatter_class=argparse.ArgumentDefaultsHelpFormatter)
         module.add_arguments(p)
