@@ -1,0 +1,1 @@
+"""Representation methods (installed as ``srlfd.models``): one LightningModule per file."""
