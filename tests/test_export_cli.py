@@ -10,9 +10,9 @@ import torch
 from lightning.pytorch.callbacks import ModelCheckpoint
 from torch.utils.data import DataLoader, TensorDataset
 
-from srlfd.models.base import RepresentationModule
 from srlfd.callbacks import ExportEncoder
 from srlfd.cli import main
+from srlfd.models.base import RepresentationModule
 from srlfd.nn import ConvEncoder
 from srlfd.registry import load_encoder
 
