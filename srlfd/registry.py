@@ -359,11 +359,16 @@ def save_encoder(
         **fields,
     }
     text = json.dumps(_jsonable(card), indent=2, sort_keys=False) + "\n"
+    is_new = not card_path.exists()
     try:
         _atomic_write(weights_path, blob)
-        _atomic_write(card_path, text.encode())
-    except OSError as e:
-        raise RegistryError(f"cannot write entry {name!r} to {folder}: {e}") from None
+        _atomic_write(card_path, text.encode())  # the card makes the entry visible: written last
+    except BaseException as e:
+        if is_new and not card_path.exists():
+            weights_path.unlink(missing_ok=True)  # no half entry: weights without a card are removed
+        if isinstance(e, OSError):
+            raise RegistryError(f"cannot write entry {name!r} to {folder}: {e}") from None
+        raise
     return card_path
 
 

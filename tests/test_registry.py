@@ -183,3 +183,23 @@ def test_no_temp_files_left(tmp_path):
     _save(tmp_path)
     leftovers = [p.name for p in (tmp_path / "registry").iterdir() if p.name.startswith(".")]
     assert leftovers == []
+
+
+def test_interrupted_write_leaves_no_entry(tmp_path, monkeypatch):
+    """A crash while the card is written (after the weights) leaves the registry as it was."""
+    import srlfd.registry as reg
+
+    real = reg._atomic_write
+
+    def crash_on_card(path, data):
+        if path.suffix == ".json":
+            raise KeyboardInterrupt  # what Ctrl-C or a SIGTERM handler raises mid-export
+        real(path, data)
+
+    monkeypatch.setattr(reg, "_atomic_write", crash_on_card)
+    with pytest.raises(KeyboardInterrupt):
+        _save(tmp_path)
+    assert list((tmp_path / "registry").iterdir()) == []
+    monkeypatch.setattr(reg, "_atomic_write", real)
+    _save(tmp_path)  # and a re-run finishes the job
+    assert load_encoder("srlfd-test-s8").card["name"] == "srlfd-test-s8"
