@@ -31,7 +31,8 @@ class SrlfdCLI(LightningCLI):
 
     def before_fit(self) -> None:
         # Put the exact resolved config on the card of whatever this run exports.
-        config = self.parser.dump(self.config.get(self.subcommand, self.config), skip_none=False)
+        # The subcommand's own parser: the top-level one rejects `trainer.*` keys before the subcommand.
+        config = self._parser(self.subcommand).dump(self.config.get(self.subcommand, self.config), skip_none=False)
         for cb in self.trainer.callbacks:  # type: ignore[attr-defined]
             if isinstance(cb, ExportEncoder):
                 cb.config_yaml = config

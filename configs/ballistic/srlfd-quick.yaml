@@ -1,0 +1,47 @@
+# Quick budget (minutes on 2 CPU cores): the same model with fewer, shorter epochs and a larger learning rate
+# (see docs/notes/ballistic.md for why). Run:  srlfd fit --config configs/ballistic/srlfd-quick.yaml
+seed_everything: 0
+model:
+  class_path: srlfd.models.recurrent.RecurrentSRLfD
+  init_args:
+    n_heads: 6
+    state_dim: 4
+    hidden: 32
+    lr: 3.0e-3
+    s0_var: 0.02
+    experiment: ballistic
+data:
+  class_path: srlfd.datamodules.ballistic.BallisticDataModule
+  init_args:
+    n_oracles: 6
+    batch_size: 256
+    max_tasks_per_batch: 6
+    iterations_per_epoch: 500
+    seed: 0
+    oracle_seed: 0
+trainer:
+  max_epochs: 8
+  log_every_n_steps: 50
+  enable_progress_bar: false
+  logger:
+    class_path: lightning.pytorch.loggers.TensorBoardLogger
+    init_args:
+      save_dir: runs/pretrain
+      name: ballistic/srlfd-s4-k6
+      version: seed0-quick
+      default_hp_metric: false
+  callbacks:
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        monitor: val/tracking_error
+        mode: min
+        filename: best
+    - class_path: lightning.pytorch.callbacks.EarlyStopping
+      init_args:
+        monitor: val/tracking_error
+        mode: min
+        patience: 3
+    - class_path: srlfd.callbacks.ExportEncoder
+      init_args:
+        budget: quick
+        overwrite: true

@@ -1,0 +1,226 @@
+"""Ballistic demonstrations (paper §5), generated on the fly as whole tensors.
+
+Two LightningDataModules:
+
+* :class:`BallisticDataModule` — SRLfD pretraining. K analytic oracles (the law of
+  :func:`srlfd.envs.ballistic.draw_oracles`: v0 ~ U[10, 30] m/s, alpha0 ~ U[20°, 70°], drawn once from
+  ``oracle_seed``). Each training batch is one iteration: K' = min(K, 6) distinct tasks drawn uniformly, each with
+  P = B // K' paths (y0 ~ U[0, 30] m). Validation: every oracle on y0 ∈ {0, 10, 20, 30}.
+* :class:`BallisticTrackerDataModule` — the tracker's task. Training paths: v0 ~ U[10, 30] m/s, alpha0 ~
+  U[20°, 70°], y0 ~ U[0, 30] m, drawn independently for every path. Validation (paper): v0 = 20 m/s,
+  alpha0 ∈ {25, 30, …, 55}°, y0 ∈ {0, 10, 20, 30} m (28 paths).
+
+Batches are dicts:
+
+* pretraining: ``obs (K', P, T, 2)`` positions in m, ``heads (K',)`` long — the oracle of each group;
+* tracker: ``obs (N, T, 2)`` positions in m, ``vel (N, T, 2)`` velocities in m/s (for the ground-truth
+  baseline), ``dt (N,)`` in s (for the Kalman filter).
+
+Determinism: iteration ``i`` of epoch ``e`` on rank ``r`` is generated from a generator seeded with
+``(seed + r, e, i)``, so the data is a pure function of the seed, independent of worker scheduling, and DDP ranks
+see different paths.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+
+import lightning as L
+import torch
+from torch import Tensor
+from torch.utils.data import DataLoader, Dataset, IterableDataset
+
+from srlfd.envs.ballistic import (
+    ORACLE_ALPHA_DEG_RANGE,
+    ORACLE_V0_RANGE,
+    T_POSITIONS,
+    Y0_RANGE,
+    draw_oracles,
+    trajectories,
+)
+
+__all__ = ["BallisticDataModule", "BallisticTrackerDataModule", "tracker_validation_set", "random_paths"]
+
+VAL_Y0 = (0.0, 10.0, 20.0, 30.0)
+"""Launch heights of every validation set, m."""
+TRACKER_VAL_V0 = 20.0
+"""Tracker validation launch speed, m/s."""
+TRACKER_VAL_ALPHA_DEG = (25.0, 30.0, 35.0, 40.0, 45.0, 50.0, 55.0)
+"""Tracker validation launch angles, degrees."""
+
+
+def _generator(*keys: int) -> torch.Generator:
+    """A CPU generator seeded from integer keys (a stable mix, not Python's randomised ``hash``)."""
+    seed = 0
+    for k in keys:
+        seed = (seed * 1_000_003 + int(k)) % (2**62)
+    return torch.Generator().manual_seed(seed)
+
+
+def _uniform(shape: tuple[int, ...], lo: float, hi: float, gen: torch.Generator) -> Tensor:
+    return lo + (hi - lo) * torch.rand(shape, generator=gen)
+
+
+def random_paths(n: int, gen: torch.Generator, n_positions: int = T_POSITIONS) -> dict[str, Tensor]:
+    """The tracker's training law: ``n`` paths with v0, alpha0 and y0 all drawn per path (see module doc)."""
+    v0 = _uniform((n,), *ORACLE_V0_RANGE, gen)
+    alpha0 = torch.deg2rad(_uniform((n,), *ORACLE_ALPHA_DEG_RANGE, gen))
+    y0 = _uniform((n,), *Y0_RANGE, gen)
+    tr = trajectories(v0, alpha0, y0, n_positions)
+    return {"obs": tr.pos, "vel": tr.vel, "dt": tr.dt}
+
+
+def tracker_validation_set(n_positions: int = T_POSITIONS, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
+    """The paper's fixed tracker validation paths (28 = 7 angles × 4 heights), as one batch."""
+    alpha = torch.tensor(TRACKER_VAL_ALPHA_DEG, dtype=dtype).repeat_interleave(len(VAL_Y0))
+    y0 = torch.tensor(VAL_Y0, dtype=dtype).repeat(len(TRACKER_VAL_ALPHA_DEG))
+    v0 = torch.full_like(alpha, TRACKER_VAL_V0)
+    tr = trajectories(v0, torch.deg2rad(alpha), y0, n_positions)
+    return {"obs": tr.pos, "vel": tr.vel, "dt": tr.dt}
+
+
+class _Iterations(IterableDataset):
+    """One item = one whole training batch; ``iterations`` items per epoch, regenerated from the seed."""
+
+    def __init__(self, make_batch, iterations: int, seed: int) -> None:  # type: ignore[no-untyped-def]
+        self.make_batch = make_batch
+        self.iterations = iterations
+        self.seed = seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return self.iterations
+
+    def __iter__(self) -> Iterator[dict[str, Tensor]]:
+        # The epoch counter advances per pass so every epoch sees fresh paths, still a function of the seed.
+        epoch = self.epoch
+        self.epoch += 1
+        for i in range(self.iterations):
+            yield self.make_batch(_generator(self.seed, epoch, i))
+
+
+class _Fixed(Dataset):
+    """A dataset holding one fixed batch (the validation sets are small enough for a single batch)."""
+
+    def __init__(self, batch: dict[str, Tensor]) -> None:
+        self.batch = batch
+
+    def __len__(self) -> int:
+        return 1
+
+    def __getitem__(self, index: int) -> dict[str, Tensor]:
+        return self.batch
+
+
+class _BaseBallistic(L.LightningDataModule):
+    def __init__(self, seed: int, iterations_per_epoch: int, n_positions: int) -> None:
+        super().__init__()
+        if iterations_per_epoch <= 0:
+            raise ValueError(f"iterations_per_epoch must be positive, got {iterations_per_epoch}")
+        if n_positions < 3:
+            raise ValueError(f"n_positions must be at least 3 (2 initialise, 1 to predict), got {n_positions}")
+        self.seed = int(seed)
+        self.iterations_per_epoch = int(iterations_per_epoch)
+        self.n_positions = int(n_positions)
+        self._train: _Iterations | None = None
+
+    def _rank(self) -> int:
+        trainer = getattr(self, "trainer", None)
+        return int(trainer.global_rank) if trainer is not None else 0
+
+    def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
+        raise NotImplementedError
+
+    def train_dataloader(self) -> DataLoader:
+        if self._train is None:
+            self._train = _Iterations(self._make_train_batch, self.iterations_per_epoch, self.seed + self._rank())
+        # batch_size=None: the dataset already yields whole batches; generation is µs-cheap, so no workers.
+        return DataLoader(self._train, batch_size=None)
+
+    def _val_batch(self) -> dict[str, Tensor]:
+        raise NotImplementedError
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(_Fixed(self._val_batch()), batch_size=None)
+
+    def test_dataloader(self) -> DataLoader:
+        return self.val_dataloader()
+
+
+class BallisticDataModule(_BaseBallistic):
+    """SRLfD pretraining demonstrations from K ballistic oracles.
+
+    Args:
+        n_oracles: K, the number of oracles (tasks, heads).
+        batch_size: B, paths per iteration, split evenly over the K' tasks (``P = B // K'``; 256 // 6 = 42).
+        max_tasks_per_batch: cap on K' (paper: 6); ``K' = min(K, max_tasks_per_batch)``.
+        iterations_per_epoch: iterations per "epoch" (paper: 10 000).
+        seed: seed of the training paths (the rank is added under DDP).
+        oracle_seed: seed of the oracles' (v0, alpha0); fixed by default so every run imitates the same K tasks.
+        n_positions: T, positions per path (paper: 12).
+    """
+
+    def __init__(
+        self,
+        n_oracles: int = 6,
+        batch_size: int = 256,
+        max_tasks_per_batch: int = 6,
+        iterations_per_epoch: int = 10_000,
+        seed: int = 0,
+        oracle_seed: int = 0,
+        n_positions: int = T_POSITIONS,
+    ) -> None:
+        super().__init__(seed, iterations_per_epoch, n_positions)
+        if n_oracles <= 0 or max_tasks_per_batch <= 0:
+            raise ValueError(f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, "
+                             f"{max_tasks_per_batch}")
+        self.n_oracles = int(n_oracles)
+        self.tasks_per_batch = min(self.n_oracles, int(max_tasks_per_batch))
+        self.paths_per_task = int(batch_size) // self.tasks_per_batch
+        if self.paths_per_task < 1:
+            raise ValueError(f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size")
+        self.oracle_seed = int(oracle_seed)
+        self.v0, self.alpha0 = draw_oracles(self.n_oracles, self.oracle_seed)
+        self.dataset_id = f"ballistic-oracles-k{self.n_oracles}-seed{self.oracle_seed}"
+
+    def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
+        heads = torch.randperm(self.n_oracles, generator=gen)[: self.tasks_per_batch]
+        y0 = _uniform((self.tasks_per_batch, self.paths_per_task), *Y0_RANGE, gen)
+        tr = trajectories(self.v0[heads, None], self.alpha0[heads, None], y0, self.n_positions)
+        return {"obs": tr.pos, "heads": heads}
+
+    def _val_batch(self) -> dict[str, Tensor]:
+        y0 = torch.tensor(VAL_Y0).expand(self.n_oracles, len(VAL_Y0))
+        tr = trajectories(self.v0[:, None], self.alpha0[:, None], y0, self.n_positions)
+        return {"obs": tr.pos, "heads": torch.arange(self.n_oracles)}
+
+    def oracle_table(self) -> list[tuple[float, float]]:
+        """The oracles as ``(v0 m/s, alpha0 degrees)`` pairs, for cards and reports."""
+        return [(float(v), math.degrees(float(a))) for v, a in zip(self.v0, self.alpha0, strict=True)]
+
+
+class BallisticTrackerDataModule(_BaseBallistic):
+    """The tracker's task: random paths for training, the paper's 28 fixed paths for validation.
+
+    Args:
+        batch_size: paths per iteration (paper: 256).
+        iterations_per_epoch: iterations per "epoch" (paper: 10 000).
+        seed: seed of the training paths (the rank is added under DDP).
+        n_positions: T, positions per path (paper: 12).
+    """
+
+    def __init__(
+        self, batch_size: int = 256, iterations_per_epoch: int = 10_000, seed: int = 0, n_positions: int = T_POSITIONS
+    ) -> None:
+        super().__init__(seed, iterations_per_epoch, n_positions)
+        if batch_size <= 0:
+            raise ValueError(f"batch_size must be positive, got {batch_size}")
+        self.batch_size = int(batch_size)
+        self.dataset_id = "ballistic-tracker"
+
+    def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
+        return random_paths(self.batch_size, gen, self.n_positions)
+
+    def _val_batch(self) -> dict[str, Tensor]:
+        return tracker_validation_set(self.n_positions)

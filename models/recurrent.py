@@ -1,0 +1,100 @@
+"""Recurrent SRLfD for the ballistic experiment (paper §5).
+
+phi is linear, ``s_t = phi([o_t, s_{t-1}])`` with ``s_0 ~ N(0, 0.02 I)``; K heads psi^k (hidden 32, LeakyReLU,
+output 2) imitate the oracles, whose action is the next position. Over a path of T = 12 positions the first two
+initialise the state: o_0 and o_1 are fed, and from s_t the heads predict o_{t+1} for t = 1..10 — the 10
+supervised samples per path. The loss is the mean over those samples of the squared L2 error (m²), which on the
+validation set is also the reported ``tracking_error``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import Tensor
+
+from srlfd.models.base import RepresentationModule
+from srlfd.nn import HeadBank, LinearRecurrentEncoder
+
+__all__ = ["RecurrentSRLfD", "supervised_states"]
+
+
+def supervised_states(states: Tensor) -> Tensor:
+    """The states that predict: ``s_1 .. s_{T-2}`` of ``states (..., T, S)`` → ``(..., T - 2, S)``."""
+    return states[..., 1:-1, :]
+
+
+def supervised_targets(obs: Tensor) -> Tensor:
+    """Their targets ``o_2 .. o_{T-1}`` of ``obs (..., T, 2)`` → ``(..., T - 2, 2)``."""
+    return obs[..., 2:, :]
+
+
+class RecurrentSRLfD(RepresentationModule):
+    """Multi-head SRLfD with a linear recurrent phi.
+
+    Args:
+        n_heads: K, one head per oracle (must match the datamodule's ``n_oracles``).
+        state_dim: S_d, the size of s_t.
+        hidden: hidden width of every head (paper: 32).
+        lr: Adam learning rate for phi and the heads (paper: 1e-4).
+        s0_var: variance of s_0 (paper: 0.02).
+        val_seed: seed of the s_0 drawn for validation, so the validation metric is a deterministic function of
+            the weights.
+        experiment: experiment name on the card.
+    """
+
+    method = "srlfd"
+    monitor = "val/tracking_error"
+
+    def __init__(
+        self,
+        n_heads: int = 6,
+        state_dim: int = 4,
+        hidden: int = 32,
+        lr: float = 1e-4,
+        s0_var: float = 0.02,
+        val_seed: int = 0,
+        experiment: str = "ballistic",
+    ) -> None:
+        super().__init__(experiment=experiment, lr=lr)
+        self.save_hyperparameters()
+        self.phi = LinearRecurrentEncoder(state_dim=state_dim, obs_dim=2, s0_var=s0_var)
+        self.heads = HeadBank(n_heads, state_dim, (hidden,), 2, "leaky_relu")
+        self.n_heads = n_heads
+        self.val_seed = val_seed
+
+    def encoder(self) -> LinearRecurrentEncoder:
+        return self.phi
+
+    def export_name(self) -> str:
+        return f"{self.method}-{self.experiment}-s{self.hparams.state_dim}-k{self.n_heads}"
+
+    def card_fields(self) -> dict[str, Any]:
+        fields = super().card_fields()
+        fields["n_heads"] = self.n_heads
+        dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
+        if dm is not None and hasattr(dm, "oracle_table"):
+            fields["oracles_v0_alpha_deg"] = dm.oracle_table()
+        return fields
+
+    def predict_next(self, obs: Tensor, heads: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """Head predictions ``(K', P, T - 2, 2)`` of o_{t+1}, t = 1..T-2, for ``obs (K', P, T, 2)``."""
+        k, p, n_t, _ = obs.shape
+        assert heads.shape == (k,), f"heads must be (K',) = ({k},), got {tuple(heads.shape)}"
+        assert int(heads.max()) < self.n_heads, (
+            f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set model n_heads = data n_oracles"
+        )
+        states = self.phi.unroll(obs.reshape(k * p, n_t, 2), generator=generator)  # (K'P, T, S)
+        x = supervised_states(states).reshape(k, p * (n_t - 2), -1)
+        return self.heads(x, heads).reshape(k, p, n_t - 2, 2)
+
+    def _shared_step(self, batch: dict[str, Tensor], stage: str) -> dict[str, Tensor]:
+        obs, heads = batch["obs"], batch["heads"]
+        # Training draws s_0 from the global RNG (seeded by seed_everything); validation from a fixed generator.
+        gen = torch.Generator().manual_seed(self.val_seed) if stage != "train" else None
+        pred = self.predict_next(obs, heads, generator=gen)
+        loss = ((pred - supervised_targets(obs)) ** 2).sum(-1).mean()
+        if stage == "train":
+            return {"loss": loss}
+        return {"loss": loss, "tracking_error": loss}
