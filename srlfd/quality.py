@@ -1,0 +1,132 @@
+"""Representation quality against the Reacher ground truth, measured at export and stored on the card.
+
+Targets ``y`` (6 per sample): ``(cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2)`` from the ground-truth state
+``(θ1, θ̇1, θ2, θ̇2)`` (radians, rad/s); angles go through cos/sin because they wrap. The representation ``z`` is the
+policy state ``[φ(o_{t-1}), φ(o_t)]`` (``2 × latent_dim``), the same input a transfer learner sees.
+
+* ``linear_probe_r2``: ridge regression ``z → y`` (features standardised, α = 1) fitted on a bounded sample of the
+  TRAINING demonstrations and scored on the VALIDATION demonstrations; R² averaged uniformly over the 6 targets
+  (1 = every target is a linear function of the state; 0 = no better than the mean; can be negative).
+* ``knn_mse``: for each validation sample, the mean over its ``k = 5`` nearest neighbours in representation space
+  (Euclidean, itself excluded) of the squared distance between their targets, each target standardised to unit
+  variance on the validation set; averaged over samples. 0 = neighbours in z are neighbours in the ground truth;
+  an uninformative representation gives ≈ 2 × 6 = 12.
+* ``gt_correlation``: for each target, the largest absolute Pearson correlation with any single state dimension,
+  on the validation set; the card stores their mean and the per-target values (``gt_correlation_per_target``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+__all__ = [
+    "TARGET_NAMES",
+    "probe_targets",
+    "linear_probe_r2",
+    "knn_mse",
+    "gt_correlation",
+    "encode_states",
+    "representation_quality",
+    "quality_from_module",
+]
+
+TARGET_NAMES = ("cos_theta1", "sin_theta1", "cos_theta2", "sin_theta2", "dtheta1", "dtheta2")
+
+
+def probe_targets(state: np.ndarray | Tensor) -> np.ndarray:
+    """``(N, 4)`` ground truth ``(θ1, θ̇1, θ2, θ̇2)`` → ``(N, 6)`` ``(cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2)``."""
+    s = np.asarray(state, dtype=np.float64)
+    assert s.ndim == 2 and s.shape[1] == 4, f"state must be (N, 4) = (θ1, θ̇1, θ2, θ̇2), got {s.shape}"
+    return np.stack([np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 2]), np.sin(s[:, 2]), s[:, 1], s[:, 3]], axis=1)
+
+
+def linear_probe_r2(z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray,
+                    alpha: float = 1.0) -> tuple[float, list[float]]:
+    """Ridge probe fitted on ``(z_fit, y_fit)``, R² on ``(z_eval, y_eval)``: (uniform mean, per-target list)."""
+    from sklearn.linear_model import Ridge
+    from sklearn.metrics import r2_score
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    probe = make_pipeline(StandardScaler(), Ridge(alpha=alpha)).fit(z_fit, y_fit)
+    pred = probe.predict(z_eval)
+    per = r2_score(y_eval, pred, multioutput="raw_values")
+    return float(np.mean(per)), [float(v) for v in per]
+
+
+def knn_mse(z: np.ndarray, y: np.ndarray, k: int = 5) -> float:
+    """Mean squared target distance (targets standardised) to the ``k`` nearest neighbours of each sample in ``z``."""
+    from sklearn.neighbors import NearestNeighbors
+
+    n = z.shape[0]
+    assert n > k, f"knn_mse needs more than k={k} samples, got {n}"
+    std = y.std(axis=0)
+    y = (y - y.mean(axis=0)) / np.where(std > 0, std, 1.0)
+    _, nbr = NearestNeighbors(n_neighbors=k + 1).fit(z).kneighbors(z)
+    # Drop the sample itself (with exact duplicates it may not come first): keep the first k other indices.
+    others = np.empty((n, k), dtype=np.int64)
+    for i in range(n):
+        row = nbr[i][nbr[i] != i]
+        others[i] = row[:k]
+    return float(((y[others] - y[:, None, :]) ** 2).sum(axis=2).mean())
+
+
+def gt_correlation(z: np.ndarray, y: np.ndarray) -> list[float]:
+    """For each target column of ``y``, max over columns of ``z`` of the absolute Pearson correlation (0 if constant)."""
+    zc = z - z.mean(axis=0)
+    yc = y - y.mean(axis=0)
+    zn = np.linalg.norm(zc, axis=0)
+    yn = np.linalg.norm(yc, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = (zc.T @ yc) / np.outer(zn, yn)
+    corr = np.nan_to_num(corr, nan=0.0, posinf=0.0, neginf=0.0)
+    return [float(v) for v in np.abs(corr).max(axis=0)]
+
+
+@torch.no_grad()
+def encode_states(encoder: nn.Module, prev: Tensor, obs: Tensor, batch_size: int = 1024) -> np.ndarray:
+    """``[φ(o_{t-1}), φ(o_t)]`` for uint8 frame batches ``prev``, ``obs`` ``(N, H, W, 3)`` → ``(N, 2·latent)``."""
+    was_training = encoder.training
+    encoder.eval()
+    device = next(iter(encoder.buffers()), next(iter(encoder.parameters()), torch.empty(0))).device
+    out = []
+    for a in range(0, obs.shape[0], batch_size):
+        p, o = prev[a:a + batch_size].to(device), obs[a:a + batch_size].to(device)
+        out.append(encoder.encode_pair(p, o).float().cpu())
+    encoder.train(was_training)
+    return torch.cat(out).numpy().astype(np.float64)
+
+
+def representation_quality(encoder: nn.Module, train: dict[str, Tensor], val: dict[str, Tensor], k: int = 5
+                           ) -> dict[str, Any]:
+    """Every metric above; ``train`` / ``val`` are ``{"prev", "obs", "state"}`` as ``quality_data`` returns them."""
+    z_fit, z_val = encode_states(encoder, train["prev"], train["obs"]), encode_states(encoder, val["prev"], val["obs"])
+    y_fit, y_val = probe_targets(train["state"]), probe_targets(val["state"])
+    r2, r2_per = linear_probe_r2(z_fit, y_fit, z_val, y_val)
+    corr = gt_correlation(z_val, y_val)
+    return {
+        "linear_probe_r2": r2,
+        "linear_probe_r2_per_target": dict(zip(TARGET_NAMES, r2_per, strict=True)),
+        "knn_mse": knn_mse(z_val, y_val, k=k),
+        "gt_correlation": float(np.mean(corr)),
+        "gt_correlation_per_target": dict(zip(TARGET_NAMES, corr, strict=True)),
+        "quality_samples": {"fit": int(z_fit.shape[0]), "eval": int(z_val.shape[0]), "knn_k": k},
+    }
+
+
+def quality_from_module(module: Any, max_fit: int = 20_000, max_eval: int = 10_000) -> dict[str, Any]:
+    """Quality of ``module.encoder()`` on its trainer's datamodule (``{}`` when there is none, e.g. ``srlfd export``).
+
+    The probe is fitted on at most ``max_fit`` training samples and scored on at most ``max_eval`` validation
+    samples (seeded uniform subsets), which bounds memory and time on the full dataset.
+    """
+    trainer = getattr(module, "_trainer", None)
+    dm = getattr(trainer, "datamodule", None) if trainer is not None else None
+    if dm is None or not hasattr(dm, "quality_data"):
+        return {}
+    return representation_quality(module.encoder(), dm.quality_data("train", max_fit, seed=0),
+                                  dm.quality_data("val", max_eval, seed=1))
