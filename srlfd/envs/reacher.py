@@ -126,6 +126,35 @@ def sample_goals(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
     return np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
 
 
+@contextlib.contextmanager
+def _quiet_c_stdout():
+    """Silence C-level writes to stdout and stderr (fds 1, 2) inside the block: pybullet prints its build time
+    and ``argv[0]=`` on every import/connect, which would pollute CLI output and progress bars."""
+    import ctypes
+    import os
+    import sys
+
+    try:
+        fds = [sys.stdout.fileno(), sys.stderr.fileno()]
+    except (AttributeError, OSError, ValueError):  # pytest capture or no real std streams: nothing to silence
+        yield
+        return
+    libc = ctypes.CDLL(None)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
+    try:
+        with open(os.devnull, "wb") as devnull:
+            for fd in fds:
+                os.dup2(devnull.fileno(), fd)
+        yield
+    finally:
+        libc.fflush(None)  # C stdio buffers what it printed; flush it into /dev/null before restoring
+        for fd, old in zip(fds, saved, strict=True):
+            os.dup2(old, fd)
+            os.close(old)
+
+
 class ReacherEnv(gym.Env):
     """Goal reaching with a two-link arm, observed as pixels or as the ground-truth state.
 
@@ -190,11 +219,12 @@ class ReacherEnv(gym.Env):
 
     # ------------------------------------------------------------------ pybullet world
     def _connect(self) -> None:
-        import pybullet as p
-        import pybullet_data
-        from pybullet_utils import bullet_client
+        with _quiet_c_stdout():  # pybullet prints its build time and "argv[0]=" from C, polluting CLI output
+            import pybullet as p
+            import pybullet_data
+            from pybullet_utils import bullet_client
 
-        c = bullet_client.BulletClient(connection_mode=p.DIRECT)
+            c = bullet_client.BulletClient(connection_mode=p.DIRECT)
         self._p = p
         self._client = c
         c.setAdditionalSearchPath(pybullet_data.getDataPath())

@@ -1,0 +1,340 @@
+"""Oracle policies of the preliminary phase: goal-conditioned controllers on the ground truth + goal.
+
+Every oracle exposes ``act(state, goal) -> action``, batched over numpy arrays: ``state`` is ``(B, 4)`` (or
+``(4,)``) = (θ1, θ̇1, θ2, θ̇2) in rad and rad/s, ``goal`` is ``(B, 2)`` (or ``(2,)``) in m, and the action is
+float32 ``(B, 2)`` (or ``(2,)``) in [−1, 1]. ``load(name)`` returns one:
+
+* ``"analytic"`` — :class:`AnalyticOracle`: inverse kinematics + a discrete-time PD law on the arm's exact
+  inertia (no training, deterministic);
+* ``"reacher-sac"`` (or any registry name) — :class:`SacOracle`: the deterministic actor of SB3 SAC trained on
+  ``state+goal`` (the paper's preliminary phase), stored in the registry as safetensors + JSON card, no pickle.
+
+CLI (``srlfd oracle …``)::
+
+    srlfd oracle eval --oracle analytic --episodes 500        # success rate within 50 steps (sparse, paper's)
+    srlfd oracle train --steps 200000 --name reacher-sac       # SB3 SAC on state+goal, dense shaped reward
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any, Protocol
+
+import numpy as np
+import torch
+from torch import nn
+
+from srlfd.errors import SrlfdError
+from srlfd.nn import Encoder
+
+__all__ = ["Oracle", "AnalyticOracle", "SacOracle", "SacActor", "load", "evaluate", "train_sac", "featurize",
+           "add_arguments", "run"]
+
+ORACLES = ("analytic", "reacher-sac")
+
+
+class Oracle(Protocol):
+    name: str
+
+    def act(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray: ...
+
+
+def _batch(state: np.ndarray, goal: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+    state = np.asarray(state, dtype=np.float64)
+    goal = np.asarray(goal, dtype=np.float64)
+    single = state.ndim == 1
+    state, goal = np.atleast_2d(state), np.atleast_2d(goal)
+    if state.shape[-1] != 4 or goal.shape[-1] != 2:
+        raise ValueError(f"oracle.act takes state (B, 4) and goal (B, 2); got {state.shape} and {goal.shape}")
+    goal = np.broadcast_to(goal, (state.shape[0], 2))
+    return state, goal, single
+
+
+class AnalyticOracle:
+    """Inverse kinematics + PD torque control, with the arm's exact inertia (``srlfd.envs.reacher.mass_matrix``).
+
+    Of the two IK solutions (elbow up/down) it heads for the one closer in joint space (θ1 wrapped). The desired
+    joint acceleration is the PD law ``kp·e − kd·θ̇`` whose gains place both poles of the discretised double
+    integrator (semi-implicit Euler, as Bullet integrates) at ``pole``; the torque is ``M(θ2)·θ̈* + h(θ, θ̇)``
+    (Coriolis/centrifugal terms included) scaled to the action unit and clipped to [−1, 1]. The arm is so light
+    (see DESIGN.md: pybullet ignores the MJCF armature and damping) that a plain hand-tuned PD either crawls or
+    oscillates; with the inertia model the same gains work everywhere.
+    """
+
+    name = "analytic"
+
+    def __init__(self, pole: float = 0.5) -> None:
+        """
+        Args:
+            pole: closed-loop pole of each joint per step, in [0, 1): 0 = deadbeat (fastest, overshoots once the
+                torque saturates), larger = gentler. 0.5 reaches 0.999 success (``srlfd oracle eval``).
+        """
+        if not 0.0 <= pole < 1.0:
+            raise ValueError(f"pole={pole} must be in [0, 1)")
+        from srlfd.envs.reacher import TIMESTEP
+
+        self.pole = float(pole)
+        self.kp = (1.0 - pole) ** 2 / TIMESTEP**2  # 1/s²
+        self.kd = (1.0 - pole**2) / TIMESTEP  # 1/s
+
+    def act(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        from srlfd.envs.reacher import INERTIA_ABC, MAX_TORQUE, inverse_kinematics, mass_matrix, wrap_angle
+
+        s, g, single = _batch(state, goal)
+        q, v = s[:, [0, 2]], s[:, [1, 3]]
+        errors = []
+        for elbow in (1.0, -1.0):
+            target = inverse_kinematics(g, elbow)
+            errors.append(np.stack([wrap_angle(target[:, 0] - q[:, 0]), target[:, 1] - q[:, 1]], axis=-1))
+        closer = np.abs(errors[0]).sum(-1) <= np.abs(errors[1]).sum(-1)
+        e = np.where(closer[:, None], errors[0], errors[1])
+        acc = self.kp * e - self.kd * v  # rad/s²
+        tau = np.einsum("bij,bj->bi", mass_matrix(q[:, 1]), acc)
+        b, s2 = INERTIA_ABC[1], np.sin(q[:, 1])
+        tau[:, 0] += -b * s2 * (2 * v[:, 0] * v[:, 1] + v[:, 1] ** 2)
+        tau[:, 1] += b * s2 * v[:, 0] ** 2
+        action = np.clip(tau / MAX_TORQUE, -1.0, 1.0).astype(np.float32)
+        return action[0] if single else action
+
+
+# ---------------------------------------------------------------------------------------------- SAC oracle
+def featurize(obs: np.ndarray) -> np.ndarray:
+    """``state+goal`` observations ``(..., 6)`` -> SAC inputs ``(..., 8)``: (cos θ1, sin θ1, cos θ2, sin θ2,
+    θ̇1/20, θ̇2/20, x_goal/0.2, y_goal/0.2). Angles as cos/sin avoid the ±π wrap; the scales bring velocities
+    (up to pybullet's 100 rad/s cap) and goals (≤ 0.2 m) to order 1."""
+    obs = np.asarray(obs, dtype=np.float32)
+    q1, v1, q2, v2, gx, gy = np.moveaxis(obs, -1, 0)
+    return np.stack([np.cos(q1), np.sin(q1), np.cos(q2), np.sin(q2), v1 / 20, v2 / 20, gx / 0.2, gy / 0.2],
+                    axis=-1).astype(np.float32)
+
+
+class SacActor(Encoder):
+    """SB3 SAC's deterministic actor, ``tanh(mu(latent_pi(featurize(state+goal))))``, as a plain module.
+
+    Follows the registry's encoder contract so it is stored like any zoo entry: ``obs_shape`` (6,) = state + goal,
+    ``latent_dim`` = the action size. Parameter names equal SB3's ``policy.actor`` ones (``latent_pi.*``, ``mu.*``).
+    """
+
+    obs_dtype = "float32"
+
+    def __init__(self, hidden: tuple[int, ...] | list[int] = (256, 256), obs_dim: int = 6, act_dim: int = 2) -> None:
+        """
+        Args:
+            hidden: widths of the hidden ReLU layers (SB3 ``net_arch``; the paper's SAC: 256-256).
+            obs_dim: size of ``state+goal`` (6).
+            act_dim: number of joint torques (2).
+        """
+        super().__init__(hidden=list(hidden), obs_dim=obs_dim, act_dim=act_dim)
+        self.obs_shape = (obs_dim,)
+        self.latent_dim = act_dim
+        layers: list[nn.Module] = []
+        d = 8  # featurize()'s output size
+        for h in hidden:
+            layers += [nn.Linear(d, h), nn.ReLU()]
+            d = h
+        self.latent_pi = nn.Sequential(*layers)
+        self.mu = nn.Linear(d, act_dim)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        """``obs`` (B, 6) state+goal -> actions (B, 2) in [-1, 1] (same features as :func:`featurize`)."""
+        q1, v1, q2, v2, gx, gy = obs.float().unbind(-1)
+        x = torch.stack([q1.cos(), q1.sin(), q2.cos(), q2.sin(), v1 / 20, v2 / 20, gx / 0.2, gy / 0.2], -1)
+        return torch.tanh(self.mu(self.latent_pi(x)))
+
+
+class SacOracle:
+    """A trained SAC actor (:class:`SacActor`) behind the oracle interface; deterministic (tanh of the mean)."""
+
+    def __init__(self, actor: Any, name: str = "reacher-sac") -> None:
+        self.actor = actor
+        self.name = name
+        self.card: dict[str, Any] = getattr(actor, "card", {})
+
+    def act(self, state: np.ndarray, goal: np.ndarray) -> np.ndarray:
+        s, g, single = _batch(state, goal)
+        with torch.no_grad():
+            a = self.actor(torch.from_numpy(np.concatenate([s, g], -1).astype(np.float32))).numpy()
+        return a[0] if single else a
+
+
+def load(name: str = "analytic", registry: str | None = None) -> Oracle:
+    """The oracle ``name``: ``"analytic"``, ``"sac"`` (= ``"reacher-sac"``) or any registry name of a SAC actor."""
+    if name == "analytic":
+        return AnalyticOracle()
+    if name == "sac":
+        name = "reacher-sac"
+    from srlfd.errors import RegistryError
+    from srlfd.registry import load_encoder
+
+    try:
+        actor = load_encoder(name, registry=registry)
+    except RegistryError as e:
+        raise SrlfdError(f"{e} — train it with `srlfd oracle train --name {name}`, or use --oracle analytic") from None
+    if actor.card.get("method") != "sac-oracle":
+        raise SrlfdError(f"registry entry {name!r} is a {actor.card.get('method')!r}, not a SAC oracle")
+    return SacOracle(actor, name)
+
+
+# ---------------------------------------------------------------------------------------------- evaluation
+def evaluate(oracle: Oracle, episodes: int = 500, seed: int = 0, experiment: str = "reacher",
+             n_envs: int = 16) -> dict[str, float]:
+    """Sparse success rate of ``oracle`` within 50 steps over ``episodes`` random starts and goals.
+
+    Runs ``n_envs`` state-mode environments side by side so one batched ``act`` serves them all; episode ``i``
+    is reset with seed ``seed + i``, so the result is reproducible and independent of ``n_envs``.
+    Returns ``success_rate``, ``mean_steps`` (steps to success, or 50 on failure) and ``episodes``.
+    """
+    from srlfd.envs import make_env
+
+    envs = [make_env(experiment, obs_mode="state+goal") for _ in range(min(n_envs, episodes))]
+    successes, steps = [], []
+    try:
+        for start in range(0, episodes, len(envs)):
+            batch = envs[: min(len(envs), episodes - start)]
+            obs = np.stack([env.reset(seed=seed + start + i)[0] for i, env in enumerate(batch)])
+            alive = np.ones(len(batch), bool)
+            done_steps = np.full(len(batch), 0)
+            won = np.zeros(len(batch), bool)
+            t = 0
+            while alive.any():
+                actions = oracle.act(obs[:, :4], obs[:, 4:])
+                t += 1
+                for i in np.flatnonzero(alive):
+                    o, _, term, trunc, info = batch[i].step(actions[i])
+                    obs[i] = o
+                    if term or trunc:
+                        alive[i], won[i], done_steps[i] = False, bool(info["is_success"]), t
+            successes += won.tolist()
+            steps += done_steps.tolist()
+    finally:
+        for env in envs:
+            env.close()
+    return {"success_rate": float(np.mean(successes)), "mean_steps": float(np.mean(steps)), "episodes": episodes}
+
+
+# ---------------------------------------------------------------------------------------------- SAC training
+def _dense_env(experiment: str, seed: int):
+    """``state+goal`` Reacher with SAC features as observations and a dense training reward
+    ``−distance/0.1 + 10·success`` (per step; the paper's sparse success is what :func:`evaluate` reports)."""
+    import gymnasium as gym
+
+    from srlfd.envs import make_env
+
+    class DenseReacher(gym.Wrapper):
+        def __init__(self, env: gym.Env) -> None:
+            super().__init__(env)
+            self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(8,), dtype=np.float32)
+
+        def reset(self, **kwargs):
+            obs, info = self.env.reset(**kwargs)
+            return featurize(obs), info
+
+        def step(self, action):
+            obs, _, term, trunc, info = self.env.step(action)
+            reward = -info["distance"] / 0.1 + 10.0 * float(info["is_success"])
+            return featurize(obs), reward, term, trunc, info
+
+    env = DenseReacher(make_env(experiment, obs_mode="state+goal"))
+    env.reset(seed=seed)
+    return env
+
+
+def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", registry: str | None = None,
+              learning_rate: float = 1e-3, batch_size: int = 256, learning_starts: int = 1000,
+              gradient_steps: int = 1, eval_episodes: int = 200, overwrite: bool = False,
+              command: str | None = None, device: str = "auto") -> dict[str, Any]:
+    """Train SB3 SAC (MLP 256-256) on ``state+goal`` with a dense shaped reward, evaluate its sparse success
+    rate and save the deterministic actor to the registry as ``name`` (safetensors + card, no pickle).
+
+    Args:
+        steps: environment steps of training.
+        seed: seeds SB3, torch and the training env (evaluation uses seeds 10⁶ + i, disjoint from training).
+        learning_rate: Adam step size of actor, critics and entropy coefficient (paper: 1e-3).
+        batch_size: SAC mini-batch (transitions).
+        learning_starts: random-action steps before the first update.
+        gradient_steps: gradient steps per env step (update-to-data ratio).
+        eval_episodes: episodes of the final sparse-success evaluation (recorded on the card).
+    Returns the card fields written (``metrics.success_rate`` etc.) plus ``path``.
+    """
+    from stable_baselines3 import SAC
+
+    from srlfd.registry import save_encoder
+
+    torch.manual_seed(seed)
+    env = _dense_env("reacher", seed)
+    model = SAC("MlpPolicy", env, learning_rate=learning_rate, batch_size=batch_size, seed=seed,
+                learning_starts=learning_starts, gradient_steps=gradient_steps, policy_kwargs={"net_arch": [256, 256]},
+                device=device, verbose=0)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps, progress_bar=False)
+    train_s = time.perf_counter() - t0
+    env.close()
+
+    actor = SacActor(hidden=(256, 256))
+    sb3 = model.policy.actor.state_dict()
+    mine = {k: sb3[k].detach().cpu() for k in actor.state_dict()}  # same key names: latent_pi.{0,2}, mu
+    actor.load_state_dict(mine, strict=True)
+    actor.eval()
+    result = evaluate(SacOracle(actor, name), episodes=eval_episodes, seed=1_000_000)
+    fields = {
+        "method": "sac-oracle", "experiment": "reacher", "state_dim": 4, "dataset_id": None,
+        "metrics": {"success_rate": result["success_rate"], "mean_steps": result["mean_steps"],
+                    "eval_episodes": eval_episodes, "train_steps": steps, "train_seconds": round(train_s, 1)},
+        "quality": {},
+        "command": command,
+        "sac": {"learning_rate": learning_rate, "batch_size": batch_size, "learning_starts": learning_starts,
+                "gradient_steps": gradient_steps, "seed": seed, "net_arch": [256, 256],
+                "reward": "-distance/0.1 + 10*success (training only)"},
+    }
+    path = save_encoder(actor, name, fields, registry=registry, overwrite=overwrite)
+    return {**fields, "path": str(path)}
+
+
+# ---------------------------------------------------------------------------------------------- CLI
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    ev = sub.add_parser("eval", help="success rate of an oracle within 50 steps (sparse reward, paper's metric)",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ev.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name")
+    ev.add_argument("--episodes", type=int, default=500, help="random starts and goals")
+    ev.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
+    ev.add_argument("--experiment", default="reacher", choices=["reacher", "reacher-noisy"])
+    ev.add_argument("--registry", default=None, help="only this registry folder")
+    tr = sub.add_parser("train", help="train the SAC oracle on state+goal (SB3) and save it to the registry",
+                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    tr.add_argument("--steps", type=int, default=200_000, help="environment steps")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--name", default="reacher-sac", help="registry name")
+    tr.add_argument("--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints)")
+    tr.add_argument("--lr", type=float, default=1e-3, help="learning rate")
+    tr.add_argument("--batch-size", type=int, default=256)
+    tr.add_argument("--learning-starts", type=int, default=1000)
+    tr.add_argument("--gradient-steps", type=int, default=1, help="gradient steps per env step")
+    tr.add_argument("--eval-episodes", type=int, default=200)
+    tr.add_argument("--device", default="auto", help="torch device for SAC (auto = cuda if available)")
+    tr.add_argument("--overwrite", action="store_true")
+
+
+def run(args: argparse.Namespace) -> int:
+    import shlex
+    import sys
+
+    if args.episodes <= 0 if args.action == "eval" else args.steps <= 0:
+        raise SrlfdError("--episodes / --steps must be positive")
+    if args.action == "eval":
+        oracle = load(args.oracle, registry=args.registry)
+        t0 = time.perf_counter()
+        result = evaluate(oracle, episodes=args.episodes, seed=args.seed, experiment=args.experiment)
+        result["seconds"] = round(time.perf_counter() - t0, 2)
+        print(json.dumps({"oracle": oracle.name, **result}))
+        return 0
+    torch.set_num_threads(1)  # 2 shared cores: one thread per run, parallelise over seeds instead
+    command = "srlfd " + " ".join(shlex.quote(a) for a in ["oracle", *sys.argv[2:]])
+    result = train_sac(steps=args.steps, seed=args.seed, name=args.name, registry=args.registry,
+                       learning_rate=args.lr, batch_size=args.batch_size, learning_starts=args.learning_starts,
+                       gradient_steps=args.gradient_steps, eval_episodes=args.eval_episodes,
+                       overwrite=args.overwrite, command=command, device=args.device)
+    print(json.dumps({"name": args.name, **result["metrics"], "path": result["path"]}))
+    return 0
