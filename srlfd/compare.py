@@ -104,7 +104,9 @@ def _check_event_file(path: Path) -> tuple[int, str | None]:
         for _ in it:
             n += 1
     except tf.errors.DataLossError as e:
-        msg = str(getattr(e, "message", e)).replace(str(path), path.name)
+        msg = str(getattr(e, "message", e))
+        for spelled in (repr(str(path).encode()), str(path)):  # the stub reader names the file as bytes
+            msg = msg.replace(spelled, "it")
         kind = "truncated (unfinished write?)" if "truncat" in msg.lower() else "corrupt"
         return n, f"{kind} event file {path.name} after {n} records: {msg}"
     except Exception as e:  # noqa: BLE001 - anything else the reader throws is a broken file, not our crash
