@@ -149,186 +149,12 @@ def check_encoder(encoder: nn.Module, name: str, experiment: str, registry: str 
 
 
 # ----------------------------------------------------------------------------------------------- SB3 pieces
-def _sb3_classes() -> dict[str, type]:
-    """Classes that subclass SB3/torch, built lazily so importing this module stays cheap."""
-    global _CLASSES
-    if _CLASSES:
-        return _CLASSES
-    import gymnasium as gym
-    import numpy as np
-    import torch
-    from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.evaluation import evaluate_policy
-    from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-    from stable_baselines3.common.type_aliases import ReplayBufferSamples
+def __getattr__(name: str) -> Any:  # `sac.PairFrameReplayBuffer` etc. without importing SB3 at CLI start-up
+    if name in ("PairConvExtractor", "PairFrameReplayBuffer", "SuccessEval", "replay_buffer_bytes", "atomic_save"):
+        from srlfd.transfer import sac_parts
 
-    from srlfd.nn import ConvEncoder
-
-    class PairConvExtractor(BaseFeaturesExtractor):
-        """The paper's phi applied to both frames of ``(B, 2, H, W, C)`` pixels -> ``(B, 2 * latent_dim)``,
-        trained end to end with SAC (raw-pixels baseline). Pixels arrive as floats in 0–255; ``ConvEncoder``
-        divides by 255 itself."""
-
-        def __init__(self, observation_space: gym.spaces.Box, latent_dim: int = 8) -> None:
-            super().__init__(observation_space, features_dim=2 * latent_dim)
-            self.phi = ConvEncoder(latent_dim, obs_shape=tuple(observation_space.shape[1:]))
-
-        def forward(self, observations: torch.Tensor) -> torch.Tensor:
-            return self.phi.encode_pair(observations[:, 0], observations[:, 1])
-
-    class PairFrameReplayBuffer(ReplayBuffer):
-        """Replay buffer for frame-pair observations ``(2, H, W, C)`` that stores 2 frames per transition, not 4.
-
-        A transition ``((o_{t-1}, o_t), a, r, (o_t, o_{t+1}))`` keeps ``o_t`` and ``o_{t+1}`` only; ``o_{t-1}`` is
-        the previous transition's ``o_t`` (same env, one slot earlier) unless the episode starts at ``t``, where
-        the pair repeats ``o_0``. Which one applies is decided at ``add`` by comparing frames, so it is exact even
-        across resets the buffer is not told about. The oldest slot of a full buffer is never sampled (its
-        predecessor was overwritten). Timeouts are handled like SB3's ``ReplayBuffer``.
-        """
-
-        def __init__(self, buffer_size: int, observation_space: gym.spaces.Box, action_space: gym.spaces.Space,
-                     device: torch.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                     handle_timeout_termination: bool = True) -> None:
-            assert len(observation_space.shape) == 4 and observation_space.shape[0] == 2, (
-                f"PairFrameReplayBuffer stores (2, H, W, C) frame pairs, got {observation_space.shape}; "
-                "wrap the env in srlfd.wrappers.FramePairVecEnv"
-            )
-            assert not optimize_memory_usage, "PairFrameReplayBuffer already shares frames: leave optimize_memory_usage off"
-            BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
-            self.buffer_size = max(buffer_size // n_envs, 1)
-            self.optimize_memory_usage = False
-            self.handle_timeout_termination = handle_timeout_termination
-            frame = observation_space.shape[1:]
-            self.frames = np.zeros((self.buffer_size, n_envs, *frame), dtype=observation_space.dtype)  # o_t
-            self.next_frames = np.zeros((self.buffer_size, n_envs, *frame), dtype=observation_space.dtype)  # o_{t+1}
-            self.linked = np.zeros((self.buffer_size, n_envs), dtype=bool)  # o_{t-1} is frames[pos - 1]
-            self.actions = np.zeros((self.buffer_size, n_envs, self.action_dim),
-                                    dtype=self._maybe_cast_dtype(action_space.dtype))
-            self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
-            self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
-            self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
-
-        def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-                done: np.ndarray, infos: list[dict[str, Any]]) -> None:
-            obs, next_obs = np.asarray(obs), np.asarray(next_obs)
-            has_prev = self.full or self.pos > 0
-            prev_slot = (self.pos - 1) % self.buffer_size
-            for e in range(self.n_envs):
-                linked = has_prev and np.array_equal(obs[e, 0], self.frames[prev_slot, e])
-                if not linked and not np.array_equal(obs[e, 0], obs[e, 1]):
-                    raise ValueError(
-                        "PairFrameReplayBuffer: the observation's older frame is neither the previous transition's "
-                        "frame nor a repeat of the current one; feed it consecutive pairs from FramePairVecEnv"
-                    )
-                self.linked[self.pos, e] = linked
-            self.frames[self.pos] = obs[:, 1]
-            self.next_frames[self.pos] = next_obs[:, 1]
-            self.actions[self.pos] = np.asarray(action).reshape(self.n_envs, self.action_dim)
-            self.rewards[self.pos] = np.asarray(reward)
-            self.dones[self.pos] = np.asarray(done)
-            if self.handle_timeout_termination:
-                self.timeouts[self.pos] = np.array([info.get("TimeLimit.truncated", False) for info in infos])
-            self.pos += 1
-            if self.pos == self.buffer_size:
-                self.full = True
-                self.pos = 0
-
-        def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:
-            if self.full:  # skip the oldest slot, self.pos: its predecessor is the newest transition
-                inds = (np.random.randint(1, self.buffer_size, size=batch_size) + self.pos) % self.buffer_size
-            else:
-                inds = np.random.randint(0, self.pos, size=batch_size)
-            return self._get_samples(inds, env=env)
-
-        def pairs(self, inds: np.ndarray, env_inds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            """The stored transitions' observation and next observation pairs, ``(len(inds), 2, H, W, C)``."""
-            cur = self.frames[inds, env_inds]
-            before = self.frames[(inds - 1) % self.buffer_size, env_inds]
-            link = self.linked[inds, env_inds].reshape(-1, *([1] * (cur.ndim - 1)))
-            prev = np.where(link, before, cur)
-            return np.stack([prev, cur], axis=1), np.stack([cur, self.next_frames[inds, env_inds]], axis=1)
-
-        def _get_samples(self, batch_inds: np.ndarray, env: Any = None) -> ReplayBufferSamples:
-            env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))
-            obs, next_obs = self.pairs(batch_inds, env_inds)
-            not_timeout = 1 - self.timeouts[batch_inds, env_inds]
-            data = (obs, self.actions[batch_inds, env_inds], next_obs,
-                    (self.dones[batch_inds, env_inds] * not_timeout).reshape(-1, 1),
-                    self.rewards[batch_inds, env_inds].reshape(-1, 1))
-            return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
-
-    class SuccessEval(BaseCallback):
-        """Every ``every`` env steps and at the end: the deterministic policy's success rate over ``episodes``
-        episodes of the sparse task, logged as ``eval/success_rate`` (plus ``eval/mean_return``,
-        ``eval/mean_ep_length``); then the agent is saved to ``agent_last.zip`` and ``on_eval(history)`` runs."""
-
-        def __init__(self, eval_env: Any, every: int, episodes: int, run_dir: Path, on_eval: Any = None) -> None:
-            super().__init__()
-            self.eval_env = eval_env
-            self.every = every
-            self.episodes = episodes
-            self.run_dir = run_dir
-            self.on_eval = on_eval
-            self.history: list[dict[str, float]] = []
-            self._next = every
-
-        def evaluate(self) -> None:
-            successes: list[bool] = []
-
-            def grab(local: dict[str, Any], _: dict[str, Any]) -> None:
-                if local["done"]:
-                    successes.append(bool(local["info"].get("is_success", False)))
-
-            returns, lengths = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.episodes,
-                                               deterministic=True, return_episode_rewards=True, callback=grab,
-                                               warn=False)
-            rate = float(np.mean(successes)) if successes else 0.0
-            row = {"timesteps": int(self.num_timesteps), "success_rate": rate,
-                   "mean_return": float(np.mean(returns)), "mean_ep_length": float(np.mean(lengths))}
-            self.history.append(row)
-            for k in ("success_rate", "mean_return", "mean_ep_length"):
-                self.logger.record(f"eval/{k}", row[k])
-            self.logger.dump(self.num_timesteps)
-            _atomic_save(self.model, self.run_dir / "agent_last.zip")
-            if self.on_eval is not None:
-                self.on_eval(self.history)
-
-        def _on_step(self) -> bool:
-            if self.num_timesteps >= self._next:
-                self._next += self.every
-                self.evaluate()
-            return True
-
-        def _on_training_end(self) -> None:
-            if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:
-                self.evaluate()
-
-    _CLASSES.update(PairConvExtractor=PairConvExtractor, PairFrameReplayBuffer=PairFrameReplayBuffer,
-                    SuccessEval=SuccessEval)
-    return _CLASSES
-
-
-_CLASSES: dict[str, type] = {}
-
-
-def __getattr__(name: str) -> Any:  # `from srlfd.transfer.sac import PairFrameReplayBuffer` builds them on demand
-    if name in ("PairConvExtractor", "PairFrameReplayBuffer", "SuccessEval"):
-        return _sb3_classes()[name]
-    raise AttributeError(name)
-
-
-def _atomic_save(model: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
-
-
-def replay_buffer_bytes(buffer: Any) -> int:
-    """Bytes allocated by a replay buffer's arrays (its full capacity, whether filled or not)."""
-    import numpy as np
-
-    return int(sum(v.nbytes for v in vars(buffer).values() if isinstance(v, np.ndarray)))
+        return getattr(sac_parts, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 # ----------------------------------------------------------------------------------------------- building
@@ -387,10 +213,11 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, nn.Module | None]:
     kwargs: dict[str, Any] = {}
     buffer_size = cfg.buffer_size
     if cfg.encoder == "raw-pixels":
-        classes = _sb3_classes()
-        policy_kwargs.update(features_extractor_class=classes["PairConvExtractor"],
+        from srlfd.transfer import sac_parts
+
+        policy_kwargs.update(features_extractor_class=sac_parts.PairConvExtractor,
                              features_extractor_kwargs={"latent_dim": cfg.latent_dim}, normalize_images=False)
-        kwargs["replay_buffer_class"] = classes["PairFrameReplayBuffer"]
+        kwargs["replay_buffer_class"] = sac_parts.PairFrameReplayBuffer
         buffer_size = buffer_size or 50_000
     model = SAC(
         "MlpPolicy", train_env, learning_rate=cfg.learning_rate, buffer_size=buffer_size or 1_000_000,
@@ -408,6 +235,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     from stable_baselines3.common.logger import configure
 
     from srlfd.registry import git_commit
+    from srlfd.transfer import sac_parts
 
     torch.set_num_threads(cfg.threads)
     model, train_env, eval_env, encoder = build(cfg)
@@ -424,7 +252,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         else 2 * cfg.latent_dim,
         "encoder_card": {k: encoder.card.get(k) for k in ("name", "method", "experiment", "dataset_id", "sha256")}
         if encoder is not None else None,
-        "config": dataclasses.asdict(cfg), "replay_buffer_bytes": replay_buffer_bytes(model.replay_buffer),
+        "config": dataclasses.asdict(cfg), "replay_buffer_bytes": sac_parts.replay_buffer_bytes(model.replay_buffer),
         "git_commit": git_commit(), "status": "running", "eval": [],
     }
 
@@ -437,7 +265,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
         os.replace(tmp, out / "summary.json")
 
-    evaluator = _sb3_classes()["SuccessEval"](eval_env, cfg.eval_every, cfg.eval_episodes, out, on_eval=write)
+    evaluator = sac_parts.SuccessEval(eval_env, cfg.eval_every, cfg.eval_episodes, out, on_eval=write)
     write([], "running")
     try:
         model.learn(total_timesteps=cfg.timesteps, callback=evaluator, progress_bar=False)
@@ -447,7 +275,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     finally:
         train_env.close()
         eval_env.close()
-    _atomic_save(model, out / "agent.zip")
+    sac_parts.atomic_save(model, out / "agent.zip")
     write(evaluator.history, "done")
     model.logger.close()
     return summary
@@ -459,7 +287,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--encoder", required=True,
                         help="registry name of a frozen image encoder (e.g. srlfd-reacher-s16), or ground-truth | raw-pixels")
     parser.add_argument("--experiment", choices=EXPERIMENTS, default=defaults.experiment)
-    for name, f in SacConfig.__dataclass_fields__.items():
+    for name in SacConfig.__dataclass_fields__:
         if name in ("encoder", "experiment", "net_arch"):
             continue
         default = getattr(defaults, name)

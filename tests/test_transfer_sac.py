@@ -1,0 +1,227 @@
+"""SAC transfer: frame-pair wrappers, the pair replay buffer, encoder checks and short `learn` runs on the Reacher."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from srlfd.errors import SrlfdError
+from srlfd.nn import ConvEncoder, LinearRecurrentEncoder
+from srlfd.registry import load_encoder, save_encoder
+from srlfd.transfer import sac
+from srlfd.transfer.sac_parts import PairFrameReplayBuffer, replay_buffer_bytes
+from srlfd.wrappers import EncoderStateVecEnv, FramePairVecEnv, ShapedReward
+
+SIDE = 36  # smallest image the paper's conv stack accepts
+
+
+class FakeImageEnv(gym.Env):
+    """Random uint8 frames, episodes of 2–6 steps that end by termination or truncation (both kinds of done)."""
+
+    def __init__(self) -> None:
+        self.observation_space = spaces.Box(0, 255, shape=(SIDE, SIDE, 3), dtype=np.uint8)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self._len = 0
+        self._t = 0
+
+    def _frame(self) -> np.ndarray:
+        return self.np_random.integers(0, 256, size=(SIDE, SIDE, 3), dtype=np.uint8)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._t, self._len = 0, int(self.np_random.integers(2, 7))
+        return self._frame(), {}
+
+    def step(self, action):
+        self._t += 1
+        end = self._t >= self._len
+        terminated = end and self._len % 2 == 0
+        return self._frame(), 1.0, terminated, end and not terminated, {"is_success": terminated}
+
+
+def _fake_venv(n: int = 3, seed: int = 0) -> DummyVecEnv:
+    venv = DummyVecEnv([FakeImageEnv] * n)
+    venv.seed(seed)
+    return venv
+
+
+def _rollout(wrapper, steps: int, seed: int = 0):
+    """Step ``wrapper`` and its raw twin (same seed) side by side; yield (raw frames, wrapped outputs)."""
+    raw = _fake_venv(wrapper.num_envs, seed)
+    rng = np.random.default_rng(seed)
+    frames = raw.reset()
+    out = wrapper.reset()
+    yield None, frames, out, None, None
+    for _ in range(steps):
+        actions = rng.uniform(-1, 1, size=(wrapper.num_envs, 2)).astype(np.float32)
+        frames_next, _, dones, raw_infos = raw.step(actions)
+        out_next, _, dones_w, infos = wrapper.step(actions)
+        assert (dones == dones_w).all()
+        yield frames, frames_next, out_next, dones, (raw_infos, infos)
+        frames = frames_next
+
+
+def test_encoder_state_equals_encoder_on_two_frames_across_resets():
+    torch.manual_seed(0)
+    enc = ConvEncoder(4, obs_shape=(SIDE, SIDE, 3)).eval().requires_grad_(False)
+    wrapper = EncoderStateVecEnv(_fake_venv(), enc)
+    assert wrapper.observation_space.shape == (8,)
+    phi = lambda x: enc(torch.from_numpy(np.asarray(x))).numpy()  # noqa: E731
+    n_dones = 0
+    prev_raw = None
+    for prev, cur, out, dones, infos in _rollout(wrapper, 20):
+        if prev is None:  # reset: the pair repeats o_0
+            np.testing.assert_allclose(out, np.concatenate([phi(cur), phi(cur)], 1), rtol=1e-5, atol=1e-6)
+            prev_raw = cur.copy()
+            continue
+        raw_infos, w_infos = infos
+        for i in range(wrapper.num_envs):
+            if dones[i]:  # new episode's o_0 twice; the terminal pair is the old episode's (o_{T-1}, o_T)
+                n_dones += 1
+                np.testing.assert_allclose(out[i], np.concatenate([phi(cur[i:i + 1]), phi(cur[i:i + 1])], 1)[0],
+                                           rtol=1e-5, atol=1e-6)
+                term = raw_infos[i]["terminal_observation"][None]
+                want = np.concatenate([phi(prev_raw[i:i + 1]), phi(term)], 1)[0]
+                np.testing.assert_allclose(w_infos[i]["terminal_observation"], want, rtol=1e-5, atol=1e-6)
+            else:
+                want = np.concatenate([phi(prev_raw[i:i + 1]), phi(cur[i:i + 1])], 1)[0]
+                np.testing.assert_allclose(out[i], want, rtol=1e-5, atol=1e-6)
+        prev_raw = cur.copy()
+    assert n_dones >= 5, "the rollout should cross several episode boundaries"
+
+
+def test_frame_pairs_and_pair_replay_buffer_match_a_plain_buffer():
+    wrapper = FramePairVecEnv(_fake_venv(2))
+    assert wrapper.observation_space.shape == (2, SIDE, SIDE, 3)
+    space, act = wrapper.observation_space, wrapper.action_space
+    ours = PairFrameReplayBuffer(14, space, act, device="cpu", n_envs=2)  # 7 slots per env: wraps around
+    plain = ReplayBuffer(14, space, act, device="cpu", n_envs=2)
+    obs = None
+    for step, (_, _, out, dones, infos) in enumerate(_rollout(wrapper, 25)):
+        if step == 0:
+            obs = out
+            continue
+        next_obs = out.copy()
+        for i in np.flatnonzero(dones):  # what SB3's off-policy loop stores as next_obs
+            next_obs[i] = infos[1][i]["terminal_observation"]
+        a = np.zeros((2, 2), dtype=np.float32)
+        for buf in (ours, plain):
+            buf.add(obs, next_obs, a, np.ones(2), dones, infos[1])
+        obs = out
+        # Every sampleable slot reconstructs the exact pairs SB3's own buffer stores.
+        n = ours.buffer_size if ours.full else ours.pos
+        valid = [s for s in range(n) if not (ours.full and s == ours.pos)]
+        for e in range(2):
+            inds, envs = np.array(valid), np.full(len(valid), e)
+            o, no = ours.pairs(inds, envs)
+            np.testing.assert_array_equal(o, plain.observations[inds, envs])
+            np.testing.assert_array_equal(no, plain.next_observations[inds, envs])
+    assert ours.full
+    assert replay_buffer_bytes(ours) < 0.55 * replay_buffer_bytes(plain)
+    batch = ours.sample(8)
+    assert batch.observations.shape == (8, 2, SIDE, SIDE, 3) and batch.dones.shape == (8, 1)
+
+
+def test_shaped_reward_is_minus_scaled_distance():
+    from srlfd.envs import make_env
+
+    env = ShapedReward(make_env("reacher", obs_mode="state", goal=(0.1, 0.0)), scale=0.1)
+    env.reset(seed=0)
+    _, r, terminated, _, info = env.step(np.zeros(2, dtype=np.float32))
+    assert r == pytest.approx(-info["distance"] / 0.1 + float(terminated))
+    env.close()
+
+
+def _save(tmp_path, name, experiment, module=None):
+    torch.manual_seed(0)
+    save_encoder(module or ConvEncoder(8), name, {"method": name.split("-")[0], "experiment": experiment},
+                 registry=tmp_path)
+
+
+def test_mismatched_encoders_are_refused_before_training(tmp_path):
+    _save(tmp_path, "srlfd-reacher-s16", "reacher")
+    _save(tmp_path, "srlfd-reacher-noisy-s16", "reacher-noisy")
+    _save(tmp_path, "srlfd-ballistic-s4", "ballistic", LinearRecurrentEncoder(4))
+    enc = load_encoder("srlfd-reacher-s16", registry=tmp_path)
+    with pytest.raises(SrlfdError, match="srlfd-reacher-s16 was trained on reacher; use --experiment reacher or "
+                                         "srlfd-reacher-noisy-s16"):
+        sac.check_encoder(enc, "srlfd-reacher-s16", "reacher-noisy", registry=tmp_path)
+    rec = load_encoder("srlfd-ballistic-s4", registry=tmp_path)
+    with pytest.raises(SrlfdError, match="trained on ballistic"):
+        sac.check_encoder(rec, "srlfd-ballistic-s4", "reacher", registry=tmp_path)
+    rec.card["experiment"] = "reacher"
+    with pytest.raises(SrlfdError, match="recurrent"):
+        sac.check_encoder(rec, "srlfd-ballistic-s4", "reacher", registry=tmp_path)
+    cfg = sac.SacConfig(encoder="srlfd-reacher-noisy-s16", experiment="reacher", out=str(tmp_path / "runs"),
+                        registry=str(tmp_path))
+    with pytest.raises(SrlfdError, match="use --experiment reacher-noisy or srlfd-reacher-s16"):
+        sac.train(cfg)
+    assert not (tmp_path / "runs").exists(), "nothing may be written before the checks pass"
+    with pytest.raises(SrlfdError, match="experiment"):
+        sac.SacConfig(experiment="ballistic")
+
+
+def _short(tmp_path, encoder, **kw):
+    cfg = sac.SacConfig(encoder=encoder, timesteps=120, learning_starts=60, batch_size=16, buffer_size=500,
+                        eval_every=100, eval_episodes=2, out=str(tmp_path / "runs"), registry=str(tmp_path),
+                        net_arch=[32, 32], seed=3, **kw)
+    summary = sac.train(cfg)
+    folder = sac.run_dir_for(cfg)
+    assert summary["status"] == "done" and summary["timesteps_done"] == 120
+    assert [e["timesteps"] for e in summary["eval"]] == [100, 120]
+    assert all(0.0 <= e["success_rate"] <= 1.0 for e in summary["eval"])
+    assert json.loads((folder / "summary.json").read_text())["final_success_rate"] == summary["final_success_rate"]
+    assert (folder / "agent.zip").is_file() and (folder / "agent_last.zip").is_file()
+    assert list(folder.glob("events.out.tfevents.*")), "TensorBoard events must be written in the run folder"
+    with open(folder / "progress.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert "eval/success_rate" in rows[0] and "train/actor_loss" in rows[0]  # rollout/ appears every 4 episodes
+    return summary
+
+
+def test_short_learn_ground_truth(tmp_path):
+    summary = _short(tmp_path, "ground-truth", reward="sparse")
+    assert summary["state_dim"] == 4
+    goal = np.asarray(summary["goal"])
+    assert 0.05 <= np.linalg.norm(goal) <= 0.20, "the task goal follows the env's goal law"
+    np.testing.assert_allclose(goal, sac.task_goal(3))
+    assert not np.allclose(sac.task_goal(3), sac.task_goal(4)), "each seed is a new task"
+
+
+def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
+    summary = _short(tmp_path, "raw-pixels", latent_dim=4, n_envs=2)
+    assert summary["state_dim"] == 8
+    from stable_baselines3 import SAC
+
+    folder = sac.run_dir_for(sac.SacConfig(encoder="raw-pixels", seed=3, out=str(tmp_path / "runs")))
+    agent = SAC.load(folder / "agent.zip", device="cpu")
+    assert isinstance(agent.replay_buffer, PairFrameReplayBuffer) or agent.replay_buffer is None
+    phi = agent.policy.actor.features_extractor.phi
+    assert isinstance(phi, ConvEncoder) and phi.fc.weight.requires_grad
+
+
+def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
+    _save(tmp_path, "srlfd-reacher-s16", "reacher")
+    before = {k: v.clone() for k, v in load_encoder("srlfd-reacher-s16", registry=tmp_path).state_dict().items()}
+    seen = {}
+    real_build = sac.build
+
+    def spy(cfg):
+        out = real_build(cfg)
+        seen["encoder"] = out[3]
+        return out
+
+    monkeypatch.setattr(sac, "build", spy)
+    summary = _short(tmp_path, "srlfd-reacher-s16")
+    assert summary["state_dim"] == 16 and summary["encoder_card"]["name"] == "srlfd-reacher-s16"
+    after = seen["encoder"].state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before), "the frozen encoder's weights changed in learn()"
+    assert not any(p.requires_grad for p in seen["encoder"].parameters())
