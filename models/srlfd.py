@@ -53,7 +53,7 @@ class MultiHeadSRLfD(RepresentationModule):
         lr_encoder: Adam learning rate of φ (paper: 1e-4).
         lr_heads: Adam learning rate of the heads (paper: 1e-3).
         obs_shape: ``(H, W, 3)`` of the uint8 observations.
-        seed: seed of φ's and the heads' initialisation (``None``: the global RNG, i.e. ``seed_everything``).
+        init_seed: seed of φ's and the heads' initialisation (``None``: the global RNG, i.e. ``seed_everything``).
     """
 
     method = "srlfd"
@@ -69,15 +69,15 @@ class MultiHeadSRLfD(RepresentationModule):
         lr_encoder: float = 1e-4,
         lr_heads: float = 1e-3,
         obs_shape: Sequence[int] = (64, 64, 3),
-        seed: int | None = None,
+        init_seed: int | None = None,
     ) -> None:
         super().__init__(experiment=experiment, lr=lr_encoder)
         assert state_dim % 2 == 0 and state_dim > 0, (
             f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even, got {state_dim}")
         self.save_hyperparameters()
-        with torch.random.fork_rng(enabled=seed is not None):  # seed the init without touching the global RNG
-            if seed is not None:
-                torch.manual_seed(seed)
+        with torch.random.fork_rng(enabled=init_seed is not None):  # seed the init without touching the global RNG
+            if init_seed is not None:
+                torch.manual_seed(init_seed)
             self.phi = ConvEncoder(latent_dim=state_dim // 2, obs_shape=tuple(obs_shape))
             self.heads = HeadBank(tasks, state_dim, tuple(head_hidden), action_dim, "relu")
         self.val_mse = PerHeadMSE(tasks)

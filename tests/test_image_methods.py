@@ -1,0 +1,167 @@
+"""Every Reacher config fits and exports on tiny synthetic demonstrations; exported encoders reload by name."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+
+from srlfd.datamodules.reacher import ReacherDemoDataModule, synthetic_demos
+from srlfd.registry import load_encoder
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs" / "reacher"
+TASKS = 2
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return synthetic_demos(TASKS, 2, 6, seed=0), synthetic_demos(TASKS, 2, 6, seed=1)
+
+
+def _datamodule(demos, **kw) -> ReacherDemoDataModule:
+    train, val = demos
+    return ReacherDemoDataModule.from_arrays(train, val, dataset="synthetic/reacher-k2-train-v0", tasks=TASKS, **kw)
+
+
+def test_config_files_match_generator():
+    from srlfd.configs.reacher.generate import all_configs
+
+    expected = all_configs()
+    assert len(expected) == 20
+    for name, text in expected.items():
+        path = CONFIG_DIR / name
+        assert path.is_file(), f"{path} missing: run `python -m srlfd.configs.reacher.generate`"
+        assert path.read_text() == text, f"{path} differs from the generator: rerun it"
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in CONFIG_DIR.glob("*.yaml")))
+def test_config_parses_alone(name):
+    from srlfd.lightning_cli import SrlfdCLI
+
+    cli = SrlfdCLI(args=["--config", str(CONFIG_DIR / name), "--trainer.logger=false"], run=False)
+    method, rest = name.split("-", 1)
+    assert cli.model.method == method
+    experiment, s = rest.removesuffix(".yaml").rsplit("-s", 1)
+    assert cli.model.export_name() == f"{method}-{experiment}-s{s}"
+    assert cli.datamodule.dataset_id == f"srlfd/{experiment}-k16-train-v0"
+    assert cli.datamodule.val_dataset_id == f"srlfd/{experiment}-k16-val-v0"
+
+
+# One config per method (the experiment / size variants only change two numbers, checked above).
+FIT_CONFIGS = ["srlfd-reacher-s16.yaml", "ae-reacher-noisy-s16.yaml", "vae-reacher-s48.yaml",
+               "pca-reacher-s16.yaml", "random-reacher-noisy-s48.yaml"]
+
+
+@pytest.mark.parametrize("name", FIT_CONFIGS)
+def test_config_fits_and_exports(name, demos, tmp_path, monkeypatch):
+    from srlfd.lightning_cli import SrlfdCLI
+
+    torch.set_num_threads(1)
+    registry = tmp_path / "zoo"
+    monkeypatch.setenv("SRLFD_REGISTRY", str(registry))
+    args = ["--config", str(CONFIG_DIR / name), f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+            "--trainer.accelerator=cpu", "--trainer.devices=1"]
+    if not name.startswith("random"):
+        args += ["--trainer.max_epochs=1"]
+    if name.startswith("srlfd"):
+        args += [f"--model.init_args.tasks={TASKS}"]
+    cli = SrlfdCLI(args=args, run=False)
+    dm = _datamodule(demos, mode=cli.datamodule.mode, batch_per_task=4, image_batch_size=24, val_batch_size=16,
+                     steps_per_epoch=2)
+    cli.trainer.fit(cli.model, datamodule=dm)
+    module = cli.model
+    exported = module.export_name()
+    card_path = registry / f"{exported}.json"
+    assert card_path.is_file(), f"ExportEncoder did not write {card_path}"
+
+    enc = load_encoder(exported)
+    card = enc.card
+    assert card["method"] == module.method and card["dataset_id"] == "synthetic/reacher-k2-train-v0"
+    assert card["state_dim"] == int(name.rsplit("-s", 1)[1].removesuffix(".yaml"))
+    for key in ("linear_probe_r2", "knn_mse", "gt_correlation"):
+        assert isinstance(card["quality"][key], float), f"{key} missing from the card's quality"
+    if not name.startswith("random"):
+        assert "val/loss" in card["metrics"]
+    if name.startswith(("srlfd", "ae", "vae")):
+        assert card["global_step"] == 2
+    if name.startswith("pca"):  # fitted (global_step counts optimiser steps; PCA has none)
+        assert 0 < card["quality"]["explained_variance"] <= 1
+        assert float(enc.components.abs().sum()) > 0
+    # Exported weights reproduce the trained module's encoder exactly.
+    batch = torch.from_numpy(demos[1].pixels[:5])
+    phi = module.encoder().eval()
+    with torch.no_grad():
+        torch.testing.assert_close(enc(batch), phi(batch))
+    assert not any(p.requires_grad for p in enc.parameters())
+
+
+def test_srlfd_learns_and_validates_per_head(demos):
+    """Imitation loss goes down on the demonstrations it fits; validation reports one loss per head and their mean."""
+    import lightning as L
+
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    torch.set_num_threads(1)
+    dm = _datamodule((demos[0], demos[0]), batch_per_task=8, steps_per_epoch=30, val_batch_size=7)
+    model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
+    dm.setup("fit")
+    before = model.evaluate(dm.val_dataloader())
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False, accelerator="cpu")
+    trainer.fit(model, dm)
+    after = model.evaluate(dm.val_dataloader())
+    assert set(after) == {"val/loss", *(f"val/loss_head{k}" for k in range(TASKS))}
+    assert after["val/loss"] == pytest.approx(sum(after[f"val/loss_head{k}"] for k in range(TASKS)) / TASKS)
+    assert after["val/loss"] < before["val/loss"]
+    assert float(trainer.callback_metrics["val/loss"]) == pytest.approx(after["val/loss"], rel=1e-5)
+
+
+def test_srlfd_param_groups_and_task_mismatch(demos):
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    model = MultiHeadSRLfD(state_dim=48, tasks=TASKS)
+    groups = model.param_groups()
+    assert [g["lr"] for g in groups] == [1e-4, 1e-3]
+    assert model.phi.latent_dim == 24 and model.export_name() == "srlfd-reacher-s48"
+    dm = _datamodule(demos, batch_per_task=4)
+    dm.setup()
+    batch = next(iter(dm.train_dataloader()))
+    small = MultiHeadSRLfD(state_dim=16, tasks=1)
+    with pytest.raises(AssertionError, match="model.tasks = data.tasks"):
+        small.predict_actions(batch)
+
+
+def test_decoder_shapes_and_vae_mean_export():
+    from srlfd.models.autoencoder import VAE, ConvDecoder
+
+    for shape in [(64, 64, 3), (48, 40, 3)]:
+        dec = ConvDecoder(8, shape)
+        assert dec(torch.zeros(2, 8)).shape == (2, *shape)
+    vae = VAE(state_dim=16, init_seed=0).eval()
+    obs = torch.randint(0, 256, (3, 64, 64, 3), dtype=torch.uint8)
+    h = vae.phi.conv(obs.permute(0, 3, 1, 2).float() / 255)
+    torch.testing.assert_close(vae.encoder()(obs), vae.phi.fc(h))  # the export is the posterior mean
+    assert vae.hparams.beta == 1.0 and type(vae.encoder()).__name__ == "ConvEncoder"
+
+
+def test_pca_layer_matches_sklearn(demos):
+    """Fitted through Lightning, the PCA layer spans the same subspace as a batch PCA of the same frames."""
+    import lightning as L
+    import numpy as np
+    from sklearn.decomposition import PCA as SkPCA
+
+    from srlfd.models.pca import PCA
+
+    train = demos[0]
+    dm = _datamodule(demos, mode="images", image_batch_size=len(train.pixels))  # one batch = exact PCA
+    model = PCA(state_dim=8)
+    L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+              enable_model_summary=False, accelerator="cpu").fit(model, dm)
+    x = train.pixels.reshape(len(train.pixels), -1).astype(np.float64) / 255
+    ref = SkPCA(n_components=4, svd_solver="full").fit(x)
+    comps = model.phi.components.double().numpy()
+    np.testing.assert_allclose(np.abs(comps @ ref.components_.T), np.eye(4), atol=1e-3)
+    np.testing.assert_allclose(model.phi.mean.double().numpy(), ref.mean_, atol=1e-5)
+    z = model.phi(torch.from_numpy(train.pixels[:4])).double().numpy()
+    np.testing.assert_allclose(np.abs(z), np.abs(ref.transform(x[:4])), atol=1e-3)
