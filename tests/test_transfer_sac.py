@@ -198,10 +198,10 @@ def test_short_learn_ground_truth(tmp_path):
 
 def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
     summary = _short(tmp_path, "raw-pixels", latent_dim=4, n_envs=2)
-    assert summary["state_dim"] == 8
+    assert summary["state_dim"] == 8 and summary["replay_buffer_bytes"] < 500 * 2 * 64 * 64 * 3 * 1.01
     from stable_baselines3 import SAC
 
-    folder = sac.run_dir_for(sac.SacConfig(encoder="raw-pixels", seed=3, out=str(tmp_path / "runs")))
+    folder = sac.run_dir_for(sac.SacConfig(encoder="raw-pixels", seed=3, latent_dim=4, out=str(tmp_path / "runs")))
     agent = SAC.load(folder / "agent.zip", device="cpu")
     assert isinstance(agent.replay_buffer, PairFrameReplayBuffer) or agent.replay_buffer is None
     phi = agent.policy.actor.features_extractor.phi

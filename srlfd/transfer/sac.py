@@ -112,8 +112,16 @@ class SacConfig:
 
 
 def run_dir_for(cfg: SacConfig) -> Path:
-    """``{out}/transfer/{experiment}/{encoder}/seed{S}`` (the encoder name is the method folder)."""
-    return Path(cfg.out) / "transfer" / cfg.experiment / cfg.encoder / f"seed{cfg.seed}"
+    """``{out}/transfer/{experiment}/{group}/seed{S}`` (:func:`srlfd.runs.run_dir`); the group is the encoder's
+    registry name, ``ground-truth``, or ``raw-pixels-s{2 * latent_dim}``."""
+    from srlfd.runs import run_dir
+
+    method, state_dim = _group(cfg)
+    return run_dir(cfg.out, "transfer", cfg.experiment, method, state_dim=state_dim, seed=cfg.seed)
+
+
+def _group(cfg: SacConfig) -> tuple[str, int | None]:
+    return (cfg.encoder, 2 * cfg.latent_dim) if cfg.encoder == "raw-pixels" else (cfg.encoder, None)
 
 
 def task_goal(seed: int) -> np.ndarray:
@@ -232,16 +240,20 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, nn.Module | None]:
 def train(cfg: SacConfig) -> dict[str, Any]:
     """Run one transfer: build, learn with periodic evaluation and saving, write ``summary.json``; return it."""
     import torch
-    from stable_baselines3.common.logger import configure
 
     from srlfd.registry import git_commit
+    from srlfd.runs import sb3_logger
     from srlfd.transfer import sac_parts
 
     torch.set_num_threads(cfg.threads)
     model, train_env, eval_env, encoder = build(cfg)
     out = run_dir_for(cfg)
     out.mkdir(parents=True, exist_ok=True)
-    model.set_logger(configure(str(out), ["tensorboard", "csv"] + (["stdout"] if cfg.verbose else [])))
+    method, state_dim = _group(cfg)
+    hparams = {k: v for k, v in dataclasses.asdict(cfg).items()
+               if isinstance(v, (int, float, str, bool)) and k not in ("encoder", "experiment", "seed", "out")}
+    model.set_logger(sb3_logger(cfg.out, "transfer", cfg.experiment, method, state_dim=state_dim, seed=cfg.seed,
+                                hparams=hparams, formats=["tensorboard", "csv"] + (["stdout"] if cfg.verbose else [])))
     goal = task_goal(cfg.seed)
     t0 = time.perf_counter()
     summary: dict[str, Any] = {
