@@ -1,0 +1,149 @@
+"""ReacherDemoDataModule: batch shapes, pair construction, seeding, validation order, clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from srlfd.datamodules.reacher import ReacherDemoDataModule, demos_command, synthetic_demos, val_dataset_id
+from srlfd.errors import SrlfdError
+
+K = 3
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return synthetic_demos(K, 2, 5, size=32, seed=0), synthetic_demos(K, 1, 5, size=32, seed=1)
+
+
+def _dm(demos, **kw) -> ReacherDemoDataModule:
+    kw.setdefault("image_shape", (32, 32, 3))
+    dm = ReacherDemoDataModule.from_arrays(*demos, tasks=K, **kw)
+    dm.setup("fit")
+    return dm
+
+
+def test_pairs_batch_shapes_and_content(demos):
+    train = demos[0]
+    dm = _dm(demos, batch_per_task=6, steps_per_epoch=4)
+    batches = list(dm.train_dataloader())
+    assert len(batches) == 4 == len(dm.train_dataloader())
+    b = batches[0]
+    assert b["prev"].shape == b["obs"].shape == (K, 6, 32, 32, 3) and b["obs"].dtype == torch.uint8
+    assert b["action"].shape == (K, 6, 2) and b["action"].dtype == torch.float32
+    assert b["task"].tolist() == list(range(K))
+    # Every served (prev, obs, action) is a real transition of task k, o_{t-1} being o_0 at a path start.
+    pix = torch.from_numpy(train.pixels)
+    starts = set(train.episode_start.tolist())
+    for k in range(K):
+        for j in range(6):
+            i = int(torch.nonzero((pix == b["obs"][k, j]).flatten(1).all(1))[0])
+            assert train.has_action[i] and train.task[i] == k
+            torch.testing.assert_close(b["action"][k, j], torch.from_numpy(train.actions[i]))
+            torch.testing.assert_close(b["prev"][k, j], pix[i if i in starts else i - 1])
+
+
+def test_pairs_seeding_per_rank_and_epoch(demos):
+    def first(dm):
+        return next(iter(dm.train_dataloader()))["obs"]
+
+    a, b = _dm(demos, seed=5), _dm(demos, seed=5)
+    torch.testing.assert_close(first(a), first(b))  # same seed, same batches
+    assert not torch.equal(first(_dm(demos, seed=6)), first(a))
+    loader = a.train_dataloader()
+    e1, e2 = next(iter(loader))["obs"], next(iter(loader))["obs"]
+    assert not torch.equal(e1, e2), "each pass over the loader (epoch) must draw new batches"
+
+    class FakeTrainer:
+        global_rank = 1
+
+    r1 = _dm(demos, seed=5)
+    r1.trainer = FakeTrainer()
+    assert not torch.equal(first(r1), first(_dm(demos, seed=5))), "DDP ranks must see different batches"
+
+
+def test_images_mode_one_pass_and_validation_order(demos):
+    train, val = demos
+    dm = _dm(demos, mode="images", image_batch_size=4, val_batch_size=4)
+    seen = torch.cat([b["obs"] for b in dm.train_dataloader()])
+    assert seen.shape == ((len(train.pixels) // 4) * 4, 32, 32, 3)
+    # one pass without replacement: no frame index repeats (frames are distinct images here)
+    assert torch.unique(seen.flatten(1), dim=0).shape[0] == seen.shape[0]
+    v1 = torch.cat([b["obs"] for b in dm.val_dataloader()])
+    v2 = torch.cat([b["obs"] for b in dm.val_dataloader()])
+    torch.testing.assert_close(v1, torch.from_numpy(val.pixels))  # fixed order, every frame
+    torch.testing.assert_close(v1, v2)
+
+
+def test_pairs_validation_covers_every_transition_task_by_task(demos):
+    val = demos[1]
+    dm = _dm(demos, val_batch_size=3)
+    batches = list(dm.val_dataloader())
+    assert all(b["obs"].shape[0] == 1 and b["task"].shape == (1,) for b in batches)
+    assert sum(b["obs"].shape[1] for b in batches) == int(val.has_action.sum())
+    assert [int(b["task"]) for b in batches] == sorted(int(b["task"]) for b in batches)
+
+
+def test_quality_data_bounded_and_aligned(demos):
+    train = demos[0]
+    dm = _dm(demos)
+    q = dm.quality_data("train", max_samples=7, seed=0)
+    assert q["obs"].shape == (7, 32, 32, 3) and q["state"].shape == (7, 4)
+    full = dm.quality_data("train")
+    assert full["obs"].shape[0] == len(train.pixels)
+    torch.testing.assert_close(full["state"], torch.from_numpy(train.state))
+
+
+def test_errors_name_the_fix(demos):
+    train, val = demos
+    with pytest.raises(SrlfdError, match=r"image_shape"):
+        _dm(demos, image_shape=(64, 64, 3))
+    with pytest.raises(SrlfdError, match="tasks"):
+        ReacherDemoDataModule.from_arrays(train, val, tasks=K + 1, image_shape=(32, 32, 3)).setup()
+    bad = dataclasses.replace(train, task=np.where(train.task == 1, 0, train.task))
+    with pytest.raises(SrlfdError, match=r"tasks \[1\] have no demonstrations"):
+        ReacherDemoDataModule.from_arrays(dataclasses.replace(bad, metadata={}), val, tasks=K,
+                                          image_shape=(32, 32, 3)).setup()
+    with pytest.raises(SrlfdError, match="mode must be"):
+        ReacherDemoDataModule(mode="frames")
+    assert val_dataset_id("srlfd/reacher-noisy-k16-train-v0") == "srlfd/reacher-noisy-k16-val-v0"
+    assert demos_command("srlfd/reacher-noisy-k4-train-v0") == "srlfd demos reacher --experiment reacher-noisy --tasks 4"
+
+
+def test_missing_dataset_names_the_demos_command(tmp_path, monkeypatch):
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
+    dm = ReacherDemoDataModule(dataset="srlfd/reacher-noisy-k5-train-v0", tasks=5)
+    with pytest.raises(SrlfdError, match="srlfd demos reacher --experiment reacher-noisy --tasks 5"):
+        dm.setup("fit")
+
+
+def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
+    """A tiny dataset made by `srlfd.demos` (pybullet), then `srlfd fit` on a shipped config, then load by name."""
+    pytest.importorskip("pybullet")
+    from srlfd.cli import main
+    from srlfd.demos import generate_demos, load_demos
+    from srlfd.registry import load_encoder
+
+    torch.set_num_threads(1)
+    monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
+    monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "zoo"))
+    ids = generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
+    assert ids == ["srlfd/reacher-k2-train-v0", "srlfd/reacher-k2-val-v0"]
+    config = Path(__file__).resolve().parent.parent / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
+    rc = main(["fit", "--config", str(config),
+               "--data.init_args.dataset=srlfd/reacher-k2-train-v0", "--data.init_args.tasks=2",
+               "--data.init_args.batch_per_task=4", "--data.init_args.steps_per_epoch=2",
+               "--model.init_args.tasks=2", "--trainer.max_epochs=1", "--trainer.accelerator=cpu",
+               f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    assert rc == 0
+    enc = load_encoder("srlfd-reacher-s16")
+    assert enc.card["dataset_id"] == "srlfd/reacher-k2-train-v0"
+    assert "MultiHeadSRLfD" in enc.card["config"]
+    assert set(enc.card["quality"]) >= {"linear_probe_r2", "knn_mse", "gt_correlation"}
+    val = load_demos("srlfd/reacher-k2-val-v0")
+    z = enc(torch.from_numpy(val.pixels[:3]))
+    assert z.shape == (3, 8) and torch.isfinite(z).all()
