@@ -1,0 +1,136 @@
+"""SRLfD pretraining throughput: Lightning ``MultiHeadSRLfD`` + ``ReacherDemoDataModule`` vs a plain PyTorch loop.
+
+Same run, same model class and initial weights, same Adam parameter groups (1e-4 φ / 1e-3 heads), same 64×64
+synthetic demonstrations (:func:`srlfd.datamodules.reacher.synthetic_demos`; pixels do not change the cost). The
+plain loop iterates over batches prepared beforehand in memory; the Lightning run builds its batches in the
+datamodule (one gather per step) inside ``Trainer.fit``. Samples = transitions ``(o_{t-1}, o_t, a_t)``, i.e.
+``K × batch_per_task`` per step; the first steps are warm-up and not timed. Runs alternate (plain, Lightning, …)
+and the median of the repeats is reported; ratio = Lightning / plain (target ≥ 0.9).
+
+Also: batches/s the datamodule serves vs indexing the same in-memory tensors directly (ratio, target ≥ 0.9).
+On CPU the benchmark uses one thread (``torch.set_num_threads(1)``) so that shared cores give stable numbers;
+on a CUDA machine both runs use the GPU.
+"""
+
+from __future__ import annotations
+
+import copy
+import statistics
+import time
+
+import torch
+
+TASKS = 16
+
+
+def _data(quick: bool):
+    from srlfd.datamodules.reacher import ReacherDemoDataModule, synthetic_demos
+
+    train = synthetic_demos(TASKS, 2, 20, seed=0)
+    val = synthetic_demos(TASKS, 1, 3, seed=1)
+    return train, val, ReacherDemoDataModule.from_arrays
+
+
+def _plain(model, batches, warm: int, device: torch.device) -> float:
+    """Samples/s of a hand-written loop over prepared in-memory batches (moved to ``device`` each step, as
+    Lightning does)."""
+    model = model.to(device).train()
+    opt = torch.optim.Adam(model.param_groups())
+    t0 = 0.0
+    for i, batch in enumerate(batches):
+        if i == warm:
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+        batch = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        loss = model._shared_step(batch, "train")["loss"]
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    if device.type == "cuda":
+        torch.cuda.synchronize()
+    n = batches[0]["obs"].shape[0] * batches[0]["obs"].shape[1] * (len(batches) - warm)
+    return n / (time.perf_counter() - t0)
+
+
+def _lightning(model, dm, steps: int, warm: int, device: torch.device) -> float:
+    import lightning as L
+
+    class Clock(L.Callback):
+        def __init__(self) -> None:
+            self.t: list[float] = []
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            self.t.append(time.perf_counter())
+
+    clock = Clock()
+    trainer = L.Trainer(max_steps=steps, limit_val_batches=0, num_sanity_val_steps=0, logger=False,
+                        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                        accelerator=device.type, devices=1, callbacks=[clock])
+    trainer.fit(model, dm)
+    # t[warm - 1] is the end of the last warm-up step: the timed steps are warm … steps - 1, as in the plain loop
+    return TASKS * dm.batch_per_task * (steps - warm) / (clock.t[-1] - clock.t[warm - 1])
+
+
+def run(quick: bool = False) -> list[dict]:
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    threads = torch.get_num_threads()
+    if device.type == "cpu":
+        torch.set_num_threads(1)
+    batch_per_task = 16 if quick else 64
+    if device.type == "cuda":
+        batch_per_task = 64
+    steps, warm = (12, 3) if quick and device.type == "cpu" else (40, 5)
+    if device.type == "cuda":
+        steps, warm = 200, 20
+    repeats = 2 if quick else 3
+    train, val, from_arrays = _data(quick)
+    rows: list[dict] = []
+    try:
+        dm = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+        dm.setup("fit")
+        pin = device.type == "cuda"
+        batches = [{k: v.pin_memory() if pin else v for k, v in b.items()} for b in dm.train_dataloader()]
+        base = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
+        plain, light = [], []
+        for _ in range(repeats):
+            plain.append(_plain(copy.deepcopy(base), batches, warm, device))
+            fresh = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+            light.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device))
+        p, q = statistics.median(plain), statistics.median(light)
+        tag = f"{device.type}, K={TASKS}x{batch_per_task}, S=16"
+        rows.append({"name": f"plain PyTorch loop samples/s ({tag})", "value": p, "unit": "samples/s"})
+        rows.append({"name": f"Lightning MultiHeadSRLfD samples/s ({tag})", "value": q, "unit": "samples/s",
+                     "ratio": q / p})
+
+        # Serving: the datamodule's loader vs gathering the same indices from the same tensors directly.
+        s = dm.train_split
+        n_batches = 200 if quick else 1000
+        serve = from_arrays(train, val, tasks=TASKS, batch_per_task=64, steps_per_epoch=n_batches, seed=0)
+        serve.setup("fit")
+        t0 = time.perf_counter()
+        for _ in serve.train_dataloader():
+            pass
+        t_dm = time.perf_counter() - t0
+        gen = torch.Generator().manual_seed(0)
+        t0 = time.perf_counter()
+        for _ in range(n_batches):
+            idx = s.pair_idx[torch.randint(0, s.pair_idx.numel(), (TASKS, 64), generator=gen)]
+            _ = (s.pixels[s.prev[idx]], s.pixels[idx], s.actions[idx])
+        t_direct = time.perf_counter() - t0
+        rows.append({"name": "direct tensor indexing batches/s (K=16x64 pairs)", "value": n_batches / t_direct,
+                     "unit": "batches/s"})
+        rows.append({"name": "ReacherDemoDataModule batches/s (K=16x64 pairs)", "value": n_batches / t_dm,
+                     "unit": "batches/s", "ratio": t_direct / t_dm})
+    finally:
+        torch.set_num_threads(threads)
+    return rows
+
+
+if __name__ == "__main__":
+    for row in run(quick=True):
+        print(row)
