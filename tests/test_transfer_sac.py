@@ -225,3 +225,42 @@ def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
     after = seen["encoder"].state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before), "the frozen encoder's weights changed in learn()"
     assert not any(p.requires_grad for p in seen["encoder"].parameters())
+
+
+def _reproduce(argv):
+    import argparse
+
+    from srlfd.reproduce import reacher
+
+    parser = argparse.ArgumentParser()
+    reacher.add_arguments(parser)
+    return reacher.run(parser.parse_args(argv))
+
+
+def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "reg"))
+    monkeypatch.chdir(tmp_path)
+    _save(tmp_path / "reg", "srlfd-reacher-s16", "reacher")
+    assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
+    out = capsys.readouterr().out
+    assert "srlfd-reacher-s16: skip, in the registry" in out
+    assert "pca-reacher-s16: would run" in out and "configs/reacher/pca-reacher-s16.yaml" in out
+    assert "demos reacher: would run" in out and "--train-paths 238 --val-paths 60" in out
+    assert "[sac] 8 runs, 0 done already" in out  # 4 configurations x 2 seeds
+    assert "--trainer.max_epochs=3" in out  # the quick budget's short SRLfD pre-training
+
+
+def test_reproduce_reacher_smoke_runs_sac_and_resumes(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "reg"))
+    monkeypatch.chdir(tmp_path)
+    _save(tmp_path / "reg", "random-reacher-s16", "reacher")  # so oracles, demos and fit are skipped
+    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r"]
+    assert _reproduce(argv) == 0
+    out = capsys.readouterr().out
+    assert "demos reacher: skip" in out and "random-reacher-s16: skip, in the registry" in out
+    assert "| random network | 16 | " in out and "| 0.239 ± 0.13 |" in out
+    table = (tmp_path / "r" / "report" / "table1.md").read_text()
+    assert "random network" in table and "0.239" in table
+    assert (tmp_path / "r" / "report" / "reacher" / "curves.png").is_file()
+    assert _reproduce(argv) == 0  # resume: nothing left to run
+    assert "1 done already, 0 to run" in capsys.readouterr().out
