@@ -165,3 +165,21 @@ def test_pca_layer_matches_sklearn(demos):
     np.testing.assert_allclose(model.phi.mean.double().numpy(), ref.mean_, atol=1e-5)
     z = model.phi(torch.from_numpy(train.pixels[:4])).double().numpy()
     np.testing.assert_allclose(np.abs(z), np.abs(ref.transform(x[:4])), atol=1e-3)
+
+
+def test_streaming_pca_matches_sklearn_incremental_pca():
+    import numpy as np
+    from sklearn.decomposition import IncrementalPCA
+
+    from srlfd.models.pca import StreamingPCA
+
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(300, 40)) @ rng.normal(size=(40, 40)) + rng.normal(size=40)  # correlated features
+    ours, ref = StreamingPCA(5), IncrementalPCA(n_components=5)
+    for a in range(0, 300, 64):
+        ours.partial_fit(torch.from_numpy(x[a:a + 64]))
+        ref.partial_fit(x[a:a + 64])
+    np.testing.assert_allclose(ours.mean_.numpy(), ref.mean_, atol=1e-10)
+    np.testing.assert_allclose(ours.singular_values_.numpy(), ref.singular_values_, rtol=1e-8)
+    np.testing.assert_allclose(ours.components_.numpy(), ref.components_, atol=1e-7)
+    np.testing.assert_allclose(ours.explained_variance_ratio_.numpy(), ref.explained_variance_ratio_, rtol=1e-8)
