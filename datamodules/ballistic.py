@@ -6,9 +6,9 @@ Two LightningDataModules:
   :func:`srlfd.envs.ballistic.draw_oracles`: v0 ~ U[10, 30] m/s, alpha0 ~ U[20°, 70°], drawn once from
   ``oracle_seed``). Each training batch is one iteration: K' = min(K, 6) distinct tasks drawn uniformly, each with
   P = B // K' paths (y0 ~ U[0, 30] m). Validation: every oracle on y0 ∈ {0, 10, 20, 30}.
-* :class:`BallisticTrackerDataModule` — the tracker's task. Training paths: v0 ~ U[10, 30] m/s, alpha0 ~
-  U[20°, 70°], y0 ~ U[0, 30] m, drawn independently for every path. Validation (paper): v0 = 20 m/s,
-  alpha0 ∈ {25, 30, …, 55}°, y0 ∈ {0, 10, 20, 30} m (28 paths).
+* :class:`BallisticTrackerDataModule` — the tracker's task, the distribution its validation set samples on a grid.
+  Training paths: v0 = 20 m/s, alpha0 ~ U[25°, 55°], y0 ~ U[0, 30] m, drawn independently for every path.
+  Validation (paper): v0 = 20 m/s, alpha0 ∈ {25, 30, …, 55}°, y0 ∈ {0, 10, 20, 30} m (28 paths).
 
 Batches are dicts:
 
@@ -32,8 +32,6 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from srlfd.envs.ballistic import (
-    ORACLE_ALPHA_DEG_RANGE,
-    ORACLE_V0_RANGE,
     T_POSITIONS,
     Y0_RANGE,
     draw_oracles,
@@ -48,6 +46,10 @@ TRACKER_VAL_V0 = 20.0
 """Tracker validation launch speed, m/s."""
 TRACKER_VAL_ALPHA_DEG = (25.0, 30.0, 35.0, 40.0, 45.0, 50.0, 55.0)
 """Tracker validation launch angles, degrees."""
+TRACKER_V0_RANGE = (TRACKER_VAL_V0, TRACKER_VAL_V0)
+"""Tracker training law: v0 = 20 m/s (the validation speed) ..."""
+TRACKER_ALPHA_DEG_RANGE = (25.0, 55.0)
+"""... and alpha0 ~ U[25°, 55°], the span of the validation angles."""
 
 
 def _generator(*keys: int) -> torch.Generator:
@@ -62,10 +64,20 @@ def _uniform(shape: tuple[int, ...], lo: float, hi: float, gen: torch.Generator)
     return lo + (hi - lo) * torch.rand(shape, generator=gen)
 
 
-def random_paths(n: int, gen: torch.Generator, n_positions: int = T_POSITIONS) -> dict[str, Tensor]:
-    """The tracker's training law: ``n`` paths with v0, alpha0 and y0 all drawn per path (see module doc)."""
-    v0 = _uniform((n,), *ORACLE_V0_RANGE, gen)
-    alpha0 = torch.deg2rad(_uniform((n,), *ORACLE_ALPHA_DEG_RANGE, gen))
+def random_paths(
+    n: int,
+    gen: torch.Generator,
+    n_positions: int = T_POSITIONS,
+    v0_range: tuple[float, float] = TRACKER_V0_RANGE,
+    alpha_deg_range: tuple[float, float] = TRACKER_ALPHA_DEG_RANGE,
+) -> dict[str, Tensor]:
+    """``n`` paths with v0 ~ U[v0_range] m/s, alpha0 ~ U[alpha_deg_range]°, y0 ~ U[0, 30] m, each drawn per path.
+
+    The defaults are the tracker's training law (v0 = 20, alpha0 ~ U[25°, 55°]); pass the oracle ranges
+    (``ORACLE_V0_RANGE``, ``ORACLE_ALPHA_DEG_RANGE``) for paths from the oracles' whole family.
+    """
+    v0 = _uniform((n,), *v0_range, gen)
+    alpha0 = torch.deg2rad(_uniform((n,), *alpha_deg_range, gen))
     y0 = _uniform((n,), *Y0_RANGE, gen)
     tr = trajectories(v0, alpha0, y0, n_positions)
     return {"obs": tr.pos, "vel": tr.vel, "dt": tr.dt}

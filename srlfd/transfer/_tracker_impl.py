@@ -1,0 +1,99 @@
+"""The tracker's torch / Lightning parts, kept out of :mod:`srlfd.transfer.tracker` so ``srlfd --help`` stays light.
+
+State builders map a tracker batch (``obs (N, T, 2)`` m, ``vel (N, T, 2)`` m/s) to states ``(N, T, S)``;
+:class:`TrackerModule` trains psi_new on ``s_1 .. s_{T-2}`` to predict ``o_2 .. o_{T-1}``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import lightning as L
+import torch
+from torch import Tensor, nn
+
+from srlfd.nn import mlp
+
+__all__ = ["EncoderStates", "GroundTruthStates", "PositionStates", "TrackerModule"]
+
+
+class GroundTruthStates(nn.Module):
+    """s_t = (x_t, y_t, vx_t, vy_t)."""
+
+    def forward(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        return torch.cat([batch["obs"], batch["vel"]], dim=-1)
+
+
+class PositionStates(nn.Module):
+    """s_t = (x_t, y_t)."""
+
+    def forward(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        return batch["obs"]
+
+
+class EncoderStates(nn.Module):
+    """States from an :mod:`srlfd.nn` encoder taking (x, y): ``s_t`` for recurrent encoders, else
+    ``[phi(o_{t-1}), phi(o_t)]`` (with o_{-1} = o_0).
+
+    Args:
+        encoder: the encoder; frozen (``requires_grad_(False)``) unless ``trainable``.
+        trainable: train it jointly with the tracker (the end-to-end baseline).
+    """
+
+    def __init__(self, encoder: nn.Module, trainable: bool) -> None:
+        super().__init__()
+        self.encoder = encoder
+        self.trainable = trainable
+        if not trainable:
+            self.encoder.requires_grad_(False)
+
+    def forward(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> Tensor:
+        obs = batch["obs"]
+        if getattr(self.encoder, "recurrent", False):
+            return self.encoder.unroll(obs, generator=generator)  # type: ignore[operator]
+        n, n_t, d = obs.shape
+        prev = torch.cat([obs[:, :1], obs[:, :-1]], dim=1)
+        pair = self.encoder.encode_pair(prev.reshape(n * n_t, d), obs.reshape(n * n_t, d))  # type: ignore[operator]
+        return pair.reshape(n, n_t, -1)
+
+
+class TrackerModule(L.LightningModule):
+    """psi_new on states from ``states``; logs ``train/loss`` and ``val/tracking_error`` (m²).
+
+    Args:
+        states: a state builder (above).
+        state_dim: S, the size of its states.
+        lr: Adam learning rate (paper: 1e-4).
+        hidden: psi_new's hidden width (paper: 32).
+        val_seed: seed of the s_0 drawn at validation, so the metric is deterministic.
+    """
+
+    def __init__(self, states: nn.Module, state_dim: int, lr: float = 1e-4, hidden: int = 32,
+                 val_seed: int = 0) -> None:
+        super().__init__()
+        self.save_hyperparameters(ignore=["states"])
+        self.states = states
+        self.psi = mlp(state_dim, (hidden,), 2, nn.LeakyReLU)
+        self.lr = lr
+        self.val_seed = val_seed
+        self.val_history: list[float] = []
+
+    def _error(self, batch: dict[str, Tensor], generator: torch.Generator | None) -> Tensor:
+        s = self.states(batch, generator=generator)[:, 1:-1]  # s_1 .. s_{T-2}
+        return ((self.psi(s) - batch["obs"][:, 2:]) ** 2).sum(-1).mean()
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss = self._error(batch, None)
+        self.log("train/loss", loss, batch_size=batch["obs"].shape[0])
+        return loss
+
+    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+        err = self._error(batch, torch.Generator().manual_seed(self.val_seed))
+        self.log("val/tracking_error", err, batch_size=batch["obs"].shape[0])
+
+    def on_validation_epoch_end(self) -> None:
+        if not self.trainer.sanity_checking:
+            self.val_history.append(float(self.trainer.callback_metrics["val/tracking_error"]))
+
+    def configure_optimizers(self) -> Any:
+        return torch.optim.Adam([p for p in self.parameters() if p.requires_grad], lr=self.lr)

@@ -1,0 +1,259 @@
+"""``srlfd transfer tracker --encoder NAME``: the ballistic tracker psi_new on a frozen encoder's states (paper §5).
+
+psi_new (one hidden layer of 32, LeakyReLU, output 2) learns to predict the projectile's next position from
+the state s_t; it is scored on the paper's tracker validation paths by the tracking error, the mean over the
+10 predictions per path of the squared L2 distance to the true next position (m²).
+
+``--encoder`` is a registry name (``srlfd.load_encoder``) or one of the baselines, all through the same loop:
+
+* ``ground-truth``: s_t = (x, y, vx, vy); ``position``: s_t = (x, y);
+* ``random``: the ballistic phi with weights ~ N(0, 0.02), frozen; ``end-to-end``: the same phi trained jointly
+  with psi_new (both of size ``--state-dim``);
+* ``kalman``: the paper's Kalman filter (no learning), see :func:`srlfd.envs.ballistic.kalman_predictions`.
+
+Runs land in ``<out>/transfer/<experiment>/<method>/seed<N>/`` (TensorBoard events with ``val/tracking_error``
+per epoch, hparams, and ``summary.json``). The reported error is the mean over the last 5 validation epochs, as
+in the paper's Figure 4 (fewer when the run is shorter).
+
+This module stays import-light: torch and Lightning are imported inside functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from srlfd.errors import SrlfdError
+
+BASELINES = ("ground-truth", "position", "random", "end-to-end", "kalman")
+"""Names ``--encoder`` accepts besides registry entries."""
+LAST_EPOCHS = 5
+"""The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
+
+
+@dataclass(frozen=True)
+class TrackerBudget:
+    """How long a tracker trains.
+
+    Attributes:
+        iterations_per_epoch: training iterations (batches of 256 paths) between two validations.
+        max_epochs: upper bound on epochs.
+        patience: early-stopping patience, in epochs, on ``val/tracking_error``.
+        lr: Adam learning rate of psi_new (and of phi for end-to-end).
+    """
+
+    iterations_per_epoch: int
+    max_epochs: int
+    patience: int
+    lr: float
+
+
+TRACKER_BUDGETS: dict[str, TrackerBudget] = {
+    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run).
+    "paper": TrackerBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
+    # Minutes for the whole table on 2 cores: a few thousand iterations at a larger learning rate (measured in
+    # docs/notes/ballistic.md; at 1e-4 a few thousand iterations leave every tracker far from converged).
+    "quick": TrackerBudget(iterations_per_epoch=500, max_epochs=8, patience=3, lr=1e-2),
+}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--encoder", required=True,
+                        help=f"registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: {', '.join(BASELINES)}")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the tracker's init, data and s_0")
+    parser.add_argument("--budget", choices=sorted(TRACKER_BUDGETS), default="quick")
+    parser.add_argument("--iterations", type=int, default=None, help="override: iterations per epoch")
+    parser.add_argument("--epochs", type=int, default=None, help="override: maximum epochs")
+    parser.add_argument("--patience", type=int, default=None, help="override: early-stopping patience (epochs)")
+    parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
+    parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
+    parser.add_argument("--kalman-position-var", type=float, default=0.0,
+                        help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)")
+    parser.add_argument("--registry", default=None, help="look the encoder up in this folder only")
+    parser.add_argument("--out", default="runs", help="runs folder; the run goes to OUT/transfer/EXPERIMENT/...")
+    parser.add_argument("--experiment", default="ballistic", help="experiment folder name under OUT/transfer")
+    parser.add_argument("--name", default=None, help="method folder name (default: derived from the encoder)")
+
+
+def run(args: argparse.Namespace) -> int:
+    summary = train_tracker(
+        args.encoder, seed=args.seed, budget=resolve_budget(args.budget, args.iterations, args.epochs,
+                                                            args.patience, args.lr),
+        budget_name=args.budget, state_dim=args.state_dim, kalman_position_var=args.kalman_position_var,
+        registry=args.registry, out=args.out, experiment=args.experiment, name=args.name,
+    )
+    print(f"{summary['method']} seed {summary['seed']}: tracking error {summary['tracking_error']:.6g} m² "
+          f"({summary['tracking_error'] * 1e3:.4g} ×10⁻³) in {summary['duration_s']:.1f} s -> {summary['run_dir']}")
+    return 0
+
+
+def resolve_budget(name: str, iterations: int | None = None, epochs: int | None = None,
+                   patience: int | None = None, lr: float | None = None) -> TrackerBudget:
+    """The named budget with overrides applied; refuses non-positive values."""
+    if name not in TRACKER_BUDGETS:
+        raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
+    b = TRACKER_BUDGETS[name]
+    overrides = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
+    for key, value in overrides.items():
+        if value is not None and value <= 0:
+            raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
+    return replace(b, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None) -> tuple[str, int | None, int | None]:
+    """``(method, S, K)`` of the run folder ``{method}[-s{S}][-k{K}]`` (:func:`srlfd.runs.group_name`):
+    ``ground-truth``, ``position``, ``kalman``, ``random-s4``, ``end-to-end-s4``, or for a registry encoder its
+    card's method, state size and number of heads (``srlfd-ballistic-s4-k6`` → ``srlfd-s4-k6``)."""
+    if encoder in ("ground-truth", "position", "kalman"):
+        return encoder, None, None
+    if encoder in ("random", "end-to-end"):
+        return encoder, state_dim, None
+    assert card is not None
+    n_heads = card.get("n_heads")
+    return str(card.get("method", "encoder")), int(card.get("state_dim", card["latent_dim"])), (
+        int(n_heads) if n_heads is not None else None)
+
+
+def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None):  # type: ignore[no-untyped-def]
+    """``(states module, state size, card or None)`` for an encoder name or baseline."""
+    from srlfd.transfer._tracker_impl import EncoderStates, GroundTruthStates, PositionStates
+
+    if encoder == "ground-truth":
+        return GroundTruthStates(), 4, None
+    if encoder == "position":
+        return PositionStates(), 2, None
+    if state_dim <= 0:
+        raise SrlfdError(f"--state-dim must be positive, got {state_dim}")
+    from srlfd.nn import LinearRecurrentEncoder
+
+    if encoder == "random":
+        phi = LinearRecurrentEncoder(state_dim, init_std=0.02, seed=seed)
+        phi.requires_grad_(False)
+        return EncoderStates(phi, trainable=False), state_dim, None
+    if encoder == "end-to-end":
+        return EncoderStates(LinearRecurrentEncoder(state_dim), trainable=True), state_dim, None
+    from srlfd.registry import load_encoder
+
+    phi = load_encoder(encoder, registry=registry)  # RegistryError lists close names when unknown
+    if tuple(phi.obs_shape) != (2,):
+        raise SrlfdError(f"encoder {encoder!r} takes observations of shape {tuple(phi.obs_shape)}; the tracker feeds "
+                         "(x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')")
+    from srlfd.nn import state_dim_of
+
+    return EncoderStates(phi, trainable=False), state_dim_of(phi), phi.card
+
+
+def train_tracker(
+    encoder: str,
+    seed: int = 0,
+    budget: TrackerBudget | None = None,
+    budget_name: str = "quick",
+    state_dim: int = 4,
+    kalman_position_var: float = 0.0,
+    registry: str | None = None,
+    out: str | Path = "runs",
+    experiment: str = "ballistic",
+    name: str | None = None,
+    hparams: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train (or, for ``kalman``, evaluate) one tracker; returns the summary also written to ``summary.json``.
+
+    Args:
+        encoder: registry name or baseline (see module doc).
+        seed: seeds Lightning (init, s_0 draws) and the training paths.
+        budget: iterations, epochs, patience, lr (default: ``TRACKER_BUDGETS[budget_name]``).
+        budget_name: recorded in hparams and the summary.
+        state_dim: size of the random / end-to-end phi.
+        kalman_position_var: the Kalman filter's initial position variance (m²).
+        registry: folder to look the encoder up in (default: the search path).
+        out: runs folder; the run folder ``out/transfer/experiment/name/seed<N>`` is replaced if it exists.
+        experiment: experiment folder name (the sweeps of ``srlfd reproduce ballistic`` use their own).
+        name: method folder name (default from :func:`method_spec`).
+        hparams: extra hyperparameters to log (K, state dim… of the pretrained encoder).
+    """
+    import shutil
+
+    import lightning as L
+    import torch
+
+    from srlfd.runs import make_logger, run_dir
+
+    budget = budget or resolve_budget(budget_name)
+    t0 = time.perf_counter()
+    L.seed_everything(seed, workers=True, verbose=False)
+    if encoder == "kalman":
+        states_module, s_dim, card = None, 4, None
+    else:
+        states_module, s_dim, card = _build_states(encoder, state_dim, seed, registry)
+    method, spec_dim, spec_k = (name, None, None) if name else method_spec(encoder, state_dim, card)
+    path = run_dir(out, "transfer", experiment, method, spec_dim, spec_k, seed)
+    if path.exists():
+        shutil.rmtree(path)  # a re-run replaces its own folder, so the events hold one run only
+    params: dict[str, Any] = {"encoder": encoder, "budget": budget_name, "tracker_state_dim": s_dim,
+                              **asdict(budget), **(hparams or {})}
+    if encoder == "kalman":
+        params["kalman_position_var"] = kalman_position_var
+    logger = make_logger(out, "transfer", experiment, method, spec_dim, spec_k, seed, params)
+    if encoder == "kalman":
+        history = [_kalman_error(kalman_position_var)]
+        logger.log_metrics({"val/tracking_error": history[0]}, step=0)
+        epochs = 0
+    else:
+        from srlfd.datamodules.ballistic import BallisticTrackerDataModule
+        from srlfd.transfer._tracker_impl import TrackerModule
+
+        torch.manual_seed(seed)
+        module = TrackerModule(states_module, s_dim, lr=budget.lr)
+        data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
+        trainer = L.Trainer(
+            max_epochs=budget.max_epochs,
+            accelerator="cpu",
+            devices=1,
+            logger=logger,
+            callbacks=[L.pytorch.callbacks.EarlyStopping("val/tracking_error", patience=budget.patience, mode="min")],
+            enable_checkpointing=False,
+            enable_progress_bar=False,
+            enable_model_summary=False,
+            num_sanity_val_steps=0,
+            log_every_n_steps=min(50, budget.iterations_per_epoch),
+            deterministic=True,
+        )
+        trainer.fit(module, datamodule=data)
+        history = list(module.val_history)
+        epochs = trainer.current_epoch
+    value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
+    duration = time.perf_counter() - t0
+    logger.finalize("success")
+    summary = {
+        "method": path.parent.name,
+        "seed": seed,
+        **params,
+        "tracking_error": value,
+        "tracking_error_best": min(history),
+        "val_history": history,
+        "epochs": epochs,
+        "duration_s": duration,
+        "run_dir": str(path),
+        "metric": f"mean of val/tracking_error over the last {LAST_EPOCHS} epochs, m²",
+    }
+    path.mkdir(parents=True, exist_ok=True)
+    (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _kalman_error(position_var: float) -> float:
+    """Tracking error of the Kalman filter on the tracker validation paths (computed in float64)."""
+    import torch
+
+    from srlfd.datamodules.ballistic import tracker_validation_set
+    from srlfd.envs.ballistic import kalman_predictions, tracking_error
+
+    if position_var < 0:
+        raise SrlfdError(f"--kalman-position-var must be non-negative, got {position_var}")
+    val = tracker_validation_set(dtype=torch.float64)
+    pred = kalman_predictions(val["obs"], val["dt"], position_var=position_var)
+    return float(tracking_error(pred, val["obs"][:, 2:]))
