@@ -287,9 +287,13 @@ class ReacherEnv(gym.Env):
             info["distractor"] = self._ball_pos.copy()
         if self.obs_mode == "pixels":
             obs = self.render_frame()
-            if self.noise_sigma > 0:
-                noise = self.np_random.normal(0.0, self.noise_sigma, size=obs.shape)
-                obs = np.clip(np.rint(obs + noise), 0, 255).astype(np.uint8)
+            if self.noise_sigma > 0:  # float32 and in-place: keeps the noisy env within ~10% of the clean one
+                noisy = self.np_random.standard_normal(obs.shape, dtype=np.float32)
+                noisy *= self.noise_sigma
+                noisy += obs
+                np.rint(noisy, out=noisy)
+                np.clip(noisy, 0, 255, out=noisy)
+                obs = noisy.astype(np.uint8)
         elif self.obs_mode == "state":
             obs = state.astype(np.float32)
         else:
@@ -354,3 +358,31 @@ class ReacherEnv(gym.Env):
 
     def __del__(self) -> None:
         self.close()
+
+
+def save_frame_strip(path: str, seed: int = 0, n_frames: int = 8, scale: int = 4) -> np.ndarray:
+    """Save a PNG of one analytic-oracle episode as the agent sees it: clean frames (top row) and the noisy
+    variant (bottom row, σ = 10 noise + distractor) of the same episode, every few steps, upscaled ``scale``×
+    with nearest-neighbour so the 64×64 pixels stay visible. Returns the image array (uint8 H×W×3)."""
+    from PIL import Image
+
+    from srlfd.oracles import AnalyticOracle
+
+    oracle = AnalyticOracle()
+    rows = []
+    for kwargs in ({}, {"noise_sigma": 10.0, "distractor": True}):
+        env = ReacherEnv(**kwargs)
+        obs, info = env.reset(seed=seed)
+        frames = [obs]
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(oracle.act(info["state"], info["goal"]))
+            frames.append(obs)
+            done = term or trunc
+        env.close()
+        picks = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
+        pad = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # white gutter between frames
+        rows.append(np.concatenate([x for i in picks for x in (frames[i], pad)][:-1], axis=1))
+    strip = np.concatenate([rows[0], np.full((2, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
+    Image.fromarray(strip).resize((strip.shape[1] * scale, strip.shape[0] * scale), Image.NEAREST).save(path)
+    return strip
