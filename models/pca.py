@@ -6,7 +6,7 @@ axes: ``φ(o) = (o/255 - mean) @ componentsᵀ``. :class:`PCA` fits it through `
 own, so memory is bounded by the batch, never the dataset). :class:`StreamingPCA` is scikit-learn's
 ``IncrementalPCA`` algorithm (Ross et al. 2008) with the SVD of the stacked ``(k + B + 1) × D`` matrix taken
 through its ``(k + B + 1)²`` Gram matrix in float64 and torch: on 64×64×3 frames (D = 12 288) that is ~0.4 ms per
-frame on one CPU thread against ~40 ms for ``IncrementalPCA.partial_fit`` at the same batch size (measured; the
+frame on one CPU thread against 40–65 ms for ``IncrementalPCA.partial_fit`` at batch 512 (measured; the
 test checks both give the same components). After every batch the current estimate is copied into the
 encoder's buffers, so validation, checkpoints and the export always see a valid PCA. Use ``max_epochs: 1``: one
 pass over the frames (``ReacherDemoDataModule(mode="images")``); a resumed run restarts the fit.

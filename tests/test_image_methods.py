@@ -88,6 +88,12 @@ def test_config_fits_and_exports(name, demos, tmp_path, monkeypatch):
     if name.startswith("pca"):  # fitted (global_step counts optimiser steps; PCA has none)
         assert 0 < card["quality"]["explained_variance"] <= 1
         assert float(enc.components.abs().sum()) > 0
+    if name.startswith(("ae", "vae")):  # a grid of originals vs reconstructions went to TensorBoard
+        from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+        events = EventAccumulator(str(cli.trainer.logger.log_dir))
+        events.Reload()
+        assert "val/reconstructions" in events.Tags()["images"]
     # Exported weights reproduce the trained module's encoder exactly.
     batch = torch.from_numpy(demos[1].pixels[:5])
     phi = module.encoder().eval()
