@@ -17,7 +17,16 @@ from torch import Tensor
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
 
-__all__ = ["RecurrentSRLfD", "supervised_states"]
+__all__ = ["RecurrentSRLfD", "log_this_step", "supervised_states", "supervised_targets"]
+
+
+def log_this_step(module: Any) -> bool:
+    """Whether the trainer's logger writes train-step metrics at this step (``log_every_n_steps``)."""
+    trainer = module._trainer
+    if trainer is None or trainer.barebones:  # barebones trainers forbid self.log
+        return False
+    every = trainer.log_every_n_steps
+    return bool(trainer.fast_dev_run) or (every > 0 and (module.global_step + 1) % every == 0)
 
 
 def supervised_states(states: Tensor) -> Tensor:
@@ -88,6 +97,15 @@ class RecurrentSRLfD(RepresentationModule):
         states = self.phi.unroll(obs.reshape(k * p, n_t, 2), generator=generator)  # (K'P, T, S)
         x = supervised_states(states).reshape(k, p * (n_t - 2), -1)
         return self.heads(x, heads).reshape(k, p, n_t - 2, 2)
+
+    def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
+        loss = self._shared_step(batch, "train")["loss"]
+        # Lightning's self.log costs ~1 ms per call on CPU, as much as this whole ~1.4 k-parameter step, so log only
+        # on the steps the logger writes (the train-step metrics are flushed when (global_step + 1) is a multiple).
+        if log_this_step(self):
+            self.log("train/loss", loss.detach(), on_step=True, on_epoch=False, prog_bar=True,
+                     batch_size=batch["obs"].shape[0] * batch["obs"].shape[1])
+        return loss
 
     def _shared_step(self, batch: dict[str, Tensor], stage: str) -> dict[str, Tensor]:
         obs, heads = batch["obs"], batch["heads"]

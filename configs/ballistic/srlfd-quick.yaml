@@ -7,7 +7,7 @@ model:
     n_heads: 6
     state_dim: 4
     hidden: 32
-    lr: 3.0e-3
+    lr: 3.0e-2
     s0_var: 0.02
     experiment: ballistic
 data:
@@ -20,7 +20,7 @@ data:
     seed: 0
     oracle_seed: 0
 trainer:
-  max_epochs: 8
+  max_epochs: 12
   log_every_n_steps: 50
   enable_progress_bar: false
   logger:
@@ -40,7 +40,7 @@ trainer:
       init_args:
         monitor: val/tracking_error
         mode: min
-        patience: 3
+        patience: 4
     - class_path: srlfd.callbacks.ExportEncoder
       init_args:
         budget: quick

@@ -12,6 +12,7 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
+from srlfd.models.recurrent import log_this_step
 from srlfd.nn import mlp
 
 __all__ = ["EncoderStates", "GroundTruthStates", "PositionStates", "TrackerModule"]
@@ -84,7 +85,8 @@ class TrackerModule(L.LightningModule):
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         loss = self._error(batch, None)
-        self.log("train/loss", loss, batch_size=batch["obs"].shape[0])
+        if log_this_step(self):  # self.log costs about as much as this whole step: only when the logger writes
+            self.log("train/loss", loss.detach(), on_step=True, on_epoch=False, batch_size=batch["obs"].shape[0])
         return loss
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:

@@ -80,6 +80,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from srlfd.reproduce.ballistic import quiet_lightning
+
+    quiet_lightning()
     summary = train_tracker(
         args.encoder, seed=args.seed, budget=resolve_budget(args.budget, args.iterations, args.epochs,
                                                             args.patience, args.lr),

@@ -1,0 +1,284 @@
+"""``srlfd reproduce ballistic``: the paper's §5 experiment end to end (Table 2 and Figure 4).
+
+For each seed: pretrain recurrent SRLfD (K = 6, S_d = 4), export it to ``<out>/registry/seed<N>/``, train the
+tracker on it, and run the five baselines (ground truth, Kalman, position, end-to-end, random) through
+``srlfd transfer tracker``'s code. Then the K sweep {1, 2, 4, 6, 8} (S_d = 4) and the S_d sweep
+{2, …, 20} (K = 6), each point a pretraining + tracker. Runs land in the shared layout::
+
+    <out>/pretrain/ballistic/srlfd-s<S>-k<K>/seed<N>/       SRLfD pretraining (TensorBoard, best checkpoint)
+    <out>/transfer/ballistic/<method>/seed<N>/              Table 2a: SRLfD and the baselines
+    <out>/transfer/ballistic-sweep-k/srlfd-s4-k<K>/seed<N>/ Table 2b
+    <out>/transfer/ballistic-sweep-sd/srlfd-s<S>-k6/seed<N>/ Table 2c
+
+and the tables (mean ± std over seeds, ×10⁻³ m², paper column beside) and box plots are written by
+:func:`srlfd.compare.report` under ``--report``. ``--jobs N`` runs independent jobs as N processes with one torch
+thread each; every job seeds itself, so the numbers do not depend on N or on scheduling.
+
+Import-light: torch and Lightning are imported inside the functions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from srlfd.errors import SrlfdError
+from srlfd.transfer.tracker import BASELINES, TRACKER_BUDGETS
+
+K_SWEEP = (1, 2, 4, 6, 8)
+"""Numbers of oracles of Table 2b (S_d = 4)."""
+SD_SWEEP = (2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 20)
+"""State sizes of Table 2c (K = 6)."""
+MAIN_K, MAIN_SD = 6, 4
+"""The paper's default SRLfD configuration."""
+SCALE = 1e3
+"""Tables report tracking errors in 10⁻³ m², as the paper does."""
+
+#: paper Table 2 (×10⁻³), keyed by run group: mean, std over 10 runs
+PAPER_TABLE2A: dict[str, list[float]] = {
+    "ground-truth": [7.97, 1.64], "kalman": [8.14, 0.6], "position": [3000.0, 26.9],
+    "end-to-end-s4": [22.4, 13.7], "random-s4": [130.0, 74.5], "srlfd-s4-k6": [17.1, 7.46],
+}
+PAPER_TABLE2B: dict[str, list[float]] = {
+    "srlfd-s4-k1": [31.5, 19.7], "srlfd-s4-k2": [31.4, 16.1], "srlfd-s4-k4": [26.3, 16.4],
+    "srlfd-s4-k6": [17.1, 7.46], "srlfd-s4-k8": [18.4, 16.8],
+}
+PAPER_TABLE2C: dict[str, list[float]] = {
+    "srlfd-s2-k6": [2200.0, 175.0], "srlfd-s3-k6": [147.0, 60.4], "srlfd-s4-k6": [17.1, 7.46],
+    "srlfd-s5-k6": [9.37, 4.56], "srlfd-s6-k6": [5.21, 1.78], "srlfd-s7-k6": [3.61, 1.37],
+    "srlfd-s8-k6": [2.41, 0.733], "srlfd-s10-k6": [2.16, 0.574], "srlfd-s12-k6": [1.83, 0.686],
+    "srlfd-s14-k6": [1.44, 0.44], "srlfd-s20-k6": [1.38, 0.432],
+}
+
+
+@dataclass(frozen=True)
+class PretrainBudget:
+    """How long SRLfD pretrains.
+
+    Attributes:
+        iterations_per_epoch: iterations (B = 256 paths over K' tasks) between two validations.
+        max_epochs: upper bound on epochs.
+        patience: early-stopping patience, in epochs, on ``val/tracking_error``.
+        lr: Adam learning rate of phi and the heads.
+    """
+
+    iterations_per_epoch: int
+    max_epochs: int
+    patience: int
+    lr: float
+
+
+PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
+    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4; max_epochs only bounds a runaway run.
+    "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
+    # 6 000 iterations at a 300x larger learning rate: the shortest schedule we measured whose frozen states
+    # still give the tracker the paper's ordering (docs/notes/ballistic.md).
+    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=12, patience=4, lr=3e-2),
+}
+DEFAULT_SEEDS = {"quick": 3, "paper": 10}
+DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--budget", choices=sorted(PRETRAIN_BUDGETS), default="quick",
+                        help="quick: minutes on 2 CPU cores; paper: 10 000 iterations per epoch, patience 40")
+    parser.add_argument("--seeds", type=int, default=None,
+                        help="seeds 0..N-1 for Table 2a (default: 3 quick, 10 paper)")
+    parser.add_argument("--sweep-seeds", type=int, default=None,
+                        help="seeds of the K and S_d sweeps (default: 1 quick, 10 paper); 0 skips the sweeps")
+    parser.add_argument("--out", default="runs", help="runs folder (pretrain/, transfer/, registry/ go under it)")
+    parser.add_argument("--report", default="report/ballistic", help="tables and box plots go here")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="independent runs as this many processes, one torch thread each")
+    parser.add_argument("--kalman-position-var", type=float, default=0.0,
+                        help="Kalman filter's initial position variance (0 = the paper's equations)")
+
+
+def run(args: argparse.Namespace) -> int:
+    seeds = DEFAULT_SEEDS[args.budget] if args.seeds is None else args.seeds
+    sweep_seeds = DEFAULT_SWEEP_SEEDS[args.budget] if args.sweep_seeds is None else args.sweep_seeds
+    if seeds <= 0:
+        raise SrlfdError(f"--seeds must be positive, got {seeds}")
+    if sweep_seeds < 0:
+        raise SrlfdError(f"--sweep-seeds must be non-negative, got {sweep_seeds}")
+    if args.jobs <= 0:
+        raise SrlfdError(f"--jobs must be positive, got {args.jobs}")
+    if args.kalman_position_var < 0:
+        raise SrlfdError(f"--kalman-position-var must be non-negative, got {args.kalman_position_var}")
+    reproduce(args.budget, seeds, sweep_seeds, args.out, args.report, args.jobs, args.kalman_position_var)
+    return 0
+
+
+def plan(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
+    """Every job, longest first: SRLfD pretraining + tracker jobs, then the baselines.
+
+    The sweeps' (K = 6, S_d = 4) point is the main run of the same seed (copied, not re-run).
+    """
+    jobs: list[dict[str, Any]] = []
+    for seed in range(seeds):
+        jobs.append({"kind": "srlfd", "k": MAIN_K, "sd": MAIN_SD, "seed": seed, "experiment": "ballistic"})
+    for seed in range(sweep_seeds):
+        jobs += [{"kind": "srlfd", "k": k, "sd": MAIN_SD, "seed": seed, "experiment": "ballistic-sweep-k"}
+                 for k in K_SWEEP if k != MAIN_K]
+        jobs += [{"kind": "srlfd", "k": MAIN_K, "sd": sd, "seed": seed, "experiment": "ballistic-sweep-sd"}
+                 for sd in SD_SWEEP if sd != MAIN_SD]
+    jobs.sort(key=lambda j: -j["sd"])  # big states first: better packing over processes
+    for seed in range(seeds):
+        jobs += [{"kind": "baseline", "encoder": b, "seed": seed, "experiment": "ballistic"} for b in BASELINES]
+    return jobs
+
+
+def pretrain_srlfd(n_heads: int, state_dim: int, seed: int, budget_name: str, out: str | Path,
+                   registry: str | Path) -> dict[str, Any]:
+    """Fit recurrent SRLfD and export its phi as ``srlfd-ballistic-s<S>-k<K>`` into ``registry``."""
+    import shutil
+
+    import lightning as L
+    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+
+    from srlfd.callbacks import ExportEncoder
+    from srlfd.datamodules.ballistic import BallisticDataModule
+    from srlfd.models.recurrent import RecurrentSRLfD
+    from srlfd.runs import make_logger, run_dir
+
+    budget = PRETRAIN_BUDGETS[budget_name]
+    t0 = time.perf_counter()
+    path = run_dir(out, "pretrain", "ballistic", "srlfd", state_dim, n_heads, seed)
+    if path.exists():
+        shutil.rmtree(path)  # one run per folder, so re-runs give the same events and checkpoint
+    L.seed_everything(seed, workers=True, verbose=False)
+    data = BallisticDataModule(n_oracles=n_heads, iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
+    model = RecurrentSRLfD(n_heads=n_heads, state_dim=state_dim, lr=budget.lr)
+    logger = make_logger(out, "pretrain", "ballistic", "srlfd", state_dim, n_heads, seed,
+                         {"budget": budget_name, **asdict(budget), "dataset_id": data.dataset_id})
+    export = ExportEncoder(registry=str(registry), overwrite=True, budget=budget_name)
+    trainer = L.Trainer(
+        max_epochs=budget.max_epochs, accelerator="cpu", devices=1, logger=logger,
+        callbacks=[ModelCheckpoint(dirpath=path / "checkpoints", filename="best", monitor=model.monitor, mode="min"),
+                   EarlyStopping(model.monitor, patience=budget.patience, mode="min"), export],
+        enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
+        log_every_n_steps=min(50, budget.iterations_per_epoch), deterministic=True,
+    )
+    trainer.fit(model, datamodule=data)
+    best = trainer.checkpoint_callback.best_model_score  # type: ignore[union-attr]
+    return {"phase": "pretrain", "name": model.export_name(), "seed": seed, "k": n_heads, "state_dim": state_dim,
+            "val_tracking_error_best": float(best) if best is not None else None, "epochs": trainer.current_epoch,
+            "duration_s": time.perf_counter() - t0, "run_dir": str(path), "card": str(export.exported_path)}
+
+
+def quiet_lightning() -> None:
+    """Drop Lightning's per-Trainer banners and the warnings that do not apply here (32 runs would bury the table)."""
+    import logging
+    import warnings
+
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+    # Our IterableDataset yields whole batches in the main process: its __len__ is exact.
+    warnings.filterwarnings("ignore", message=".*IterableDataset.*__len__.*")
+    # The frozen encoder of a tracker is in eval mode on purpose.
+    warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode.*")
+    warnings.filterwarnings("ignore", message=".*LeafSpec.*")
+
+
+def run_job(job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float) -> list[dict[str, Any]]:
+    """One job (a process-pool task): returns the summaries it produced."""
+    import torch
+
+    from srlfd.transfer.tracker import train_tracker
+
+    torch.set_num_threads(1)  # one thread per job: same numbers whatever --jobs is, and no oversubscription
+    quiet_lightning()
+    tracker_budget = TRACKER_BUDGETS[budget_name]
+    seed = job["seed"]
+    registry = Path(out) / "registry" / f"seed{seed}"
+    if job["kind"] == "baseline":
+        return [train_tracker(job["encoder"], seed=seed, budget=tracker_budget, budget_name=budget_name,
+                              state_dim=MAIN_SD, kalman_position_var=kalman_position_var, out=out,
+                              experiment=job["experiment"])]
+    pre = pretrain_srlfd(job["k"], job["sd"], seed, budget_name, out, registry)
+    print(f"pretrained {pre['name']} seed {seed}: val tracking error "
+          f"{pre['val_tracking_error_best'] * SCALE:.4g} ×10⁻³ in {pre['duration_s']:.0f} s", flush=True)
+    tracker = train_tracker(pre["name"], seed=seed, budget=tracker_budget, budget_name=budget_name,
+                            registry=str(registry), out=out, experiment=job["experiment"],
+                            hparams={"pretrain_val_tracking_error": pre["val_tracking_error_best"]})
+    tracker["pretrain"] = pre
+    return [pre, tracker]
+
+
+def _execute(jobs: list[dict[str, Any]], budget_name: str, out: str, n_jobs: int,
+             kalman_position_var: float) -> list[dict[str, Any]]:
+    results: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+
+    def done(i: int, res: list[dict[str, Any]]) -> None:
+        results.extend(res)
+        last = res[-1]
+        print(f"[{i + 1}/{len(jobs)} {time.perf_counter() - t0:6.1f} s] {last.get('run_dir')}: "
+              f"tracking error {last['tracking_error'] * SCALE:.4g} ×10⁻³", flush=True)
+
+    if n_jobs == 1:
+        for i, job in enumerate(jobs):
+            done(i, run_job(job, budget_name, out, kalman_position_var))
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for many jobs.
+    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var) for job in jobs]
+        for n, fut in enumerate(as_completed(futures)):
+            done(n, fut.result())
+    return results
+
+
+def _copy_main_point(out: Path, sweep_seeds: int) -> None:
+    """Put the main (K = 6, S_d = 4) runs into both sweep folders, so each sweep table has all its rows."""
+    import shutil
+
+    for seed in range(sweep_seeds):
+        src = out / "transfer" / "ballistic" / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
+        for exp in ("ballistic-sweep-k", "ballistic-sweep-sd"):
+            dst = out / "transfer" / exp / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
+            if dst.exists():
+                shutil.rmtree(dst)
+            shutil.copytree(src, dst)
+
+
+def reproduce(budget_name: str, seeds: int, sweep_seeds: int, out: str | Path = "runs",
+              report: str | Path = "report/ballistic", n_jobs: int = 1, kalman_position_var: float = 0.0,
+              ) -> dict[str, str]:
+    """Run every job, then write and print the three tables; returns table name -> markdown."""
+    from srlfd.compare import report as compare_report
+
+    if budget_name not in PRETRAIN_BUDGETS:
+        raise SrlfdError(f"unknown budget {budget_name!r}; choose one of {', '.join(sorted(PRETRAIN_BUDGETS))}")
+    sweep_seeds = min(sweep_seeds, seeds)  # the sweeps reuse the main (6, 4) runs of their seeds
+    out = Path(out)
+    report = Path(report)
+    jobs = plan(seeds, sweep_seeds)
+    print(f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}), "
+          f"{len(jobs)} jobs on {n_jobs} process{'es' if n_jobs > 1 else ''}", flush=True)
+    t0 = time.perf_counter()
+    results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var)
+    duration = time.perf_counter() - t0
+    if sweep_seeds:
+        _copy_main_point(out, sweep_seeds)
+    tables: dict[str, str] = {}
+    specs = [("table2a", "ballistic", PAPER_TABLE2A, "Table 2a: SRLfD (K = 6, S_d = 4) and the baselines")]
+    if sweep_seeds:
+        specs += [("table2b", "ballistic-sweep-k", PAPER_TABLE2B, "Table 2b: SRLfD S_d = 4, number of oracles K"),
+                  ("table2c", "ballistic-sweep-sd", PAPER_TABLE2C, "Table 2c: SRLfD K = 6, state size S_d")]
+    for key, exp, paper, title in specs:
+        tables[key] = compare_report(out / "transfer" / exp, report / key, metric="val/tracking_error", last=5,
+                                     paper=paper, scale=SCALE, unit="10⁻³ m²", title=title)
+        print(f"\n## {title} (tracking error ×10⁻³ m², mean ± std over seeds)\n\n{tables[key]}")
+    report.mkdir(parents=True, exist_ok=True)
+    (report / "summaries.json").write_text(json.dumps(
+        {"budget": budget_name, "seeds": seeds, "sweep_seeds": sweep_seeds, "jobs": n_jobs,
+         "duration_s": duration, "runs": results}, indent=2) + "\n")
+    print(f"\nall runs: {duration:.0f} s wall on {n_jobs} process(es); tables and box plots in {report}/; "
+          f"tensorboard --logdir {out}")
+    return tables

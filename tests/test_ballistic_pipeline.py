@@ -1,0 +1,145 @@
+"""Ballistic pipeline: configs through the CLI, fit + export + load round trip, tracker baselines, reproduce."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import lightning as L
+import pytest
+import torch
+
+from srlfd.callbacks import ExportEncoder
+from srlfd.cli import main
+from srlfd.datamodules.ballistic import BallisticDataModule
+from srlfd.errors import SrlfdError
+from srlfd.models.recurrent import RecurrentSRLfD
+from srlfd.registry import load_encoder
+from srlfd.transfer.tracker import BASELINES, TrackerBudget, train_tracker
+
+CONFIGS = sorted((Path(__file__).resolve().parent.parent / "configs" / "ballistic").glob("*.yaml"))
+TINY = TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3)
+
+
+@pytest.fixture
+def registry(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    reg = tmp_path / "registry"
+    monkeypatch.setenv("SRLFD_REGISTRY", str(reg))
+    monkeypatch.chdir(tmp_path)  # configs log under ./runs
+    return reg
+
+
+def test_there_are_ballistic_configs() -> None:
+    assert {p.name for p in CONFIGS} >= {"srlfd.yaml", "srlfd-quick.yaml"}
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.name)
+def test_config_parses(config: Path, registry: Path) -> None:
+    from srlfd.lightning_cli import SrlfdCLI
+
+    cli = SrlfdCLI(args=["--config", str(config)], run=False)
+    assert isinstance(cli.model, RecurrentSRLfD)
+    assert isinstance(cli.datamodule, BallisticDataModule)
+    assert cli.model.n_heads == cli.datamodule.n_oracles
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.name)
+def test_config_fast_dev_run_exports(config: Path, registry: Path) -> None:
+    assert main(["fit", "--config", str(config), "--trainer.fast_dev_run", "true"]) == 0
+    encoder = load_encoder("srlfd-ballistic-s4-k6", registry=registry)
+    assert encoder.card["method"] == "srlfd" and encoder.card["recurrent"] is True
+    assert encoder.card["n_heads"] == 6 and len(encoder.card["oracles_v0_alpha_deg"]) == 6
+
+
+def test_fit_export_load_round_trip(registry: Path) -> None:
+    L.seed_everything(0, verbose=False)
+    model = RecurrentSRLfD(n_heads=2, state_dim=3, lr=1e-2)
+    data = BallisticDataModule(n_oracles=2, iterations_per_epoch=5, seed=0)
+    trainer = L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        enable_model_summary=False, callbacks=[ExportEncoder(registry=str(registry))])
+    trainer.fit(model, datamodule=data)
+    loaded = load_encoder("srlfd-ballistic-s3-k2", registry=registry)
+    obs = next(iter(data.val_dataloader()))["obs"].reshape(-1, 12, 2)
+    gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.unroll(obs, generator=gen()), model.phi.unroll(obs, generator=gen()),
+                                   rtol=0, atol=0)
+    assert not any(p.requires_grad for p in loaded.parameters())
+    assert loaded.card["metrics"]["val/tracking_error"] > 0
+
+
+@pytest.mark.parametrize("encoder", [*BASELINES, "srlfd-ballistic-s3-k2"])
+def test_tracker_on_every_baseline(encoder: str, registry: Path, tmp_path: Path) -> None:
+    if encoder.startswith("srlfd-"):
+        from srlfd.nn import LinearRecurrentEncoder
+        from srlfd.registry import save_encoder
+
+        save_encoder(LinearRecurrentEncoder(3), encoder, {"method": "srlfd", "experiment": "ballistic", "n_heads": 2},
+                     registry=registry)
+    summary = train_tracker(encoder, seed=0, budget=TINY, out=tmp_path / "runs")
+    run_dir = Path(summary["run_dir"])
+    assert run_dir.parent.parent == tmp_path / "runs" / "transfer" / "ballistic"
+    expected = {"ground-truth": "ground-truth", "position": "position", "kalman": "kalman",
+                "random": "random-s4", "end-to-end": "end-to-end-s4", "srlfd-ballistic-s3-k2": "srlfd-s3-k2"}
+    assert run_dir.parent.name == expected[encoder] and run_dir.name == "seed0"
+    assert list(run_dir.glob("events.out.tfevents.*"))
+    on_disk = json.loads((run_dir / "summary.json").read_text())
+    assert on_disk["tracking_error"] == summary["tracking_error"] > 0
+    assert len(on_disk["val_history"]) == (1 if encoder == "kalman" else 2)
+    if encoder != "kalman":  # the same seed gives the same run
+        again = train_tracker(encoder, seed=0, budget=TINY, out=tmp_path / "runs")
+        assert again["val_history"] == summary["val_history"]
+
+
+def test_tracker_frozen_encoders_stay_frozen(registry: Path, tmp_path: Path) -> None:
+    from srlfd.nn import LinearRecurrentEncoder
+    from srlfd.transfer._tracker_impl import EncoderStates, TrackerModule
+
+    phi = LinearRecurrentEncoder(4, init_std=0.02, seed=0)
+    before = {k: v.clone() for k, v in phi.state_dict().items()}
+    module = TrackerModule(EncoderStates(phi, trainable=False), 4, lr=1e-2)
+    params = module.configure_optimizers().param_groups[0]["params"]
+    assert all(p.requires_grad for p in params) and len(params) == 4  # psi only: 2 weights + 2 biases
+    train_tracker("random", seed=0, budget=TINY, out=tmp_path / "runs")
+    assert all(torch.equal(before[k], v) for k, v in phi.state_dict().items())
+
+
+def test_tracker_cli_validates_inputs(registry: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["transfer", "tracker", "--encoder", "srlfd-balistic-s4-k6"]) == 2
+    assert "no encoder named" in capsys.readouterr().err
+    assert main(["transfer", "tracker", "--encoder", "random", "--iterations", "0"]) == 2
+    assert "must be positive" in capsys.readouterr().err
+    assert main(["transfer", "tracker", "--encoder", "kalman", "--kalman-position-var", "-1"]) == 2
+    with pytest.raises(SrlfdError, match="state-dim"):
+        train_tracker("end-to-end", state_dim=0, budget=TINY)
+
+
+def test_tracker_cli_kalman(registry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "k"
+    assert main(["transfer", "tracker", "--encoder", "kalman", "--kalman-position-var", "1", "--out", str(out)]) == 0
+    summary = json.loads((out / "transfer" / "ballistic" / "kalman" / "seed0" / "summary.json").read_text())
+    assert summary["kalman_position_var"] == 1.0 and 1e-3 < summary["tracking_error"] < 1.0
+
+
+def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import srlfd.reproduce.ballistic as rb
+    import srlfd.transfer.tracker as tr
+
+    monkeypatch.setitem(rb.PRETRAIN_BUDGETS, "quick", rb.PretrainBudget(4, 2, 1, 1e-2))
+    monkeypatch.setitem(tr.TRACKER_BUDGETS, "quick", TINY)
+    monkeypatch.setattr(rb, "K_SWEEP", (2, 6))
+    monkeypatch.setattr(rb, "SD_SWEEP", (3, 4))
+    monkeypatch.chdir(tmp_path)
+    tables = [rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
+              for i in range(2)]
+    assert tables[0] == tables[1]
+    assert set(tables[0]) == {"table2a", "table2b", "table2c"}
+    for key in ("srlfd-s4-k6", "kalman", "ground-truth", "position", "random-s4", "end-to-end-s4"):
+        assert f"`{key}`" in tables[0]["table2a"]
+    assert "`srlfd-s4-k2`" in tables[0]["table2b"] and "`srlfd-s4-k6`" in tables[0]["table2b"]
+    assert "`srlfd-s3-k6`" in tables[0]["table2c"]
+    for name in ("table.md", "table.csv", "boxplot.png"):
+        assert (tmp_path / "rep0" / "table2a" / name).is_file()
+    assert (tmp_path / "runs0" / "registry" / "seed0" / "srlfd-ballistic-s4-k6.json").is_file()
+    assert (tmp_path / "runs0" / "pretrain" / "ballistic" / "srlfd-s4-k6" / "seed0").is_dir()
+    assert not (Path(__file__).resolve().parent.parent / "checkpoints" / "srlfd-ballistic-s4-k6.json").exists()
