@@ -2,7 +2,8 @@
 
 * :class:`EncoderStateVecEnv` runs a frozen registry encoder on every env's frames and emits the paper's state
   ``[phi(o_{t-1}), phi(o_t)]`` (float32, ``2 * latent_dim``), batched over envs in one forward pass under
-  ``torch.no_grad()``, so the replay buffer holds small vectors instead of images.
+  ``torch.no_grad()`` (each frame is encoded once: ``phi(o_{t-1})`` is kept from the previous step), so the replay
+  buffer holds small vectors instead of images.
 * :class:`FramePairVecEnv` emits the raw pair ``(o_{t-1}, o_t)`` as uint8 ``(2, H, W, C)`` for the raw-pixels
   baseline, whose SAC trains the same phi end to end.
 * :class:`ShapedReward` (a gymnasium wrapper) replaces the sparse training reward by ``-distance`` plus a bonus
@@ -31,7 +32,11 @@ __all__ = ["EncoderStateVecEnv", "FramePairVecEnv", "ShapedReward"]
 
 
 class _PairVecEnv(VecEnvWrapper):
-    """Tracks each env's previous frame and turns frames into pairs; subclasses map pairs to observations."""
+    """Pairs each env's previous and current frame, through a per-frame embedding that is computed once per frame.
+
+    Subclasses define ``_embed(frames: (M, H, W, C) uint8) -> (M, ...)`` and ``_pair(prev, cur) -> observations``;
+    the previous step's embeddings are cached, so every frame is embedded (encoded) exactly once.
+    """
 
     def __init__(self, venv: VecEnv, observation_space: spaces.Space) -> None:
         frame_space = venv.observation_space
@@ -39,36 +44,43 @@ class _PairVecEnv(VecEnvWrapper):
             f"expected uint8 (H, W, C) image observations, got {frame_space}; make the env with obs_mode='pixels'"
         )
         super().__init__(venv, observation_space=observation_space)
-        self._prev = np.zeros((venv.num_envs, *frame_space.shape), dtype=np.uint8)
+        self._prev: np.ndarray | None = None  # embeddings of each env's previous frame, (N, ...)
 
-    def _from_pairs(self, prev: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        """``prev, obs: (N, H, W, C)`` uint8 -> ``(N, *observation_space.shape)``."""
+    def _embed(self, frames: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
     def reset(self) -> np.ndarray:
-        obs = np.asarray(self.venv.reset())
-        self._prev = obs.copy()  # first step of an episode: o_{t-1} := o_0
-        return self._from_pairs(obs, obs)
+        z = self._embed(np.asarray(self.venv.reset()))
+        self._prev = z  # first step of an episode: o_{t-1} := o_0
+        return self._pair(z, z)
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        obs = np.asarray(obs)
-        # Terminal frames belong to the finished episode: pair them with its previous frame, in the same batch.
+        assert self._prev is not None, "call reset() before step()"
+        # Terminal frames belong to the finished episodes: embed them in the same batch as the new frames.
         term = [i for i, d in enumerate(dones) if d and infos[i].get("terminal_observation") is not None]
-        prev = np.concatenate([self._prev, self._prev[term]]) if term else self._prev
-        cur = np.concatenate([obs, np.stack([infos[i]["terminal_observation"] for i in term])]) if term else obs
+        frames = np.asarray(obs)
+        if term:
+            frames = np.concatenate([frames, np.stack([infos[i]["terminal_observation"] for i in term])])
+        z_all = self._embed(frames)
+        z = z_all[: self.num_envs]
+        if term:
+            terminal = self._pair(self._prev[term], z_all[self.num_envs:])
+            for j, i in enumerate(term):
+                infos[i] = dict(infos[i], terminal_observation=terminal[j])
         # After a done, `obs` is the next episode's o_0 (SB3 auto-reset): its previous frame is itself.
-        prev = prev.copy()
-        prev[: self.num_envs][dones] = obs[dones]
-        out = self._from_pairs(prev, cur)
-        for j, i in enumerate(term):
-            infos[i] = dict(infos[i], terminal_observation=out[self.num_envs + j])
-        self._prev = obs.copy()
-        return out[: self.num_envs], rewards, dones, infos
+        prev = np.where(dones.reshape(-1, *([1] * (z.ndim - 1))), z, self._prev)
+        self._prev = z
+        return self._pair(prev, z), rewards, dones, infos
 
 
 class EncoderStateVecEnv(_PairVecEnv):
     """Observations ``[phi(o_{t-1}), phi(o_t)]``: float32 ``(N, 2 * latent_dim)`` from a frozen frame encoder.
+
+    Each frame is encoded once (the previous step's latents are kept), batched over envs under ``no_grad``.
 
     Args:
         venv: vectorised env emitting uint8 ``(H, W, C)`` frames matching ``encoder.obs_shape``.
@@ -92,21 +104,19 @@ class EncoderStateVecEnv(_PairVecEnv):
         super().__init__(venv, space)
 
     @torch.no_grad()
-    def _from_pairs(self, prev: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        p = torch.from_numpy(prev).to(self.device)
-        o = torch.from_numpy(obs).to(self.device)
-        if hasattr(self.encoder, "encode_pair"):
-            z = self.encoder.encode_pair(p, o)
-        else:
-            z = torch.cat([self.encoder(p), self.encoder(o)], dim=1)
-        return z.float().cpu().numpy()
+    def _embed(self, frames: np.ndarray) -> np.ndarray:
+        return self.encoder(torch.from_numpy(frames).to(self.device)).float().cpu().numpy()
+
+    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
+        return np.concatenate([prev, cur], axis=1)
 
 
 class FramePairVecEnv(_PairVecEnv):
     """Observations ``(o_{t-1}, o_t)``: uint8 ``(N, 2, H, W, C)``, for SAC trained end to end on pixels.
 
     The 4-D space is deliberately not an SB3 "image space", so SB3 neither transposes it nor divides it by 255:
-    the features extractor (:class:`srlfd.transfer.sac.PairConvExtractor`) normalises, like every srlfd encoder.
+    the features extractor (:class:`srlfd.transfer.sac_parts.PairConvExtractor`) normalises, like every srlfd
+    encoder.
     """
 
     def __init__(self, venv: VecEnv) -> None:
@@ -114,8 +124,11 @@ class FramePairVecEnv(_PairVecEnv):
         space = spaces.Box(0, 255, shape=(2, h, w, c), dtype=np.uint8)
         super().__init__(venv, space)
 
-    def _from_pairs(self, prev: np.ndarray, obs: np.ndarray) -> np.ndarray:
-        return np.stack([prev, obs], axis=1)
+    def _embed(self, frames: np.ndarray) -> np.ndarray:
+        return frames.copy()  # DummyVecEnv reuses its buffer: keep our own copy of the previous frames
+
+    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
+        return np.stack([prev, cur], axis=1)
 
 
 class ShapedReward(gym.Wrapper):
