@@ -298,7 +298,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = SacConfig()
     parser.add_argument("--encoder", required=True,
                         help="registry name of a frozen image encoder (e.g. srlfd-reacher-s16), or ground-truth | raw-pixels")
-    parser.add_argument("--experiment", choices=EXPERIMENTS, default=defaults.experiment)
+    parser.add_argument("--experiment", choices=EXPERIMENTS, default=defaults.experiment, help=_field_doc("experiment"))
     for name in SacConfig.__dataclass_fields__:
         if name in ("encoder", "experiment", "net_arch"):
             continue
