@@ -134,7 +134,7 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
               for i in range(2)]
     assert tables[0] == tables[1]
     assert set(tables[0]) == {"table2a", "table2b", "table2c"}
-    for key in ("srlfd-s4-k6", "kalman", "ground-truth", "position", "random-s4", "end-to-end-s4"):
+    for key in ("srlfd-s4-k6", "kalman", "kalman-pvar1", "ground-truth", "position", "random-s4", "end-to-end-s4"):
         assert f"`{key}`" in tables[0]["table2a"]
     assert "`srlfd-s4-k2`" in tables[0]["table2b"] and "`srlfd-s4-k6`" in tables[0]["table2b"]
     assert "`srlfd-s3-k6`" in tables[0]["table2c"]

@@ -35,6 +35,8 @@ SD_SWEEP = (2, 3, 4, 5, 6, 7, 8, 10, 12, 14, 20)
 """State sizes of Table 2c (K = 6)."""
 MAIN_K, MAIN_SD = 6, 4
 """The paper's default SRLfD configuration."""
+KALMAN_ALT_NAME, KALMAN_ALT_VAR = "kalman-pvar1", 1.0
+"""Table 2a also shows the Kalman filter with an initial position variance of 1 m² (ours is 0 m²)."""
 SCALE = 1e3
 """Tables report tracking errors in 10⁻³ m², as the paper does."""
 
@@ -129,6 +131,9 @@ def plan(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
     jobs.sort(key=lambda j: -j["sd"])  # big states first: better packing over processes
     for seed in range(seeds):
         jobs += [{"kind": "baseline", "encoder": b, "seed": seed, "experiment": "ballistic"} for b in BASELINES]
+        # The other Kalman convention, for the record (instant): initial position variance 1 m² instead of 0.
+        jobs.append({"kind": "baseline", "encoder": "kalman", "seed": seed, "experiment": "ballistic",
+                     "name": KALMAN_ALT_NAME, "kalman_position_var": KALMAN_ALT_VAR})
     return jobs
 
 
@@ -196,8 +201,8 @@ def run_job(job: dict[str, Any], budget_name: str, out: str, kalman_position_var
     registry = Path(out) / "registry" / f"seed{seed}"
     if job["kind"] == "baseline":
         return [train_tracker(job["encoder"], seed=seed, budget=tracker_budget, budget_name=budget_name,
-                              state_dim=MAIN_SD, kalman_position_var=kalman_position_var, out=out,
-                              experiment=job["experiment"])]
+                              state_dim=MAIN_SD, kalman_position_var=job.get("kalman_position_var", kalman_position_var),
+                              out=out, experiment=job["experiment"], name=job.get("name"))]
     pre = pretrain_srlfd(job["k"], job["sd"], seed, budget_name, out, registry)
     print(f"pretrained {pre['name']} seed {seed}: val tracking error "
           f"{pre['val_tracking_error_best'] * SCALE:.4g} ×10⁻³ in {pre['duration_s']:.0f} s", flush=True)
