@@ -184,6 +184,8 @@ def _short(tmp_path, encoder, **kw):
     with open(folder / "progress.csv") as f:
         rows = list(csv.DictReader(f))
     assert "eval/success_rate" in rows[0] and "train/actor_loss" in rows[0]  # rollout/ appears every 4 episodes
+    with pytest.raises(SrlfdError, match="already holds a finished run; pass --overwrite"):
+        sac.train(cfg)
     return summary
 
 

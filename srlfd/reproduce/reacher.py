@@ -192,7 +192,8 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
         for seed in range(seeds):
             args = [*_srlfd(), "transfer", "sac", "--encoder", enc, "--experiment", e, "--seed", str(seed),
                     "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every), "--eval-episodes",
-                    str(budget.eval_episodes), "--out", str(runs), "--threads", "1", *more, *budget.sac_args]
+                    str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--overwrite", *more,
+                    *budget.sac_args]  # --overwrite: only runs not done with this budget's steps get here
             cfg = SacConfig(encoder=enc, experiment=e, seed=seed, out=str(runs),
                             latent_dim=s // 2 if m == "raw-pixels" else 8)
             rd = run_dir_for(cfg)

@@ -100,6 +100,8 @@ class SacConfig:
     """Torch device of SAC and of the encoder."""
     verbose: int = 0
     """SB3 verbosity (1 also prints SB3's table to stdout)."""
+    overwrite: bool = False
+    """Replace a finished run of the same folder (an unfinished one is always replaced)."""
 
     def __post_init__(self) -> None:
         if self.experiment not in EXPERIMENTS:
@@ -237,6 +239,25 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, nn.Module | None]:
     return model, train_env, eval_env, encoder
 
 
+_RUN_FILES = ("events.out.tfevents.*", "progress.csv", "agent.zip", "agent_last.zip", "summary.json")
+
+
+def _check_previous(out: Path, overwrite: bool) -> None:
+    try:
+        status = json.loads((out / "summary.json").read_text()).get("status")
+    except (OSError, json.JSONDecodeError):
+        return
+    if status == "done" and not overwrite:
+        raise SrlfdError(f"{out} already holds a finished run; pass --overwrite to replace it, or another --seed/--out")
+
+
+def _clear_previous(out: Path) -> None:
+    """Remove a previous run's files (only the ones a run writes), so curves never mix two runs' events."""
+    for pattern in _RUN_FILES:
+        for f in out.glob(pattern):
+            f.unlink()
+
+
 def train(cfg: SacConfig) -> dict[str, Any]:
     """Run one transfer: build, learn with periodic evaluation and saving, write ``summary.json``; return it."""
     import torch
@@ -246,8 +267,10 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     from srlfd.transfer import sac_parts
 
     torch.set_num_threads(cfg.threads)
-    model, train_env, eval_env, encoder = build(cfg)
     out = run_dir_for(cfg)
+    _check_previous(out, cfg.overwrite)
+    model, train_env, eval_env, encoder = build(cfg)
+    _clear_previous(out)
     out.mkdir(parents=True, exist_ok=True)
     method, state_dim = _group(cfg)
     hparams = {k: v for k, v in dataclasses.asdict(cfg).items()
@@ -303,6 +326,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if name in ("encoder", "experiment", "net_arch"):
             continue
         default = getattr(defaults, name)
+        if isinstance(default, bool):
+            parser.add_argument(f"--{name.replace('_', '-')}", action="store_true", help=_field_doc(name))
+            continue
         typ = type(default) if default is not None else (int if name == "buffer_size" else str)
         choices = ("sparse", "dense") if name == "reward" else None
         parser.add_argument(f"--{name.replace('_', '-')}", type=typ, default=default, choices=choices,
