@@ -117,3 +117,21 @@ def test_cli_generates_and_reports(minari_root, capsys):
     assert main(["demos", "info", "srlfd/reacher-k2-val-v0"]) == 0
     assert '"split": "val"' in capsys.readouterr().out
     assert main(["demos", "info", "srlfd/reacher-k3-val-v0"]) == 2  # missing: one-line error, exit 2
+
+
+def test_sac_oracle_demos_from_registry(minari_root, tmp_path):
+    """``--oracle sac`` runs a registry SAC actor (here an untrained one, saved without any training)."""
+    import torch
+
+    from srlfd.oracles import SacActor, load
+    from srlfd.registry import save_encoder
+
+    torch.manual_seed(0)
+    registry = tmp_path / "registry"
+    save_encoder(SacActor(hidden=(16,)), "reacher-sac", {"method": "sac-oracle", "experiment": "reacher",
+                                                         "state_dim": 4}, registry=registry)
+    (did,) = demos.generate_demos("reacher", 1, 2, 0, oracle="sac", registry=str(registry))
+    arrays = demos.load_demos(did)
+    assert arrays.metadata["oracle"] == "sac"
+    acts = load("sac", registry=str(registry)).act(arrays.state[arrays.has_action], arrays.goal[arrays.has_action])
+    np.testing.assert_allclose(arrays.actions[arrays.has_action], acts, atol=1e-6)
