@@ -61,6 +61,8 @@ def test_oracle_law_is_seeded_and_in_range() -> None:
     v0b, alphab = draw_oracles(50, seed=3)
     assert torch.equal(v0, v0b) and torch.equal(alpha, alphab)
     assert not torch.equal(v0, draw_oracles(50, seed=4)[0])
+    v6, a6 = draw_oracles(6, seed=3)  # nested sets for the K sweep
+    assert torch.equal(v6, v0[:6]) and torch.equal(a6, alpha[:6])
     assert (v0 >= 10).all() and (v0 <= 30).all()
     deg = torch.rad2deg(alpha)
     assert (deg >= 20 - 1e-4).all() and (deg <= 70 + 1e-4).all()

@@ -94,13 +94,17 @@ def trajectories(v0: Tensor, alpha0: Tensor, y0: Tensor, n_positions: int = T_PO
 
 
 def draw_oracles(n_oracles: int, seed: int) -> tuple[Tensor, Tensor]:
-    """The oracle law: ``(v0 (K,) m/s, alpha0 (K,) rad)``, v0 ~ U[10, 30], alpha0 ~ U[20°, 70°], from ``seed``."""
+    """The oracle law: ``(v0 (K,) m/s, alpha0 (K,) rad)``, v0 ~ U[10, 30], alpha0 ~ U[20°, 70°], from ``seed``.
+
+    The oracles of ``n_oracles = K`` are the first K of any larger ``n_oracles`` with the same seed.
+    """
     assert n_oracles > 0, f"n_oracles must be positive, got {n_oracles}"
     gen = torch.Generator().manual_seed(int(seed))
-    u = torch.rand(2, n_oracles, generator=gen, dtype=torch.float64)
-    v0 = ORACLE_V0_RANGE[0] + (ORACLE_V0_RANGE[1] - ORACLE_V0_RANGE[0]) * u[0]
+    # (K, 2), drawn row by row: the first K oracles of a larger K are the same, so the K sweep's sets are nested.
+    u = torch.rand(n_oracles, 2, generator=gen, dtype=torch.float64)
+    v0 = ORACLE_V0_RANGE[0] + (ORACLE_V0_RANGE[1] - ORACLE_V0_RANGE[0]) * u[:, 0]
     lo, hi = ORACLE_ALPHA_DEG_RANGE
-    alpha0 = torch.deg2rad(lo + (hi - lo) * u[1])
+    alpha0 = torch.deg2rad(lo + (hi - lo) * u[:, 1])
     return v0.float(), alpha0.float()
 
 
