@@ -24,7 +24,7 @@ see different paths.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import lightning as L
 import torch
@@ -95,7 +95,7 @@ def tracker_validation_set(n_positions: int = T_POSITIONS, dtype: torch.dtype = 
 class _Iterations(IterableDataset):
     """One item = one whole training batch; ``iterations`` items per epoch, regenerated from the seed."""
 
-    def __init__(self, make_batch, iterations: int, seed: int) -> None:  # type: ignore[no-untyped-def]
+    def __init__(self, make_batch: Callable[[torch.Generator], dict[str, Tensor]], iterations: int, seed: int) -> None:
         self.make_batch = make_batch
         self.iterations = iterations
         self.seed = seed

@@ -100,7 +100,7 @@ def resolve_budget(name: str, iterations: int | None = None, epochs: int | None 
     if name not in TRACKER_BUDGETS:
         raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
     b = TRACKER_BUDGETS[name]
-    overrides = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
+    overrides: dict[str, Any] = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
     for key, value in overrides.items():
         if value is not None and value <= 0:
             raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
@@ -121,7 +121,7 @@ def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None
         int(n_heads) if n_heads is not None else None)
 
 
-def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None):  # type: ignore[no-untyped-def]
+def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None) -> tuple[Any, int, Any]:
     """``(states module, state size, card or None)`` for an encoder name or baseline."""
     from srlfd.transfer._tracker_impl import EncoderStates, GroundTruthStates, PositionStates
 
@@ -134,20 +134,20 @@ def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None)
     from srlfd.nn import LinearRecurrentEncoder
 
     if encoder == "random":
-        phi = LinearRecurrentEncoder(state_dim, init_std=0.02, seed=seed)
-        phi.requires_grad_(False)
-        return EncoderStates(phi, trainable=False), state_dim, None
+        random_phi = LinearRecurrentEncoder(state_dim, init_std=0.02, seed=seed)
+        return EncoderStates(random_phi, trainable=False), state_dim, None
     if encoder == "end-to-end":
         return EncoderStates(LinearRecurrentEncoder(state_dim), trainable=True), state_dim, None
     from srlfd.registry import load_encoder
 
     phi = load_encoder(encoder, registry=registry)  # RegistryError lists close names when unknown
-    if tuple(phi.obs_shape) != (2,):
-        raise SrlfdError(f"encoder {encoder!r} takes observations of shape {tuple(phi.obs_shape)}; the tracker feeds "
-                         "(x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')")
+    card: dict[str, Any] = phi.card  # type: ignore[assignment]  # set by load_encoder
+    if tuple(card["obs_shape"]) != (2,):
+        raise SrlfdError(f"encoder {encoder!r} takes observations of shape {tuple(card['obs_shape'])}; the tracker "
+                         "feeds (x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')")
     from srlfd.nn import state_dim_of
 
-    return EncoderStates(phi, trainable=False), state_dim_of(phi), phi.card
+    return EncoderStates(phi, trainable=False), state_dim_of(phi), card
 
 
 def train_tracker(
@@ -209,6 +209,7 @@ def train_tracker(
         from srlfd.datamodules.ballistic import BallisticTrackerDataModule
         from srlfd.transfer._tracker_impl import TrackerModule
 
+        assert states_module is not None
         torch.manual_seed(seed)
         module = TrackerModule(states_module, s_dim, lr=budget.lr)
         data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
