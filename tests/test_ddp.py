@@ -1,0 +1,55 @@
+"""Issue 11: configs train unchanged under DDP (2 CPU processes, gloo); ranks see different data; rank 0 alone exports."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+TESTS = Path(__file__).resolve().parent
+
+
+def _fit_ddp(tmp_path: Path, config: Path, *overrides: str) -> Path:
+    probe = tmp_path / "probe"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
+           "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "srlfd.cli", "fit", "--config", str(config),
+           "--trainer.strategy=ddp", "--trainer.devices=2", "--trainer.accelerator=cpu",
+           "--trainer.enable_progress_bar=false", "--trainer.enable_model_summary=false",
+           f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+           "--trainer.callbacks+=ddp_probe.BatchProbe", f"--trainer.callbacks.out_dir={probe}", *overrides]
+    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return probe
+
+
+def _check_ranks(probe: Path, registry: Path, name: str) -> None:
+    r0 = (probe / "rank0.txt").read_text().split("\n")[:-1]
+    r1 = (probe / "rank1.txt").read_text().split("\n")[:-1]
+    assert r0 and len(r0) == len(r1)
+    assert all(line.startswith("2 ") for line in r0 + r1), "world size was not 2"
+    assert not set(r0) & set(r1), "two ranks trained on an identical batch"
+    entries = sorted(p.name for p in registry.iterdir())
+    assert entries == [f"{name}.json", f"{name}.safetensors"]  # one entry, written once, no temp files
+
+
+def test_ballistic_srlfd_under_ddp(tmp_path):
+    _fit_ddp(tmp_path, REPO / "configs" / "ballistic" / "srlfd-quick.yaml",
+             "--data.init_args.iterations_per_epoch=5", "--trainer.max_epochs=1")
+    _check_ranks(tmp_path / "probe", tmp_path / "registry", "srlfd-ballistic-s4-k6")
+
+
+def test_image_srlfd_under_ddp(tmp_path, monkeypatch):
+    pytest.importorskip("pybullet")
+    from srlfd.demos import generate_demos
+
+    generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
+    _fit_ddp(tmp_path, REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml",
+             "--data.init_args.dataset=srlfd/reacher-k2-train-v0", "--data.init_args.tasks=2",
+             "--data.init_args.batch_per_task=4", "--data.init_args.steps_per_epoch=3",
+             "--model.init_args.tasks=2", "--trainer.max_epochs=1")
+    _check_ranks(tmp_path / "probe", tmp_path / "registry", "srlfd-reacher-s16")
