@@ -35,12 +35,17 @@ trainer:
       init_args:
         monitor: val/tracking_error
         mode: min
-        save_last: false
         filename: best
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:  # periodic last.ckpt: `--ckpt_path last` resumes an interrupted run mid-epoch
+        save_last: true
+        save_top_k: 0
+        every_n_train_steps: 1000
     - class_path: lightning.pytorch.callbacks.EarlyStopping
       init_args:
         monitor: val/tracking_error
         mode: min
+        check_on_train_epoch_end: false  # judge on validation results only (also when max_steps ends an epoch early)
         patience: 40
     - class_path: srlfd.callbacks.ExportEncoder
       init_args:

@@ -1,0 +1,100 @@
+"""Issue 10: untrusted files, interruption and bad input — each case a test."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+
+from srlfd.cli import main
+
+REPO = Path(__file__).resolve().parent.parent
+QUICK = REPO / "configs" / "ballistic" / "srlfd-quick.yaml"
+
+
+class Payload:
+    """Anything that is not a tensor/primitive: unpickling it would mean running code from the file."""
+
+    def __reduce__(self):
+        return (os.system, ("echo pwned > pwned.txt",))
+
+
+def test_export_never_unpickles_code(tmp_path, capsys):
+    evil = tmp_path / "evil.ckpt"
+    torch.save({"state_dict": {}, "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD", "x": Payload()}, evil)
+    assert main(["export", str(evil)]) == 2
+    assert "weights_only" in capsys.readouterr().err
+    assert not (tmp_path / "pwned.txt").exists()
+
+
+def test_export_refuses_a_class_outside_srlfd(tmp_path, capsys):
+    ckpt = tmp_path / "foreign.ckpt"
+    torch.save({"state_dict": {}, "srlfd_class_path": "os.path.join", "hyper_parameters": {}}, ckpt)
+    assert main(["export", str(ckpt)]) == 2
+    assert "outside the srlfd packages" in capsys.readouterr().err
+
+
+def _fit_cmd(tmp_path: Path, *extra: str) -> list[str]:
+    return [sys.executable, "-m", "srlfd.cli", "fit", "--config", str(QUICK),
+            "--trainer.enable_progress_bar=false", "--trainer.enable_model_summary=false",
+            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}", *extra]
+
+
+def test_killed_fit_resumes_from_last_checkpoint(tmp_path):
+    """SIGKILL mid-epoch, then `--ckpt_path last` continues from the periodic last.ckpt, not from scratch."""
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    args = ["--data.init_args.iterations_per_epoch=100000", "--trainer.max_epochs=1"]
+    ckpt_dir = tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "seed0-quick" / "checkpoints"
+    proc = subprocess.Popen(_fit_cmd(tmp_path, *args), cwd=tmp_path, env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.time() + 240
+        last = ckpt_dir / "last.ckpt"
+        while not last.exists() and time.time() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert last.exists(), f"no last.ckpt was written before the kill; stderr: {proc.stderr.read()[-2000:] if proc.poll() is not None else ''}"
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    step_killed = torch.load(ckpt_dir / "last.ckpt", weights_only=True)["global_step"]
+    assert step_killed > 0
+    # Resume with a short remaining budget: the run must start from step_killed, then finish and export.
+    resumed = subprocess.run(
+        _fit_cmd(tmp_path, f"--trainer.max_steps={step_killed + 10}", "--data.init_args.iterations_per_epoch=100000",
+                 "--trainer.max_epochs=1", "--ckpt_path=last"),
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "Restoring states from the checkpoint" in resumed.stderr + resumed.stdout
+    assert torch.load(ckpt_dir / "last.ckpt", weights_only=True)["global_step"] == step_killed + 10
+    assert (tmp_path / "registry" / "srlfd-ballistic-s4-k6.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["transfer", "tracker", "--encoder", "srlfd-balistic-s4-k6"], "no encoder named"),
+        (["zoo", "show", "no-such-encoder"], "no encoder named"),
+        (["export", "does-not-exist.ckpt"], "does not exist"),
+    ],
+)
+def test_bad_input_is_one_clear_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+
+
+def test_unknown_config_key_fails_before_training(tmp_path):
+    proc = subprocess.run(_fit_cmd(tmp_path, "--model.init_args.no_such_key=1"), cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert "no_such_key" in proc.stderr
+    assert not (tmp_path / "runs").exists() and not (tmp_path / "registry").exists()
