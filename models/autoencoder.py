@@ -39,7 +39,7 @@ class ConvDecoder(nn.Module):
 
         def deconv(c_in: int, c_out: int, k: int, s: int, out_hw: tuple[int, int], in_hw: tuple[int, int]
                    ) -> nn.ConvTranspose2d:
-            pad = tuple(o - ((i - 1) * s + k) for o, i in zip(out_hw, in_hw, strict=True))
+            pad = (out_hw[0] - ((in_hw[0] - 1) * s + k), out_hw[1] - ((in_hw[1] - 1) * s + k))
             return nn.ConvTranspose2d(c_in, c_out, kernel_size=k, stride=s, output_padding=pad)
 
         self.fc = nn.Linear(latent_dim, 32 * self.start[0] * self.start[1])
@@ -96,7 +96,7 @@ class AutoEncoder(RepresentationModule):
         """``obs`` uint8 ``(B, H, W, 3)`` → (reconstruction in [0, 1], extra loss terms)."""
         return self.decoder(self.phi(obs)), {}
 
-    def _shared_step(self, batch: dict[str, Tensor], stage: str) -> dict[str, Tensor]:
+    def _shared_step(self, batch: dict[str, Any], stage: str) -> dict[str, Tensor]:
         obs = batch["obs"]
         recon, extra = self.reconstruct(obs)
         target = obs.float() / 255.0
@@ -107,7 +107,7 @@ class AutoEncoder(RepresentationModule):
             self._log_reconstructions(obs, recon)
         return out
 
-    def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
+    def validation_step(self, batch: dict[str, Any], batch_idx: int) -> None:
         if batch_idx == 0 and not self.trainer.sanity_checking:
             batch = {**batch, "_log_images": True}
         super().validation_step(batch, batch_idx)

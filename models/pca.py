@@ -88,6 +88,9 @@ class PCAEncoder(FrameEncoder):
     Buffers: ``mean`` ``(H·W·C,)`` and ``components`` ``(latent_dim, H·W·C)``, in [0, 1] intensity units.
     """
 
+    mean: Tensor
+    components: Tensor
+
     def __init__(self, latent_dim: int, obs_shape: Sequence[int] = (64, 64, 3)) -> None:
         obs_shape = tuple(int(s) for s in obs_shape)
         assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
@@ -148,6 +151,7 @@ class PCA(RepresentationModule):
             self._ipca = StreamingPCA(self.phi.latent_dim)
         x = obs.reshape(obs.shape[0], -1).double() / 255.0  # this batch only, on the module's device
         self._ipca.partial_fit(x)
+        assert self._ipca.mean_ is not None and self._ipca.components_ is not None
         self.phi.mean.copy_(self._ipca.mean_)
         self.phi.components.copy_(self._ipca.components_)
         self.log("train/explained_variance", float(self._ipca.explained_variance_ratio_.sum()), prog_bar=True, batch_size=obs.shape[0])

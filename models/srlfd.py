@@ -27,6 +27,8 @@ class PerHeadMSE(torchmetrics.Metric):
     """
 
     full_state_update = False
+    sums: Tensor
+    counts: Tensor
 
     def __init__(self, n_heads: int) -> None:
         super().__init__()

@@ -21,7 +21,9 @@ from typing import Any
 
 import numpy as np
 import torch
-from torch import Tensor, nn
+from torch import Tensor
+
+from srlfd.nn import FrameEncoder
 
 __all__ = [
     "TARGET_NAMES",
@@ -88,7 +90,7 @@ def gt_correlation(z: np.ndarray, y: np.ndarray) -> list[float]:
 
 
 @torch.no_grad()
-def encode_states(encoder: nn.Module, prev: Tensor, obs: Tensor, batch_size: int = 1024) -> np.ndarray:
+def encode_states(encoder: FrameEncoder, prev: Tensor, obs: Tensor, batch_size: int = 1024) -> np.ndarray:
     """``[φ(o_{t-1}), φ(o_t)]`` for uint8 frame batches ``prev``, ``obs`` ``(N, H, W, 3)`` → ``(N, 2·latent)``."""
     was_training = encoder.training
     encoder.eval()
@@ -101,7 +103,7 @@ def encode_states(encoder: nn.Module, prev: Tensor, obs: Tensor, batch_size: int
     return torch.cat(out).numpy().astype(np.float64)
 
 
-def representation_quality(encoder: nn.Module, train: dict[str, Tensor], val: dict[str, Tensor], k: int = 5
+def representation_quality(encoder: FrameEncoder, train: dict[str, Tensor], val: dict[str, Tensor], k: int = 5
                            ) -> dict[str, Any]:
     """Every metric above; ``train`` / ``val`` are ``{"prev", "obs", "state"}`` as ``quality_data`` returns them."""
     z_fit, z_val = encode_states(encoder, train["prev"], train["obs"]), encode_states(encoder, val["prev"], val["obs"])
