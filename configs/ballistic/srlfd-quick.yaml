@@ -20,7 +20,7 @@ data:
     seed: 0
     oracle_seed: 0
 trainer:
-  max_epochs: 12
+  max_epochs: 24
   log_every_n_steps: 50
   enable_progress_bar: false
   logger:
@@ -46,7 +46,7 @@ trainer:
         monitor: val/tracking_error
         mode: min
         check_on_train_epoch_end: false  # judge on validation results only (also when max_steps ends an epoch early)
-        patience: 4
+        patience: 6
     - class_path: srlfd.callbacks.ExportEncoder
       init_args:
         budget: quick

@@ -77,9 +77,9 @@ class PretrainBudget:
 PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
     # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4; max_epochs only bounds a runaway run.
     "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
-    # 6 000 iterations at a 300x larger learning rate: the shortest schedule we measured whose frozen states
-    # still give the tracker the paper's ordering (docs/notes/ballistic.md).
-    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=12, patience=4, lr=3e-2),
+    # 12 000 iterations at a 300x larger learning rate (the best checkpoint is exported: 3e-2 is noisy); 6 000 left
+    # SRLfD level with end-to-end (docs/notes/ballistic.md).
+    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=24, patience=6, lr=3e-2),
 }
 DEFAULT_SEEDS = {"quick": 3, "paper": 10}
 DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10}
