@@ -19,7 +19,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -159,19 +161,42 @@ class SacOracle:
         return a[0] if single else a
 
 
+ORACLE_FOLDER = "oracles"
+
+
+def oracle_paths() -> list[Path]:
+    """Folders searched for SAC oracles, in order: each ``$SRLFD_REGISTRY`` folder, ``./checkpoints/oracles``,
+    the shipped ``checkpoints/oracles``, then the encoder registry's own search path. Oracles live in an
+    ``oracles/`` sub-folder so that ``srlfd zoo list`` (the encoders) does not list them."""
+    from srlfd.registry import registry_paths, shipped_zoo
+
+    env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
+    return [*env, Path.cwd() / "checkpoints" / ORACLE_FOLDER, shipped_zoo() / ORACLE_FOLDER, *registry_paths()]
+
+
+def default_oracle_folder() -> Path:
+    """Where ``srlfd oracle train`` writes without ``--registry``: the first ``$SRLFD_REGISTRY`` folder, else
+    ``./checkpoints/oracles``."""
+    env = [p for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
+    return Path(env[0]) if env else Path.cwd() / "checkpoints" / ORACLE_FOLDER
+
+
 def load(name: str = "analytic", registry: str | None = None) -> Oracle:
-    """The oracle ``name``: ``"analytic"``, ``"sac"`` (= ``"reacher-sac"``) or any registry name of a SAC actor."""
+    """The oracle ``name``: ``"analytic"``, ``"sac"`` (= ``"reacher-sac"``) or the registry name of a SAC actor,
+    looked up in ``registry`` if given, else along :func:`oracle_paths`."""
     if name == "analytic":
         return AnalyticOracle()
     if name == "sac":
         name = "reacher-sac"
-    from srlfd.errors import RegistryError
     from srlfd.registry import load_encoder
 
-    try:
-        actor = load_encoder(name, registry=registry)
-    except RegistryError as e:
-        raise SrlfdError(f"{e} — train it with `srlfd oracle train --name {name}`, or use --oracle analytic") from None
+    folders = [Path(registry)] if registry is not None else oracle_paths()
+    folder = next((f for f in folders if (f / f"{name}.json").is_file()), None)
+    if folder is None:
+        where = ", ".join(str(f) for f in folders)
+        raise SrlfdError(f"no SAC oracle named {name!r} in {where}: train it with "
+                         f"`srlfd oracle train --name {name}`, or use --oracle analytic")
+    actor = load_encoder(name, registry=folder)
     if actor.card.get("method") != "sac-oracle":
         raise SrlfdError(f"registry entry {name!r} is a {actor.card.get('method')!r}, not a SAC oracle")
     return SacOracle(actor, name)
@@ -288,7 +313,8 @@ def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", re
                 "gradient_steps": gradient_steps, "seed": seed, "net_arch": [256, 256],
                 "reward": "-distance/0.1 + 10*success (training only)"},
     }
-    path = save_encoder(actor, name, fields, registry=registry, overwrite=overwrite)
+    folder = registry if registry is not None else default_oracle_folder()
+    path = save_encoder(actor, name, fields, registry=folder, overwrite=overwrite)
     return {**fields, "path": str(path)}
 
 
@@ -307,7 +333,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     tr.add_argument("--steps", type=int, default=200_000, help="environment steps")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--name", default="reacher-sac", help="registry name")
-    tr.add_argument("--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints)")
+    tr.add_argument("--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints/oracles)")
     tr.add_argument("--lr", type=float, default=1e-3, help="learning rate")
     tr.add_argument("--batch-size", type=int, default=256)
     tr.add_argument("--learning-starts", type=int, default=1000)

@@ -24,8 +24,10 @@ joint is unlimited, so its raw angle grows without bound) and θ2 in the elbow's
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import math
+import weakref
 from typing import Any
 
 import gymnasium as gym
@@ -126,6 +128,17 @@ def sample_goals(rng: np.random.Generator, n: int | None = None) -> np.ndarray:
     return np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
 
 
+#: Open environments; closed at interpreter exit, before pybullet's module is torn down (BulletClient.__del__
+#: would otherwise raise "catching classes that do not inherit from BaseException" during shutdown).
+_LIVE_ENVS: weakref.WeakSet = weakref.WeakSet()
+
+
+@atexit.register
+def _close_live_envs() -> None:
+    for env in list(_LIVE_ENVS):
+        env.close()
+
+
 @contextlib.contextmanager
 def _quiet_c_stdout():
     """Silence C-level writes to stdout and stderr (fds 1, 2) inside the block: pybullet prints its build time
@@ -211,6 +224,7 @@ class ReacherEnv(gym.Env):
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
 
         self._client: Any = None
+        _LIVE_ENVS.add(self)
         self._goal = np.zeros(2)
         self._ball_pos = np.zeros(2)
         self._ball_vel = np.zeros(2)
