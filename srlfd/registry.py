@@ -42,6 +42,7 @@ __all__ = [
     "registry_paths",
     "find_entry",
     "git_commit",
+    "update_card",
 ]
 
 SCHEMA_VERSION = 1
@@ -376,3 +377,28 @@ def _state_dim(module: nn.Module) -> int:
     from srlfd.nn import state_dim_of
 
     return state_dim_of(module)
+
+
+#: card fields ``update_card`` may not change: they define the module and vouch for the weights
+_FROZEN_FIELDS = ("schema_version", "name", "class_path", "init_args", "obs_shape", "obs_dtype", "latent_dim",
+                  "state_dim", "recurrent", "sha256")
+
+
+def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | None = None) -> Path:
+    """Add or replace card fields of an existing entry (e.g. a transfer result measured later), atomically.
+
+    Nested dicts are merged one level deep (``{"transfer": {"tracker": …}}`` keeps other transfer results). The
+    fields that define the module or vouch for the weights (class, shapes, sha256…) cannot be changed here.
+    """
+    card_path = find_entry(name, registry)
+    card = read_card(card_path)
+    frozen = sorted(set(fields) & set(_FROZEN_FIELDS))
+    if frozen:
+        raise RegistryError(f"update_card cannot change {frozen} of {name!r}; re-export the encoder instead")
+    for key, value in _jsonable(dict(fields)).items():
+        if isinstance(value, dict) and isinstance(card.get(key), dict):
+            card[key] = {**card[key], **value}
+        else:
+            card[key] = value
+    _atomic_write(card_path, (json.dumps(card, indent=2) + "\n").encode())
+    return card_path

@@ -203,3 +203,15 @@ def test_interrupted_write_leaves_no_entry(tmp_path, monkeypatch):
     monkeypatch.setattr(reg, "_atomic_write", real)
     _save(tmp_path)  # and a re-run finishes the job
     assert load_encoder("srlfd-test-s8").card["name"] == "srlfd-test-s8"
+
+
+def test_update_card_merges_and_protects_identity(tmp_path):
+    from srlfd.registry import update_card
+
+    _save(tmp_path)
+    update_card("srlfd-test-s8", {"transfer": {"tracker": {"tracking_error": 0.01, "seeds": [0]}}})
+    update_card("srlfd-test-s8", {"transfer": {"sac": {"success_rate": 0.5}}})
+    card = load_encoder("srlfd-test-s8").card  # still loads: the hash vouches for the weights, not the card text
+    assert card["transfer"] == {"tracker": {"tracking_error": 0.01, "seeds": [0]}, "sac": {"success_rate": 0.5}}
+    with pytest.raises(RegistryError, match="cannot change"):
+        update_card("srlfd-test-s8", {"sha256": "0" * 64})
