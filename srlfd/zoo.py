@@ -9,7 +9,9 @@ from typing import Any
 from srlfd.registry import find_entry, list_encoders, read_card
 
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
-TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "transfer")
+TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "gt_correlation", "transfer")
+#: the headline figure of each transfer result on a card, in order of preference
+TRANSFER_KEYS = (("tracking_error_x1e3", "e-3"), ("success_rate", ""), ("tracking_error", ""))
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -33,10 +35,27 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _fmt_transfer(transfer: Any) -> str:
+    """``{"tracker": {"tracking_error_x1e3": 57.1, "seeds": [0, 1]}}`` → ``tracker 57.1e-3 (2 seeds)``."""
+    if not isinstance(transfer, dict):
+        return _fmt(transfer)
+    parts = []
+    for runner, result in transfer.items():
+        if not isinstance(result, dict):
+            continue
+        for key, suffix in TRANSFER_KEYS:
+            if key in result:
+                seeds = result.get("seeds")
+                n = f" ({len(seeds)} seeds)" if isinstance(seeds, list) else ""
+                parts.append(f"{runner} {_fmt(result[key])}{suffix}{n}")
+                break
+    return "; ".join(parts) or "—"
+
+
 def _row(card: dict[str, Any]) -> list[str]:
     vals = {**card.get("metrics", {}), **card.get("quality", {})}
-    return [card["name"], card["method"], card["experiment"], str(card["state_dim"]),
-            *(_fmt(vals.get(k, card.get(k))) for k in TABLE_METRICS)]
+    cells = [_fmt_transfer(card.get("transfer")) if k == "transfer" else _fmt(vals.get(k)) for k in TABLE_METRICS]
+    return [card["name"], card["method"], card["experiment"], str(card["state_dim"]), *cells]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -126,7 +126,8 @@ def test_fit_help():
     assert e.value.code == 0
 
 
-CONFIGS = sorted((REPO / "configs").rglob("*.yaml"))
+# configs/overrides/ holds partial configs layered after a full one; every other YAML must parse alone.
+CONFIGS = sorted(p for p in (REPO / "configs").rglob("*.yaml") if "overrides" not in p.parts)
 
 
 def test_there_are_configs():

@@ -49,9 +49,11 @@ def test_recurrent_round_trip():
 def test_list_and_pattern(tmp_path):
     _save(tmp_path, "srlfd-test-s8")
     _save(tmp_path, "pca-test-s8")
-    names = [c["name"] for c in list_encoders()]
-    assert names == ["pca-test-s8", "srlfd-test-s8"]
-    assert [c["name"] for c in list_encoders("pca-*")] == ["pca-test-s8"]
+    names = [c["name"] for c in list_encoders()]  # the search path: our registry first, then the shipped zoo
+    assert {"pca-test-s8", "srlfd-test-s8"} <= set(names)
+    mine = tmp_path / "registry"
+    assert [c["name"] for c in list_encoders(registry=mine)] == ["pca-test-s8", "srlfd-test-s8"]
+    assert [c["name"] for c in list_encoders("pca-*", registry=mine)] == ["pca-test-s8"]
 
 
 def test_unknown_name_suggests_close_names(tmp_path):
