@@ -194,7 +194,15 @@ class BallisticDataModule(_BaseBallistic):
             raise ValueError(f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size")
         self.oracle_seed = int(oracle_seed)
         self.v0, self.alpha0 = draw_oracles(self.n_oracles, self.oracle_seed)
-        self.dataset_id = f"ballistic-oracles-k{self.n_oracles}-seed{self.oracle_seed}"
+        # "generated:": no stored dataset; the demonstrations are drawn on the fly (see dataset_description).
+        self.dataset_id = f"generated:ballistic-oracles-k{self.n_oracles}-seed{self.oracle_seed}"
+
+    def dataset_description(self) -> str:
+        """One line saying how the on-the-fly demonstrations are generated (recorded on registry cards)."""
+        return (f"generated on the fly by srlfd.datamodules.ballistic.BallisticDataModule: K = {self.n_oracles} "
+                f"ballistic oracles with v0 ~ U[10, 30] m/s, alpha0 ~ U[20, 70] deg drawn from oracle_seed = "
+                f"{self.oracle_seed}; per iteration K' = {self.tasks_per_batch} oracles x {self.paths_per_task} "
+                f"paths, y0 ~ U[0, 30] m, T = {self.n_positions} positions, path seed = {self.seed} (+ rank)")
 
     def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
         heads = torch.randperm(self.n_oracles, generator=gen)[: self.tasks_per_batch]
@@ -229,7 +237,7 @@ class BallisticTrackerDataModule(_BaseBallistic):
         if batch_size <= 0:
             raise ValueError(f"batch_size must be positive, got {batch_size}")
         self.batch_size = int(batch_size)
-        self.dataset_id = "ballistic-tracker"
+        self.dataset_id = "generated:ballistic-tracker"
 
     def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
         return random_paths(self.batch_size, gen, self.n_positions)

@@ -17,7 +17,31 @@ from torch import Tensor
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
 
-__all__ = ["RecurrentSRLfD", "log_this_step", "supervised_states", "supervised_targets"]
+__all__ = ["LR_SCHEDULES", "RecurrentSRLfD", "adam_with_schedule", "log_this_step", "supervised_states",
+           "supervised_targets"]
+
+LR_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules: ``constant`` (the paper) or ``cosine`` (decay to 0 over the run, per step)."""
+
+
+def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> Any:
+    """Adam on ``params`` at ``lr``, with the learning-rate ``schedule`` (one of :data:`LR_SCHEDULES`).
+
+    ``cosine`` anneals the rate from ``lr`` to 0 over the trainer's total optimizer steps
+    (``trainer.estimated_stepping_batches``, i.e. ``max_epochs x iterations_per_epoch`` or ``max_steps``), stepping
+    every iteration: the standard fix for a short budget, where a constant large rate leaves the last iterations
+    bouncing around the optimum instead of settling into it. Returns what ``configure_optimizers`` returns.
+    """
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    opt = torch.optim.Adam(params, lr=lr)
+    if schedule == "constant":
+        return opt
+    total = module.trainer.estimated_stepping_batches
+    if not (0 < total < float("inf")):
+        raise ValueError("lr_schedule='cosine' needs a finite run: set trainer max_epochs or max_steps")
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(total), eta_min=0.0)
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step", "frequency": 1}}
 
 
 def log_this_step(module: Any) -> bool:
@@ -51,6 +75,7 @@ class RecurrentSRLfD(RepresentationModule):
         val_seed: seed of the s_0 drawn for validation, so the validation metric is a deterministic function of
             the weights.
         experiment: experiment name on the card.
+        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal ``lr`` to 0 over the run; the quick budget).
     """
 
     method = "srlfd"
@@ -65,13 +90,20 @@ class RecurrentSRLfD(RepresentationModule):
         s0_var: float = 0.02,
         val_seed: int = 0,
         experiment: str = "ballistic",
+        lr_schedule: str = "constant",
     ) -> None:
         super().__init__(experiment=experiment, lr=lr)
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        self.lr_schedule = lr_schedule
         self.save_hyperparameters()
         self.phi = LinearRecurrentEncoder(state_dim=state_dim, obs_dim=2, s0_var=s0_var)
         self.heads = HeadBank(n_heads, state_dim, (hidden,), 2, "leaky_relu")
         self.n_heads = n_heads
         self.val_seed = val_seed
+
+    def configure_optimizers(self) -> Any:
+        return adam_with_schedule(self, self.param_groups(), self.lr, self.lr_schedule)
 
     def encoder(self) -> LinearRecurrentEncoder:
         return self.phi
@@ -85,6 +117,8 @@ class RecurrentSRLfD(RepresentationModule):
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if dm is not None and hasattr(dm, "oracle_table"):
             fields["oracles_v0_alpha_deg"] = dm.oracle_table()
+        if dm is not None and hasattr(dm, "dataset_description"):
+            fields["dataset"] = dm.dataset_description()
         return fields
 
     def predict_next(self, obs: Tensor, heads: Tensor, generator: torch.Generator | None = None) -> Tensor:

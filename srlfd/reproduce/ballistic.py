@@ -65,13 +65,15 @@ class PretrainBudget:
         iterations_per_epoch: iterations (B = 256 paths over K' tasks) between two validations.
         max_epochs: upper bound on epochs.
         patience: early-stopping patience, in epochs, on ``val/tracking_error``.
-        lr: Adam learning rate of phi and the heads.
+        lr: Adam learning rate of phi and the heads; the peak rate under ``cosine``.
+        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
     """
 
     iterations_per_epoch: int
     max_epochs: int
     patience: int
     lr: float
+    lr_schedule: str = "constant"
 
 
 PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
@@ -79,7 +81,7 @@ PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
     "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
     # 12 000 iterations at a 300x larger learning rate (the best checkpoint is exported: 3e-2 is noisy); 6 000 left
     # SRLfD level with end-to-end (docs/notes/ballistic.md).
-    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=24, patience=6, lr=3e-2),
+    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=24, patience=6, lr=3e-2, lr_schedule="cosine"),
 }
 DEFAULT_SEEDS = {"quick": 3, "paper": 10}
 DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10}
@@ -137,9 +139,42 @@ def plan(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
     return jobs
 
 
+def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dict[str, Any]:
+    """The pretraining of :func:`pretrain_srlfd` as an ``srlfd fit --config`` (LightningCLI) config.
+
+    Recorded on the card so the setup is readable in one place; ``srlfd fit --config`` on it trains the same
+    model on the same data with the same budget (the card's ``command`` is what produced the weights).
+    """
+    budget = PRETRAIN_BUDGETS[budget_name]
+    return {
+        "seed_everything": seed,
+        "model": {"class_path": "srlfd.models.recurrent.RecurrentSRLfD",
+                  "init_args": {"n_heads": n_heads, "state_dim": state_dim, "lr": budget.lr,
+                                "lr_schedule": budget.lr_schedule, "experiment": "ballistic"}},
+        "data": {"class_path": "srlfd.datamodules.ballistic.BallisticDataModule",
+                 "init_args": {"n_oracles": n_heads, "iterations_per_epoch": budget.iterations_per_epoch,
+                               "seed": seed, "oracle_seed": 0}},
+        "trainer": {
+            "max_epochs": budget.max_epochs, "deterministic": True, "num_sanity_val_steps": 0,
+            "log_every_n_steps": min(50, budget.iterations_per_epoch), "enable_progress_bar": False,
+            "callbacks": [
+                {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                 "init_args": {"monitor": "val/tracking_error", "mode": "min", "filename": "best"}},
+                {"class_path": "lightning.pytorch.callbacks.EarlyStopping",
+                 "init_args": {"monitor": "val/tracking_error", "mode": "min", "patience": budget.patience}},
+                {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": budget_name}},
+            ],
+        },
+    }
+
+
 def pretrain_srlfd(n_heads: int, state_dim: int, seed: int, budget_name: str, out: str | Path,
-                   registry: str | Path) -> dict[str, Any]:
-    """Fit recurrent SRLfD and export its phi as ``srlfd-ballistic-s<S>-k<K>`` into ``registry``."""
+                   registry: str | Path, command: str | None = None) -> dict[str, Any]:
+    """Fit recurrent SRLfD and export its phi as ``srlfd-ballistic-s<S>-k<K>`` into ``registry``.
+
+    ``command`` (the ``srlfd reproduce ballistic …`` line that runs this job) is written on the card, with the
+    job's :func:`fit_config`.
+    """
     import shutil
 
     import lightning as L
@@ -157,7 +192,7 @@ def pretrain_srlfd(n_heads: int, state_dim: int, seed: int, budget_name: str, ou
         shutil.rmtree(path)  # one run per folder, so re-runs give the same events and checkpoint
     L.seed_everything(seed, workers=True, verbose=False)
     data = BallisticDataModule(n_oracles=n_heads, iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
-    model = RecurrentSRLfD(n_heads=n_heads, state_dim=state_dim, lr=budget.lr)
+    model = RecurrentSRLfD(n_heads=n_heads, state_dim=state_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
     logger = make_logger(out, "pretrain", "ballistic", "srlfd", state_dim, n_heads, seed,
                          {"budget": budget_name, **asdict(budget), "dataset_id": data.dataset_id})
     export = ExportEncoder(registry=str(registry), overwrite=True, budget=budget_name)
@@ -169,6 +204,16 @@ def pretrain_srlfd(n_heads: int, state_dim: int, seed: int, budget_name: str, ou
         log_every_n_steps=min(50, budget.iterations_per_epoch), deterministic=True,
     )
     trainer.fit(model, datamodule=data)
+    import yaml
+
+    from srlfd.registry import update_card
+
+    # This job runs in a spawned worker, whose sys.argv is not the user's command: record the real one.
+    update_card(model.export_name(), {
+        "command": command or f"srlfd reproduce ballistic --budget {budget_name}",
+        "config": yaml.safe_dump(fit_config(n_heads, state_dim, seed, budget_name), sort_keys=False),
+        "seed": seed,
+    }, registry=registry)
     best = trainer.checkpoint_callback.best_model_score  # type: ignore[union-attr]
     return {"phase": "pretrain", "name": model.export_name(), "seed": seed, "k": n_heads, "state_dim": state_dim,
             "val_tracking_error_best": float(best) if best is not None else None, "epochs": trainer.current_epoch,
@@ -188,33 +233,77 @@ def quiet_lightning() -> None:
     warnings.filterwarnings("ignore", message=".*LeafSpec.*")
 
 
-def run_job(job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float) -> list[dict[str, Any]]:
-    """One job (a process-pool task): returns the summaries it produced."""
+RANDOM_NAME = "random-ballistic-s{state_dim}"
+"""Registry name of the random-network baseline's phi (exported by :func:`export_random_baseline`)."""
+
+
+def export_random_baseline(state_dim: int, seed: int, registry: str | Path, command: str,
+                           budget_name: str) -> str:
+    """Save the random-network baseline's phi — exactly the module ``srlfd transfer tracker --encoder random``
+    builds for this seed (:class:`~srlfd.nn.LinearRecurrentEncoder`, weights ~ N(0, 0.02), biases 0, seeded by
+    ``seed``) — to ``registry`` as ``random-ballistic-s<S>``; returns the name."""
+    from srlfd.nn import LinearRecurrentEncoder
+    from srlfd.registry import save_encoder
+
+    name = RANDOM_NAME.format(state_dim=state_dim)
+    phi = LinearRecurrentEncoder(state_dim, init_std=0.02, seed=seed)
+    save_encoder(phi, name, {
+        "method": "random", "experiment": "ballistic", "dataset_id": None, "budget": budget_name, "seed": seed,
+        "metrics": {}, "quality": {}, "command": command,
+        "config": f"LinearRecurrentEncoder(state_dim={state_dim}, init_std=0.02, seed={seed}); no training",
+        "note": "the paper's random-network baseline: untrained phi, weights ~ N(0, 0.02), biases 0",
+    }, registry=registry, overwrite=True)
+    return name
+
+
+def _record_transfer(name: str, tracker: dict[str, Any], registry: Path, command: str) -> None:
+    """Write the tracker's measured error on the encoder's card (``transfer.tracker``)."""
+    from srlfd.registry import update_card
+
+    update_card(name, {"transfer": {"tracker": {
+        "tracking_error": tracker["tracking_error"], "tracking_error_x1e3": tracker["tracking_error"] * SCALE,
+        "tracking_error_best": tracker["tracking_error_best"], "seeds": [tracker["seed"]],
+        "budget": tracker["budget"], "metric": tracker["metric"], "command": command,
+    }}}, registry=registry)
+
+
+def run_job(job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float,
+            command: str | None = None) -> list[dict[str, Any]]:
+    """One job (a process-pool task): returns the summaries it produced.
+
+    ``command`` is the ``srlfd reproduce ballistic …`` line being run; it goes on every card this job writes.
+    """
     import torch
 
     from srlfd.transfer.tracker import train_tracker
 
     torch.set_num_threads(1)  # one thread per job: same numbers whatever --jobs is, and no oversubscription
     quiet_lightning()
+    command = command or f"srlfd reproduce ballistic --budget {budget_name}"
     tracker_budget = TRACKER_BUDGETS[budget_name]
     seed = job["seed"]
     registry = Path(out) / "registry" / f"seed{seed}"
     if job["kind"] == "baseline":
-        return [train_tracker(job["encoder"], seed=seed, budget=tracker_budget, budget_name=budget_name,
-                              state_dim=MAIN_SD, kalman_position_var=job.get("kalman_position_var", kalman_position_var),
-                              out=out, experiment=job["experiment"], name=job.get("name"))]
-    pre = pretrain_srlfd(job["k"], job["sd"], seed, budget_name, out, registry)
+        res = train_tracker(job["encoder"], seed=seed, budget=tracker_budget, budget_name=budget_name,
+                            state_dim=MAIN_SD, kalman_position_var=job.get("kalman_position_var", kalman_position_var),
+                            out=out, experiment=job["experiment"], name=job.get("name"))
+        if job["encoder"] == "random":  # ship the random phi too, with the error its tracker reached
+            name = export_random_baseline(MAIN_SD, seed, registry, command, budget_name)
+            _record_transfer(name, res, registry, command)
+        return [res]
+    pre = pretrain_srlfd(job["k"], job["sd"], seed, budget_name, out, registry, command)
     print(f"pretrained {pre['name']} seed {seed}: val tracking error "
           f"{pre['val_tracking_error_best'] * SCALE:.4g} ×10⁻³ in {pre['duration_s']:.0f} s", flush=True)
     tracker = train_tracker(pre["name"], seed=seed, budget=tracker_budget, budget_name=budget_name,
                             registry=str(registry), out=out, experiment=job["experiment"],
                             hparams={"pretrain_val_tracking_error": pre["val_tracking_error_best"]})
+    _record_transfer(pre["name"], tracker, registry, command)
     tracker["pretrain"] = pre
     return [pre, tracker]
 
 
 def _execute(jobs: list[dict[str, Any]], budget_name: str, out: str, n_jobs: int,
-             kalman_position_var: float) -> list[dict[str, Any]]:
+             kalman_position_var: float, command: str | None = None) -> list[dict[str, Any]]:
     results: list[dict[str, Any]] = []
     t0 = time.perf_counter()
 
@@ -226,14 +315,14 @@ def _execute(jobs: list[dict[str, Any]], budget_name: str, out: str, n_jobs: int
 
     if n_jobs == 1:
         for i, job in enumerate(jobs):
-            done(i, run_job(job, budget_name, out, kalman_position_var))
+            done(i, run_job(job, budget_name, out, kalman_position_var, command))
         return results
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for many jobs.
     with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var) for job in jobs]
+        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var, command) for job in jobs]
         for n, fut in enumerate(as_completed(futures)):
             done(n, fut.result())
     return results
@@ -252,10 +341,20 @@ def _copy_main_point(out: Path, sweep_seeds: int) -> None:
             shutil.copytree(src, dst)
 
 
+def reproduce_command(budget_name: str, seeds: int, sweep_seeds: int, kalman_position_var: float = 0.0) -> str:
+    """The ``srlfd reproduce ballistic`` line that gives these runs (``--jobs``, ``--out`` do not change them)."""
+    cmd = f"srlfd reproduce ballistic --budget {budget_name} --seeds {seeds} --sweep-seeds {sweep_seeds}"
+    return cmd + (f" --kalman-position-var {kalman_position_var:g}" if kalman_position_var else "")
+
+
 def reproduce(budget_name: str, seeds: int, sweep_seeds: int, out: str | Path = "runs",
               report: str | Path = "report/ballistic", n_jobs: int = 1, kalman_position_var: float = 0.0,
               ) -> dict[str, str]:
-    """Run every job, then write and print the three tables; returns table name -> markdown."""
+    """Run every job, then write and print the three tables; returns table name -> markdown.
+
+    Every encoder is exported to ``<out>/registry/seed<N>/`` with the command, its config and the error its
+    tracker reached on the card (``transfer.tracker``); ``srlfd zoo`` entries are copies of seed 0's.
+    """
     from srlfd.compare import report as compare_report
 
     if budget_name not in PRETRAIN_BUDGETS:
@@ -267,7 +366,8 @@ def reproduce(budget_name: str, seeds: int, sweep_seeds: int, out: str | Path = 
     print(f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}), "
           f"{len(jobs)} jobs on {n_jobs} process{'es' if n_jobs > 1 else ''}", flush=True)
     t0 = time.perf_counter()
-    results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var)
+    command = reproduce_command(budget_name, seeds, sweep_seeds, kalman_position_var)
+    results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
     duration = time.perf_counter() - t0
     if sweep_seeds:
         _copy_main_point(out, sweep_seeds)

@@ -12,7 +12,7 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from srlfd.models.recurrent import log_this_step
+from srlfd.models.recurrent import LR_SCHEDULES, adam_with_schedule, log_this_step
 from srlfd.nn import mlp
 
 __all__ = ["EncoderStates", "GroundTruthStates", "PositionStates", "TrackerModule"]
@@ -67,11 +67,15 @@ class TrackerModule(L.LightningModule):
         lr: Adam learning rate (paper: 1e-4).
         hidden: psi_new's hidden width (paper: 32).
         val_seed: seed of the s_0 drawn at validation, so the metric is deterministic.
+        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal ``lr`` to 0 over the run; the quick budget).
     """
 
     def __init__(self, states: nn.Module, state_dim: int, lr: float = 1e-4, hidden: int = 32,
-                 val_seed: int = 0) -> None:
+                 val_seed: int = 0, lr_schedule: str = "constant") -> None:
         super().__init__()
+        if lr_schedule not in LR_SCHEDULES:
+            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
+        self.lr_schedule = lr_schedule
         self.save_hyperparameters(ignore=["states"])
         self.states = states
         self.psi = mlp(state_dim, (hidden,), 2, nn.LeakyReLU)
@@ -98,4 +102,4 @@ class TrackerModule(L.LightningModule):
             self.val_history.append(float(self.trainer.callback_metrics["val/tracking_error"]))
 
     def configure_optimizers(self) -> Any:
-        return torch.optim.Adam([p for p in self.parameters() if p.requires_grad], lr=self.lr)
+        return adam_with_schedule(self, [p for p in self.parameters() if p.requires_grad], self.lr, self.lr_schedule)

@@ -43,13 +43,15 @@ class TrackerBudget:
         iterations_per_epoch: training iterations (batches of 256 paths) between two validations.
         max_epochs: upper bound on epochs.
         patience: early-stopping patience, in epochs, on ``val/tracking_error``.
-        lr: Adam learning rate of psi_new (and of phi for end-to-end).
+        lr: Adam learning rate of psi_new (and of phi for end-to-end); the peak rate under ``cosine``.
+        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
     """
 
     iterations_per_epoch: int
     max_epochs: int
     patience: int
     lr: float
+    lr_schedule: str = "constant"
 
 
 TRACKER_BUDGETS: dict[str, TrackerBudget] = {
@@ -57,7 +59,7 @@ TRACKER_BUDGETS: dict[str, TrackerBudget] = {
     "paper": TrackerBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
     # Minutes for the whole table on 2 cores: a few thousand iterations at a larger learning rate (measured in
     # docs/notes/ballistic.md; at 1e-4 a few thousand iterations leave every tracker far from converged).
-    "quick": TrackerBudget(iterations_per_epoch=500, max_epochs=8, patience=3, lr=1e-2),
+    "quick": TrackerBudget(iterations_per_epoch=250, max_epochs=32, patience=8, lr=3e-2, lr_schedule="cosine"),
 }
 
 
@@ -70,6 +72,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--epochs", type=int, default=None, help="override: maximum epochs")
     parser.add_argument("--patience", type=int, default=None, help="override: early-stopping patience (epochs)")
     parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
+    parser.add_argument("--lr-schedule", choices=("constant", "cosine"), default=None,
+                        help="override: learning-rate schedule (cosine anneals to 0 over the run)")
     parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
     parser.add_argument("--kalman-position-var", type=float, default=0.0,
                         help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)")
@@ -95,7 +99,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def resolve_budget(name: str, iterations: int | None = None, epochs: int | None = None,
-                   patience: int | None = None, lr: float | None = None) -> TrackerBudget:
+                   patience: int | None = None, lr: float | None = None,
+                   lr_schedule: str | None = None) -> TrackerBudget:
     """The named budget with overrides applied; refuses non-positive values."""
     if name not in TRACKER_BUDGETS:
         raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
@@ -104,7 +109,8 @@ def resolve_budget(name: str, iterations: int | None = None, epochs: int | None 
     for key, value in overrides.items():
         if value is not None and value <= 0:
             raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
-    return replace(b, **{k: v for k, v in overrides.items() if v is not None})
+    b = replace(b, **{k: v for k, v in overrides.items() if v is not None})
+    return b if lr_schedule is None else replace(b, lr_schedule=lr_schedule)
 
 
 def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None) -> tuple[str, int | None, int | None]:
@@ -211,7 +217,7 @@ def train_tracker(
 
         assert states_module is not None
         torch.manual_seed(seed)
-        module = TrackerModule(states_module, s_dim, lr=budget.lr)
+        module = TrackerModule(states_module, s_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
         data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
         trainer = L.Trainer(
             max_epochs=budget.max_epochs,
