@@ -98,3 +98,52 @@ def test_unknown_config_key_fails_before_training(tmp_path):
     assert proc.returncode != 0
     assert "no_such_key" in proc.stderr
     assert not (tmp_path / "runs").exists() and not (tmp_path / "registry").exists()
+
+
+def _kill_when(proc: subprocess.Popen, ready, timeout: float = 240) -> None:
+    """SIGKILL ``proc`` as soon as ``ready()`` is true (the job is mid-way); fail if it never gets there."""
+    deadline = time.time() + timeout
+    try:
+        while not ready():
+            assert proc.poll() is None, f"the job ended before it could be killed: {proc.stderr.read()[-2000:]}"
+            assert time.time() < deadline, "the job never reached the point where it should be killed"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_killed_demos_leave_no_dataset_and_rerun_finishes(tmp_path):
+    pytest.importorskip("pybullet")
+    from srlfd.demos import load_demos
+
+    env = {**os.environ, "MINARI_DATASETS_PATH": str(tmp_path / "minari"), "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", "reacher", "--tasks", "2",
+           "--train-paths", "40", "--val-paths", "1", "--workers", "1", "--seed", "0"]
+    final = tmp_path / "minari" / "srlfd" / "reacher-k2-train-v0"
+    staging = tmp_path / "minari" / ".srlfd-staging"
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _kill_when(proc, lambda: staging.exists() and any(staging.rglob("*")))
+    assert not final.exists(), "a killed `srlfd demos` left a dataset under the final id"
+    rerun = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    assert load_demos("srlfd/reacher-k2-train-v0").n_paths == 80
+
+
+def test_killed_sac_keeps_logs_and_last_agent(tmp_path):
+    pytest.importorskip("pybullet")
+    from stable_baselines3 import SAC
+
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "srlfd.cli", "transfer", "sac", "--encoder", "ground-truth", "--timesteps", "100000",
+           "--eval-every", "150", "--eval-episodes", "2", "--learning-starts", "50", "--batch-size", "32",
+           "--buffer-size", "5000", "--seed", "0", "--out", str(tmp_path / "runs")]
+    run = tmp_path / "runs" / "transfer" / "reacher" / "ground-truth" / "seed0"
+    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _kill_when(proc, lambda: (run / "agent_last.zip").exists())
+    events = list(run.rglob("events.out.tfevents.*"))
+    assert events and all(e.stat().st_size > 0 for e in events)
+    agent = SAC.load(run / "agent_last.zip", device="cpu")
+    assert agent.num_timesteps >= 150
