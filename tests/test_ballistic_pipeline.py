@@ -143,3 +143,51 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     assert (tmp_path / "runs0" / "registry" / "seed0" / "srlfd-ballistic-s4-k6.json").is_file()
     assert (tmp_path / "runs0" / "pretrain" / "ballistic" / "srlfd-s4-k6" / "seed0").is_dir()
     assert not (Path(__file__).resolve().parent.parent / "checkpoints" / "srlfd-ballistic-s4-k6.json").exists()
+    # Each exported card says how to reproduce it and what its tracker measured.
+    reg = tmp_path / "runs0" / "registry" / "seed0"
+    for name in ("srlfd-ballistic-s4-k6", "srlfd-ballistic-s3-k6", "srlfd-ballistic-s4-k2", "random-ballistic-s4"):
+        card = json.loads((reg / f"{name}.json").read_text())
+        assert card["command"] == "srlfd reproduce ballistic --budget quick --seeds 1 --sweep-seeds 1"
+        assert card["budget"] == "quick" and card["config"] and card["seed"] == 0
+        tracker = card["transfer"]["tracker"]
+        assert tracker["seeds"] == [0] and tracker["command"] == card["command"]
+        summary_dir = {"srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6", "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
+                       "srlfd-ballistic-s4-k2": "ballistic-sweep-k/srlfd-s4-k2", "random-ballistic-s4": "ballistic/random-s4"}[name]
+        summary = json.loads((tmp_path / "runs0" / "transfer" / summary_dir / "seed0" / "summary.json").read_text())
+        assert tracker["tracking_error"] == summary["tracking_error"]
+    assert json.loads((reg / "srlfd-ballistic-s4-k6.json").read_text())["dataset_id"] == (
+        "generated:ballistic-oracles-k6-seed0")
+
+
+def test_exported_random_baseline_is_the_trackers(tmp_path: Path) -> None:
+    """``random-ballistic-s4`` in the registry holds exactly the phi ``--encoder random`` trains on (same seed)."""
+    from srlfd.reproduce.ballistic import export_random_baseline
+    from srlfd.transfer.tracker import _build_states
+
+    name = export_random_baseline(4, seed=3, registry=tmp_path / "reg", command="srlfd reproduce ballistic",
+                                  budget_name="quick")
+    loaded = load_encoder(name, registry=tmp_path / "reg")
+    built = _build_states("random", 4, seed=3, registry=None)[0].encoder
+    for key, value in built.state_dict().items():
+        assert torch.equal(loaded.state_dict()[key], value), key
+    assert loaded.card["method"] == "random" and loaded.card["init_args"]["init_std"] == 0.02
+
+
+def test_cosine_schedule_anneals_to_zero(tmp_path: Path) -> None:
+    """The quick budget's ``cosine`` schedule starts at ``lr`` and reaches 0 at the run's last step."""
+    model = RecurrentSRLfD(n_heads=2, state_dim=3, lr=1e-2, lr_schedule="cosine")
+    data = BallisticDataModule(n_oracles=2, batch_size=8, iterations_per_epoch=5, seed=0)
+    seen: list[float] = []
+
+    class Record(L.Callback):
+        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):  # type: ignore[no-untyped-def]
+            seen.append(trainer.optimizers[0].param_groups[0]["lr"])
+
+    trainer = L.Trainer(max_epochs=2, accelerator="cpu", logger=False, enable_checkpointing=False,
+                        enable_progress_bar=False, enable_model_summary=False, callbacks=[Record()])
+    trainer.fit(model, datamodule=data)
+    assert len(seen) == 10 and seen[0] == pytest.approx(1e-2)
+    assert all(a > b for a, b in zip(seen, seen[1:], strict=False)) and seen[-1] < 1e-3
+    assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        RecurrentSRLfD(lr_schedule="step")
