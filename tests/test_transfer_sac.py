@@ -239,9 +239,18 @@ def _reproduce(argv):
     return reacher.run(parser.parse_args(argv))
 
 
-def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys):
+def _isolated_registry(tmp_path, monkeypatch):
+    """Only tmp_path/reg is searched: the shipped zoo may hold the very encoders these tests expect to be missing."""
+    import srlfd.registry
+
+    (tmp_path / "empty-zoo").mkdir()
+    monkeypatch.setattr(srlfd.registry, "shipped_zoo", lambda: tmp_path / "empty-zoo")
     monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "reg"))
     monkeypatch.chdir(tmp_path)
+
+
+def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys):
+    _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "srlfd-reacher-s16", "reacher")
     assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
     out = capsys.readouterr().out
@@ -253,8 +262,7 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
 
 
 def test_reproduce_reacher_smoke_runs_sac_and_resumes(tmp_path, monkeypatch, capsys):
-    monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "reg"))
-    monkeypatch.chdir(tmp_path)
+    _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "random-reacher-s16", "reacher")  # so oracles, demos and fit are skipped
     argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r"]
     assert _reproduce(argv) == 0
