@@ -252,19 +252,22 @@ def _isolated_registry(tmp_path, monkeypatch):
 def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys):
     _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "srlfd-reacher-s16", "reacher")
-    assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
+    assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r", "--registry", "reg"]) == 0
     out = capsys.readouterr().out
     assert "srlfd-reacher-s16: skip, in the registry" in out
     assert "pca-reacher-s16: would run" in out and "configs/reacher/pca-reacher-s16.yaml" in out
     assert "demos reacher: would run" in out and "--train-paths 238 --val-paths 60" in out
     assert "[sac] 8 runs, 0 done already" in out  # 4 configurations x 2 seeds
     assert "--trainer.max_epochs=3" in out  # the quick budget's short SRLfD pre-training
+    # by default a reproduction keeps its own registry under the runs root: the encoder in reg/ is not its own
+    assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
+    assert "srlfd-reacher-s16: would run" in capsys.readouterr().out
 
 
 def test_reproduce_reacher_smoke_runs_sac_and_resumes(tmp_path, monkeypatch, capsys):
     _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "random-reacher-s16", "reacher")  # so oracles, demos and fit are skipped
-    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r"]
+    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r", "--registry", "reg"]
     assert _reproduce(argv) == 0
     out = capsys.readouterr().out
     assert "demos reacher: skip" in out and "random-reacher-s16: skip, in the registry" in out

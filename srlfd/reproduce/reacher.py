@@ -145,8 +145,14 @@ def _sac_done(run_dir: Path, timesteps: int) -> bool:
     return s.get("status") == "done" and int(s.get("timesteps_done", 0)) >= timesteps
 
 
-def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[str]) -> Plan:
-    """Every command of the reproduction with the reason each is skipped (``None`` = to run)."""
+def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[str],
+         registry: Path | None = None) -> Plan:
+    """Every command of the reproduction with the reason each is skipped (``None`` = to run).
+
+    Encoders are looked up, and exported, only in ``registry`` (default ``<runs>/registry``): a reproduction never
+    mistakes the shipped zoo's entries (trained at another budget) for its own, and never writes into it.
+    """
+    registry = registry if registry is not None else runs / "registry"
     from srlfd.errors import RegistryError
     from srlfd.registry import find_entry
     from srlfd.transfer.sac import SacConfig, run_dir_for
@@ -161,7 +167,7 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
             for s in budget.sizes:
                 name = f"{m}-{e}-s{s}"
                 try:
-                    found: str | None = f"in the registry ({find_entry(name).parent})"
+                    found: str | None = f"in the registry ({find_entry(name, registry=registry).parent})"
                 except RegistryError:
                     found = None
                     demos_needed.add(e)
@@ -202,11 +208,16 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
     return Plan(oracle, demos, fits, sac)
 
 
-def _run(label: str, argv: list[str], log: Path) -> float:
-    """Run one stage command, its output to ``log``; raise with the log's tail on failure. Returns seconds."""
+def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
+    """Run one stage command, its output to ``log``; raise with the log's tail on failure. Returns seconds.
+
+    ``registry`` goes first on the child's search path, so fits export there and SAC finds those encoders first.
+    """
     log.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")  # one thread per job: jobs run side by side
+    search = os.pathsep.join(p for p in (str(registry), os.environ.get("SRLFD_REGISTRY", "")) if p)
+    # one thread per job: jobs run side by side
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", SRLFD_REGISTRY=search)
     with log.open("w") as f:
         f.write("$ " + shlex.join(argv) + "\n")
         f.flush()
@@ -272,6 +283,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)),
                         help="SAC runs (and demo workers) side by side, one thread each")
     parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
+    parser.add_argument("--registry", default=None,
+                        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry; "
+                             "point it at a zoo folder to transfer existing encoders instead of training them)")
     parser.add_argument("--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)")
     parser.add_argument("--methods", nargs="+", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
@@ -292,7 +306,8 @@ def run(args: argparse.Namespace) -> int:
     if seeds < 1 or args.jobs < 1:
         raise SrlfdError("--seeds and --jobs must be at least 1")
     runs = Path(args.runs or f"runs/reproduce-reacher-{args.budget}")
-    p = plan(budget, seeds, runs, args.jobs, shlex.split(args.fit_args))
+    registry = Path(args.registry) if args.registry else runs / "registry"
+    p = plan(budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry)
     logs = runs / "logs"
     stages = [("oracles", p.oracle), ("demos", p.demos), ("methods", p.fits)]
     t_start = time.perf_counter()
@@ -303,7 +318,7 @@ def run(args: argparse.Namespace) -> int:
                 print(f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}", flush=True)
                 continue
             log = logs / ("oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log")
-            _run(label, argv, log)
+            _run(label, argv, log, registry)
     todo = [j for j, skip in p.sac if not skip]
     print(f"[sac] {len(p.sac)} runs, {len(p.sac) - len(todo)} done already, {len(todo)} to run, {args.jobs} at a time",
           flush=True)
@@ -313,7 +328,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     with ThreadPoolExecutor(max_workers=args.jobs) as pool:
         futures = [pool.submit(_run, f"sac {j.encoder} {j.experiment} seed{j.seed}", j.args,
-                               logs / f"sac-{j.experiment}-{j.run_dir.parent.name}-seed{j.seed}.log") for j in todo]
+                               logs / f"sac-{j.experiment}-{j.run_dir.parent.name}-seed{j.seed}.log", registry)
+                   for j in todo]
         errors = [f.exception() for f in futures if f.exception() is not None]
     if errors:
         raise SrlfdError(f"{len(errors)} SAC runs failed; first: {errors[0]}")
