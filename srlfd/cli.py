@@ -89,12 +89,27 @@ def main(argv: Sequence[str] | None = None) -> int:
         module.add_arguments(parser)
         args = parser.parse_args(rest)
         return int(module.run(args) or 0)
-    except SrlfdError as e:
-        print(f"srlfd {command}: error: {e}", file=sys.stderr)
-        return 2
     except KeyboardInterrupt:
         print(f"srlfd {command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as e:
+        # Libraries wrap our errors (jsonargparse turns one raised while building a datamodule into a ValueError):
+        # find the user error in the chain and print it alone.
+        user_error = _find_user_error(e)
+        if user_error is None:
+            raise
+        print(f"srlfd {command}: error: {user_error}", file=sys.stderr)
+        return 2
+
+
+def _find_user_error(e: BaseException | None) -> SrlfdError | None:
+    seen: set[int] = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, SrlfdError):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None
 
 
 if __name__ == "__main__":

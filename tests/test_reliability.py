@@ -147,3 +147,13 @@ def test_killed_sac_keeps_logs_and_last_agent(tmp_path):
     assert events and all(e.stat().st_size > 0 for e in events)
     agent = SAC.load(run / "agent_last.zip", device="cpu")
     assert agent.num_timesteps >= 150
+
+
+def test_missing_dataset_in_fit_is_one_line_and_writes_nothing(tmp_path, capsys):
+    config = REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
+    rc = main(["fit", "--config", str(config), "--data.init_args.dataset=srlfd/reacher-k16-train-v0",
+               f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "srlfd demos reacher --experiment reacher --tasks 16" in err and "Traceback" not in err
+    assert not (tmp_path / "registry").exists()
