@@ -1,0 +1,86 @@
+"""Every encoder shipped in the package's zoo (``srlfd/checkpoints/*.json``) loads, verifies and runs.
+
+Walks the shipped folder itself (``srlfd.registry.shipped_zoo()``), not the search path: the tests run with
+``$SRLFD_REGISTRY`` and the cwd in a tmp dir. ``checkpoints/oracles/`` (SAC policies, not encoders) is skipped:
+only top-level cards are zoo entries.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from srlfd.registry import REQUIRED_CARD_FIELDS, list_encoders, load_encoder, read_card, shipped_zoo
+
+ZOO = shipped_zoo()
+CARDS = sorted(ZOO.glob("*.json"))
+#: fields a shipped card needs besides REQUIRED_CARD_FIELDS: how long it trained and the exact setup
+SHIPPED_FIELDS = ("budget", "config")
+#: the ballistic part of the zoo (paper §5): the S_d sweep at K = 6, the K sweep at S_d = 4, the random baseline
+BALLISTIC = ([f"srlfd-ballistic-s{s}-k6" for s in (2, 3, 4, 5, 6, 8, 10, 12, 14, 20)]
+             + [f"srlfd-ballistic-s4-k{k}" for k in (1, 2, 4, 8)] + ["random-ballistic-s4"])
+
+
+def _observation(card: dict, batch: int) -> torch.Tensor:
+    """A generated batch ``(batch, *obs_shape)`` of the card's dtype: pixels 0..255 for uint8, else N(0, 10²)."""
+    gen = torch.Generator().manual_seed(0)
+    shape = (batch, *card["obs_shape"])
+    if card["obs_dtype"] == "uint8":
+        return torch.randint(0, 256, shape, generator=gen, dtype=torch.uint8)
+    return torch.randn(shape, generator=gen, dtype=getattr(torch, card["obs_dtype"])) * 10.0
+
+
+def test_zoo_ships_the_ballistic_entries() -> None:
+    names = {c["name"] for c in list_encoders(registry=ZOO)}
+    missing = sorted(set(BALLISTIC) - names)
+    assert not missing, f"shipped zoo {ZOO} lacks {missing}; copy them from `srlfd reproduce ballistic`'s registry/seed0"
+
+
+def test_every_card_file_is_listed() -> None:
+    # list_encoders silently skips unreadable cards: a broken shipped card must fail here instead.
+    listed = {c["name"] for c in list_encoders(registry=ZOO)}
+    assert listed == {p.stem for p in CARDS}, "some shipped cards are unreadable; run `srlfd zoo show NAME`"
+
+
+@pytest.mark.parametrize("card_path", CARDS, ids=[p.stem for p in CARDS])
+def test_shipped_entry(card_path: Path) -> None:
+    card = read_card(card_path)
+    missing = [f for f in (*REQUIRED_CARD_FIELDS, *SHIPPED_FIELDS) if card.get(f) in (None, "") and f != "dataset_id"]
+    assert "dataset_id" in card and not missing, f"{card_path.name} lacks {missing}; re-export it with provenance"
+    assert card["name"] == card_path.stem
+    assert card_path.with_suffix(".safetensors").is_file(), f"{card_path.stem}.safetensors is missing"
+    assert str(card["command"]).startswith("srlfd "), f"{card_path.name}: command must be an srlfd command line"
+
+    phi = load_encoder(card["name"], registry=ZOO)  # verifies the sha256 and the tensor shapes
+    assert not any(p.requires_grad for p in phi.parameters()) and not phi.training
+    obs = _observation(card, batch=3)
+    with torch.no_grad():
+        if card["recurrent"]:
+            state = phi.initial_state(3, generator=torch.Generator().manual_seed(0))
+            out = phi(obs, state)
+            assert out.shape == (3, card["state_dim"])
+            seq = phi.unroll(obs[:, None].expand(3, 4, *card["obs_shape"]).contiguous(), state)
+            assert seq.shape == (3, 4, card["state_dim"]) and torch.isfinite(seq).all()
+        else:
+            out = phi(obs)
+            assert out.shape == (3, card["latent_dim"])
+            assert card["state_dim"] == 2 * card["latent_dim"]
+    assert torch.isfinite(out).all(), f"{card['name']}: non-finite output on a generated observation"
+
+
+@pytest.mark.parametrize("name", [n for n in BALLISTIC if (ZOO / f"{n}.json").is_file()])
+def test_ballistic_card_provenance(name: str) -> None:
+    card = json.loads((ZOO / f"{name}.json").read_text())
+    assert card["command"].startswith("srlfd reproduce ballistic --budget quick")
+    assert card["budget"] == "quick" and card["experiment"] == "ballistic" and card["seed"] == 0
+    tracker = card["transfer"]["tracker"]
+    assert tracker["seeds"] == [0] and tracker["budget"] == "quick"
+    assert tracker["tracking_error_x1e3"] == pytest.approx(tracker["tracking_error"] * 1e3)
+    assert 0 < tracker["tracking_error"] < 10, "tracking error in m² on the tracker validation paths"
+    if card["method"] == "srlfd":
+        assert card["dataset_id"].startswith("generated:ballistic-oracles-k")
+        assert card["n_heads"] == int(name.rsplit("-k", 1)[1]) and "val/tracking_error" in card["metrics"]
+        assert "RecurrentSRLfD" in card["config"] and "lr_schedule: cosine" in card["config"]
