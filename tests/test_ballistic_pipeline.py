@@ -130,6 +130,8 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     monkeypatch.setattr(rb, "K_SWEEP", (2, 6))
     monkeypatch.setattr(rb, "SD_SWEEP", (3, 4))
     monkeypatch.chdir(tmp_path)
+    repo_zoo = Path(__file__).resolve().parent.parent / "checkpoints"  # ships srlfd-ballistic-*: must stay untouched
+    zoo_before = [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")]
     tables = [rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
               for i in range(2)]
     assert tables[0] == tables[1]
@@ -142,7 +144,8 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         assert (tmp_path / "rep0" / "table2a" / name).is_file()
     assert (tmp_path / "runs0" / "registry" / "seed0" / "srlfd-ballistic-s4-k6.json").is_file()
     assert (tmp_path / "runs0" / "pretrain" / "ballistic" / "srlfd-s4-k6" / "seed0").is_dir()
-    assert not (Path(__file__).resolve().parent.parent / "checkpoints" / "srlfd-ballistic-s4-k6.json").exists()
+    assert [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")] == zoo_before, (
+        "reproduce wrote into the repo's checkpoints/; it must write under <out>/registry only")
     # Each exported card says how to reproduce it and what its tracker measured.
     reg = tmp_path / "runs0" / "registry" / "seed0"
     for name in ("srlfd-ballistic-s4-k6", "srlfd-ballistic-s3-k6", "srlfd-ballistic-s4-k2", "random-ballistic-s4"):
