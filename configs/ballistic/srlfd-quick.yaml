@@ -1,4 +1,5 @@
-# Quick budget (minutes on 2 CPU cores): the same model with fewer, shorter epochs and a larger learning rate
+# Quick budget (minutes on 2 CPU cores): the same model with fewer, shorter epochs and a larger, cosine-annealed
+# learning rate
 # (see docs/notes/ballistic.md for why). Run:  srlfd fit --config configs/ballistic/srlfd-quick.yaml
 seed_everything: 0
 model:
@@ -8,6 +9,7 @@ model:
     state_dim: 4
     hidden: 32
     lr: 3.0e-2
+    lr_schedule: cosine  # anneal to 0 over max_epochs x iterations_per_epoch (docs/notes/ballistic.md)
     s0_var: 0.02
     experiment: ballistic
 data:
