@@ -82,9 +82,11 @@ PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
     # 12 000 iterations at a 300x larger learning rate (the best checkpoint is exported: 3e-2 is noisy); 6 000 left
     # SRLfD level with end-to-end (docs/notes/ballistic.md).
     "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=24, patience=6, lr=3e-2, lr_schedule="cosine"),
+    # Seconds: exercises the plumbing only (tests); its numbers mean nothing.
+    "smoke": PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
 }
-DEFAULT_SEEDS = {"quick": 3, "paper": 10}
-DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10}
+DEFAULT_SEEDS = {"quick": 3, "paper": 10, "smoke": 1}
+DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10, "smoke": 0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -100,6 +102,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="independent runs as this many processes, one torch thread each")
     parser.add_argument("--kalman-position-var", type=float, default=0.0,
                         help="Kalman filter's initial position variance (0 = the paper's equations)")
+    parser.add_argument("--dry-run", action="store_true",
+                        help="print one command per independent job (then the report command) and stop: hand them "
+                             "to a SLURM array or a Ray cluster")
+    parser.add_argument("--job", type=int, default=None, metavar="I",
+                        help="run only job I of the plan (what --dry-run prints), no tables")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing: write the tables and plots from the runs already under --out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -113,7 +122,8 @@ def run(args: argparse.Namespace) -> int:
         raise SrlfdError(f"--jobs must be positive, got {args.jobs}")
     if args.kalman_position_var < 0:
         raise SrlfdError(f"--kalman-position-var must be non-negative, got {args.kalman_position_var}")
-    reproduce(args.budget, seeds, sweep_seeds, args.out, args.report, args.jobs, args.kalman_position_var)
+    reproduce(args.budget, seeds, sweep_seeds, args.out, args.report, args.jobs, args.kalman_position_var,
+              dry_run=args.dry_run, only_job=args.job, report_only=args.report_only)
     return 0
 
 
@@ -347,10 +357,20 @@ def reproduce_command(budget_name: str, seeds: int, sweep_seeds: int, kalman_pos
     return cmd + (f" --kalman-position-var {kalman_position_var:g}" if kalman_position_var else "")
 
 
+def _describe(job: dict[str, Any]) -> str:
+    if job["kind"] == "srlfd":
+        return f"{job['experiment']}: SRLfD S_d={job['sd']} K={job['k']} seed {job['seed']} (pretrain + tracker)"
+    return f"{job['experiment']}: {job.get('name', job['encoder'])} seed {job['seed']}"
+
+
 def reproduce(budget_name: str, seeds: int, sweep_seeds: int, out: str | Path = "runs",
               report: str | Path = "report/ballistic", n_jobs: int = 1, kalman_position_var: float = 0.0,
+              dry_run: bool = False, only_job: int | None = None, report_only: bool = False,
               ) -> dict[str, str]:
     """Run every job, then write and print the three tables; returns table name -> markdown.
+
+    ``dry_run`` prints the plan as independent commands (``--job I`` each, then ``--report-only``) for a cluster
+    scheduler; ``only_job`` runs one of them; ``report_only`` only writes the tables from existing runs.
 
     Every encoder is exported to ``<out>/registry/seed<N>/`` with the command, its config and the error its
     tracker reached on the card (``transfer.tracker``); ``srlfd zoo`` entries are copies of seed 0's.
@@ -363,11 +383,21 @@ def reproduce(budget_name: str, seeds: int, sweep_seeds: int, out: str | Path = 
     out = Path(out)
     report = Path(report)
     jobs = plan(seeds, sweep_seeds)
+    command = reproduce_command(budget_name, seeds, sweep_seeds, kalman_position_var)
+    if dry_run:
+        for i, job in enumerate(jobs):
+            print(f"{command} --out {out} --job {i}   # {_describe(job)}")
+        print(f"{command} --out {out} --report {report} --report-only   # after every job: tables and plots")
+        return {}
+    if only_job is not None:
+        if not 0 <= only_job < len(jobs):
+            raise SrlfdError(f"--job must be in [0, {len(jobs)}) for this plan; `--dry-run` lists the jobs")
+        run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command)
+        return {}
     print(f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}), "
           f"{len(jobs)} jobs on {n_jobs} process{'es' if n_jobs > 1 else ''}", flush=True)
     t0 = time.perf_counter()
-    command = reproduce_command(budget_name, seeds, sweep_seeds, kalman_position_var)
-    results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
+    results = [] if report_only else _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
     duration = time.perf_counter() - t0
     if sweep_seeds:
         _copy_main_point(out, sweep_seeds)

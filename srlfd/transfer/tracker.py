@@ -60,6 +60,8 @@ TRACKER_BUDGETS: dict[str, TrackerBudget] = {
     # Minutes for the whole table on 2 cores: a few thousand iterations at a larger learning rate (measured in
     # docs/notes/ballistic.md; at 1e-4 a few thousand iterations leave every tracker far from converged).
     "quick": TrackerBudget(iterations_per_epoch=250, max_epochs=32, patience=8, lr=3e-2, lr_schedule="cosine"),
+    # Seconds: exercises the plumbing only (tests, `--dry-run` checks); its numbers mean nothing.
+    "smoke": TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3),
 }
 
 
