@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 from srlfd.errors import SrlfdError
-from srlfd.transfer.tracker import BASELINES, TRACKER_BUDGETS
+from srlfd.transfer.tracker import BASELINES, TRACKER_BUDGETS, TrackerBudget
 
 K_SWEEP = (1, 2, 4, 6, 8)
 """Numbers of oracles of Table 2b (S_d = 4)."""
@@ -57,23 +58,9 @@ PAPER_TABLE2C: dict[str, list[float]] = {
 }
 
 
-@dataclass(frozen=True)
-class PretrainBudget:
-    """How long SRLfD pretrains.
-
-    Attributes:
-        iterations_per_epoch: iterations (B = 256 paths over K' tasks) between two validations.
-        max_epochs: upper bound on epochs.
-        patience: early-stopping patience, in epochs, on ``val/tracking_error``.
-        lr: Adam learning rate of phi and the heads; the peak rate under ``cosine``.
-        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
-    """
-
-    iterations_per_epoch: int
-    max_epochs: int
-    patience: int
-    lr: float
-    lr_schedule: str = "constant"
+PretrainBudget = TrackerBudget
+"""How long SRLfD pretrains: the same fields as a tracker's budget (iterations per epoch, epochs, patience, lr,
+lr_schedule), validated on ``val/tracking_error``."""
 
 
 PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
@@ -98,8 +85,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="seeds of the K and S_d sweeps (default: 1 quick, 10 paper); 0 skips the sweeps")
     parser.add_argument("--out", default="runs", help="runs folder (pretrain/, transfer/, registry/ go under it)")
     parser.add_argument("--report", default="report/ballistic", help="tables and box plots go here")
-    parser.add_argument("--jobs", type=int, default=1,
-                        help="independent runs as this many processes, one torch thread each")
+    parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)),
+                        help="independent runs as this many processes, one torch thread each (the tables do not "
+                             "depend on it)")
     parser.add_argument("--kalman-position-var", type=float, default=0.0,
                         help="Kalman filter's initial position variance (0 = the paper's equations)")
     parser.add_argument("--dry-run", action="store_true",
