@@ -157,3 +157,25 @@ def test_missing_dataset_in_fit_is_one_line_and_writes_nothing(tmp_path, capsys)
     err = capsys.readouterr().err
     assert "srlfd demos reacher --experiment reacher --tasks 16" in err and "Traceback" not in err
     assert not (tmp_path / "registry").exists()
+
+
+def test_killed_exports_never_leave_a_broken_entry(tmp_path):
+    """SIGKILL a process that exports encoder after encoder: every entry the registry shows still loads."""
+    from srlfd.registry import list_encoders, load_encoder
+
+    reg = tmp_path / "zoo"
+    script = (
+        "import sys, torch\n"
+        "from srlfd.nn import ConvEncoder\n"
+        "from srlfd.registry import save_encoder\n"
+        "enc = ConvEncoder(24)\n"
+        "for i in range(100000):\n"
+        "    save_encoder(enc, f'srlfd-test-s{i}', {'method': 'srlfd', 'experiment': 'test'}, registry=sys.argv[1])\n"
+    )
+    proc = subprocess.Popen([sys.executable, "-c", script, str(reg)], stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    _kill_when(proc, lambda: len(list(reg.glob("*.json"))) >= 5)
+    cards = list_encoders(registry=reg)
+    assert len(cards) >= 5
+    for card in cards:
+        load_encoder(card["name"], registry=reg)  # hash, shapes and strict load all pass
