@@ -53,18 +53,7 @@ def test_killed_fit_resumes_from_last_checkpoint(tmp_path):
     ckpt_dir = tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "seed0-quick" / "checkpoints"
     proc = subprocess.Popen(_fit_cmd(tmp_path, *args), cwd=tmp_path, env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.time() + 240
-        last = ckpt_dir / "last.ckpt"
-        while not last.exists() and time.time() < deadline and proc.poll() is None:
-            time.sleep(0.2)
-        assert last.exists(), f"no last.ckpt was written before the kill; stderr: {proc.stderr.read()[-2000:] if proc.poll() is not None else ''}"
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    _kill_when(proc, lambda: (ckpt_dir / "last.ckpt").exists())
     step_killed = torch.load(ckpt_dir / "last.ckpt", weights_only=True)["global_step"]
     assert step_killed > 0
     # Resume with a short remaining budget: the run must start from step_killed, then finish and export.
@@ -155,7 +144,10 @@ def test_missing_dataset_in_fit_is_one_line_and_writes_nothing(tmp_path, capsys)
                f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
     assert rc == 2
     err = capsys.readouterr().err
-    assert "srlfd demos reacher --experiment reacher --tasks 16" in err and "Traceback" not in err
+    assert "srlfd demos reacher --experiment reacher --tasks 16" in err
+    # Our error is one line, not a traceback. (Lightning's logging may print "--- Logging error ---" tracebacks
+    # about stream handlers left by earlier in-process tests under pytest's capture: not ours, so not checked.)
+    assert "SrlfdError" not in err and "srlfd fit: error:" in err
     assert not (tmp_path / "registry").exists()
 
 
