@@ -32,6 +32,8 @@ from torch import Tensor
 from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from srlfd.envs.ballistic import (
+    ORACLE_ALPHA_DEG_RANGE,
+    ORACLE_V0_RANGE,
     T_POSITIONS,
     Y0_RANGE,
     draw_oracles,
@@ -50,6 +52,11 @@ TRACKER_V0_RANGE = (TRACKER_VAL_V0, TRACKER_VAL_V0)
 """Tracker training law: v0 = 20 m/s (the validation speed) ..."""
 TRACKER_ALPHA_DEG_RANGE = (25.0, 55.0)
 """... and alpha0 ~ U[25°, 55°], the span of the validation angles."""
+TRACKER_TRAIN_LAWS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
+    "validation": (TRACKER_V0_RANGE, TRACKER_ALPHA_DEG_RANGE),
+    "oracles": (ORACLE_V0_RANGE, ORACLE_ALPHA_DEG_RANGE),
+}
+"""The tracker's training laws, ``name -> (v0 range m/s, alpha0 range °)`` (:class:`BallisticTrackerDataModule`)."""
 
 
 def _generator(*keys: int) -> torch.Generator:
@@ -228,19 +235,31 @@ class BallisticTrackerDataModule(_BaseBallistic):
         iterations_per_epoch: iterations per "epoch" (paper: 10 000).
         seed: seed of the training paths (the rank is added under DDP).
         n_positions: T, positions per path (paper: 12).
+        train_law: where the training paths' (v0, alpha0) come from: ``"validation"`` (v0 = 20 m/s, alpha0 ~
+            U[25°, 55°], the span of the validation paths) or ``"oracles"`` (v0 ~ U[10, 30] m/s, alpha0 ~
+            U[20°, 70°], the whole family the pretraining oracles are drawn from). y0 ~ U[0, 30] m in both.
     """
 
     def __init__(
-        self, batch_size: int = 256, iterations_per_epoch: int = 10_000, seed: int = 0, n_positions: int = T_POSITIONS
+        self, batch_size: int = 256, iterations_per_epoch: int = 10_000, seed: int = 0, n_positions: int = T_POSITIONS,
+        train_law: str = "validation",
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
         if batch_size <= 0:
             raise ValueError(f"batch_size must be positive, got {batch_size}")
+        if train_law not in TRACKER_TRAIN_LAWS:
+            raise ValueError(f"train_law must be one of {sorted(TRACKER_TRAIN_LAWS)}, got {train_law!r}")
         self.batch_size = int(batch_size)
-        self.dataset_id = "generated:ballistic-tracker"
+        self.train_law = train_law
+        self.dataset_id = f"generated:ballistic-tracker-{train_law}"
 
     def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
-        return random_paths(self.batch_size, gen, self.n_positions)
+        return random_paths(self.batch_size, gen, self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law])
+
+    def standardizer_batch(self, n_paths: int = 4096) -> dict[str, Tensor]:
+        """``n_paths`` paths of the training law, from their own stream of the seed, for the tracker's state
+        standardisation (:meth:`srlfd.transfer._tracker_impl.TrackerModule.fit_standardizer`)."""
+        return random_paths(n_paths, _generator(self.seed, -1, 0), self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law])
 
     def _val_batch(self) -> dict[str, Tensor]:
         return tracker_validation_set(self.n_positions)

@@ -194,3 +194,51 @@ def test_cosine_schedule_anneals_to_zero(tmp_path: Path) -> None:
     assert trainer.optimizers[0].param_groups[0]["lr"] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(ValueError, match="lr_schedule"):
         RecurrentSRLfD(lr_schedule="step")
+
+
+def test_tracker_standardizer_whitens_states_and_keeps_constant_dims() -> None:
+    from torch import nn
+
+    from srlfd.datamodules.ballistic import BallisticTrackerDataModule
+    from srlfd.transfer._tracker_impl import GroundTruthStates, TrackerModule
+
+    batch = BallisticTrackerDataModule(iterations_per_epoch=1, seed=3).standardizer_batch(512)
+    module = TrackerModule(GroundTruthStates(), 4, standardize=True)
+    module.fit_standardizer(batch)
+    s = (GroundTruthStates()(batch)[:, 1:-1].reshape(-1, 4) - module.state_mean) / module.state_std
+    torch.testing.assert_close(s.mean(0), torch.zeros(4), atol=1e-4, rtol=0)
+    torch.testing.assert_close(s.std(0), torch.ones(4), atol=1e-4, rtol=0)
+
+    class WithConstant(nn.Module):  # a dimension equal to 7 everywhere carries nothing to rescale
+        def forward(self, b: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
+            return torch.cat([b["obs"], torch.full_like(b["obs"][..., :1], 7.0)], dim=-1)
+
+    module = TrackerModule(WithConstant(), 3, standardize=True)
+    module.fit_standardizer(batch)
+    assert module.state_std[2] == 1.0 and module.state_mean[2] == 7.0
+    assert {"state_mean", "state_std"} <= set(module.state_dict())  # saved with the tracker
+
+
+def test_tracker_standardize_and_train_law_are_wired(registry: Path, tmp_path: Path) -> None:
+    from dataclasses import replace
+
+    raw = train_tracker("ground-truth", seed=0, budget=TINY, out=tmp_path / "a")
+    std = train_tracker("ground-truth", seed=0, budget=replace(TINY, standardize=True), out=tmp_path / "b")
+    assert raw["standardize"] is False and std["standardize"] is True
+    assert std["val_history"] != raw["val_history"]
+    wide = train_tracker("ground-truth", seed=0, budget=replace(TINY, train_law="oracles"), out=tmp_path / "c")
+    assert wide["train_law"] == "oracles" and wide["val_history"] != raw["val_history"]
+
+
+def test_tracker_train_laws() -> None:
+    from srlfd.datamodules.ballistic import BallisticTrackerDataModule
+
+    def launch_speeds(law: str) -> torch.Tensor:
+        dm = BallisticTrackerDataModule(iterations_per_epoch=1, seed=0, train_law=law)
+        return next(iter(dm.train_dataloader()))["vel"][:, 0].norm(dim=-1)
+
+    torch.testing.assert_close(launch_speeds("validation"), torch.full((256,), 20.0))
+    wide = launch_speeds("oracles")
+    assert 10.0 <= float(wide.min()) and float(wide.max()) <= 30.0 and float(wide.std()) > 3.0
+    with pytest.raises(ValueError, match="train_law"):
+        BallisticTrackerDataModule(train_law="everything")

@@ -68,10 +68,15 @@ class TrackerModule(L.LightningModule):
         hidden: psi_new's hidden width (paper: 32).
         val_seed: seed of the s_0 drawn at validation, so the metric is deterministic.
         lr_schedule: ``constant`` (paper) or ``cosine`` (anneal ``lr`` to 0 over the run; the quick budget).
+        standardize: feed psi_new ``(s - mean) / std``, per state dimension, with the mean and std measured once
+            at the start of training on ``stats_paths`` training paths (see :meth:`fit_standardizer`). The states
+            of different methods differ in scale by orders of magnitude (metres and m/s for ground truth, ~1e-2
+            for the random network); one fixed affine map per run puts every method on the same footing for the
+            same optimiser budget. ``False`` is the paper's setting.
     """
 
     def __init__(self, states: nn.Module, state_dim: int, lr: float = 1e-4, hidden: int = 32,
-                 val_seed: int = 0, lr_schedule: str = "constant") -> None:
+                 val_seed: int = 0, lr_schedule: str = "constant", standardize: bool = False) -> None:
         super().__init__()
         if lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
@@ -82,9 +87,31 @@ class TrackerModule(L.LightningModule):
         self.lr = lr
         self.val_seed = val_seed
         self.val_history: list[float] = []
+        self.standardize = standardize
+        # Buffers, so a saved tracker carries its standardisation; identity until fit_standardizer runs.
+        self.register_buffer("state_mean", torch.zeros(state_dim))
+        self.register_buffer("state_std", torch.ones(state_dim))
+
+    @torch.no_grad()
+    def fit_standardizer(self, batch: dict[str, Tensor], generator: torch.Generator | None = None) -> None:
+        """Set ``state_mean`` / ``state_std`` from the states of ``batch`` at the supervised steps (s_1 .. s_{T-2}).
+
+        A dimension that is constant on the batch keeps std 1 (it carries nothing to rescale).
+        """
+        s = self.states(batch, generator=generator)[:, 1:-1].reshape(-1, self.state_mean.shape[0])
+        std = s.std(dim=0)
+        self.state_mean.copy_(s.mean(dim=0))
+        self.state_std.copy_(torch.where(std > 1e-12, std, torch.ones_like(std)))
+
+    def on_fit_start(self) -> None:
+        if self.standardize:
+            make = getattr(self.trainer.datamodule, "standardizer_batch", None)
+            assert make is not None, "standardize=True needs a datamodule with standardizer_batch() (the tracker's)"
+            self.fit_standardizer(make(), torch.Generator().manual_seed(self.val_seed + 1))
 
     def _error(self, batch: dict[str, Tensor], generator: torch.Generator | None) -> Tensor:
         s = self.states(batch, generator=generator)[:, 1:-1]  # s_1 .. s_{T-2}
+        s = (s - self.state_mean) / self.state_std
         return ((self.psi(s) - batch["obs"][:, 2:]) ** 2).sum(-1).mean()
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:

@@ -37,7 +37,7 @@ LAST_EPOCHS = 5
 
 @dataclass(frozen=True)
 class TrackerBudget:
-    """How long a tracker trains.
+    """How long and how a tracker trains (the pretraining budgets of ``srlfd reproduce ballistic`` reuse it).
 
     Attributes:
         iterations_per_epoch: training iterations (batches of 256 paths) between two validations.
@@ -45,6 +45,11 @@ class TrackerBudget:
         patience: early-stopping patience, in epochs, on ``val/tracking_error``.
         lr: Adam learning rate of psi_new (and of phi for end-to-end); the peak rate under ``cosine``.
         lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
+        standardize: standardise psi_new's input states per dimension with statistics measured once on 4 096
+            training paths (``False``: the paper's raw states).
+        train_law: the tracker's training paths, a key of
+            :data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS` (``validation``: v0 = 20, alpha0 ~ U[25°, 55°];
+            ``oracles``: the oracles' whole family). The paper does not say; validation is the paper's in both.
     """
 
     iterations_per_epoch: int
@@ -52,6 +57,8 @@ class TrackerBudget:
     patience: int
     lr: float
     lr_schedule: str = "constant"
+    standardize: bool = False
+    train_law: str = "validation"
 
 
 TRACKER_BUDGETS: dict[str, TrackerBudget] = {
@@ -76,6 +83,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
     parser.add_argument("--lr-schedule", choices=("constant", "cosine"), default=None,
                         help="override: learning-rate schedule (cosine anneals to 0 over the run)")
+    parser.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=None,
+                        help="override: standardise the tracker's input states (quick: on; paper: off)")
+    parser.add_argument("--train-law", choices=("validation", "oracles"), default=None,
+                        help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
+                             "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)")
     parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
     parser.add_argument("--kalman-position-var", type=float, default=0.0,
                         help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)")
@@ -91,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
     quiet_lightning()
     summary = train_tracker(
         args.encoder, seed=args.seed, budget=resolve_budget(args.budget, args.iterations, args.epochs,
-                                                            args.patience, args.lr),
+                                                            args.patience, args.lr, args.lr_schedule,
+                                                            args.standardize, args.train_law),
         budget_name=args.budget, state_dim=args.state_dim, kalman_position_var=args.kalman_position_var,
         registry=args.registry, out=args.out, experiment=args.experiment, name=args.name,
     )
@@ -102,7 +115,8 @@ def run(args: argparse.Namespace) -> int:
 
 def resolve_budget(name: str, iterations: int | None = None, epochs: int | None = None,
                    patience: int | None = None, lr: float | None = None,
-                   lr_schedule: str | None = None) -> TrackerBudget:
+                   lr_schedule: str | None = None, standardize: bool | None = None,
+                   train_law: str | None = None) -> TrackerBudget:
     """The named budget with overrides applied; refuses non-positive values."""
     if name not in TRACKER_BUDGETS:
         raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
@@ -112,7 +126,11 @@ def resolve_budget(name: str, iterations: int | None = None, epochs: int | None 
         if value is not None and value <= 0:
             raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
     b = replace(b, **{k: v for k, v in overrides.items() if v is not None})
-    return b if lr_schedule is None else replace(b, lr_schedule=lr_schedule)
+    if lr_schedule is not None:
+        b = replace(b, lr_schedule=lr_schedule)
+    if standardize is not None:
+        b = replace(b, standardize=standardize)
+    return b if train_law is None else replace(b, train_law=train_law)
 
 
 def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None) -> tuple[str, int | None, int | None]:
@@ -219,8 +237,10 @@ def train_tracker(
 
         assert states_module is not None
         torch.manual_seed(seed)
-        module = TrackerModule(states_module, s_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
-        data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
+        module = TrackerModule(states_module, s_dim, lr=budget.lr, lr_schedule=budget.lr_schedule,
+                               standardize=budget.standardize)
+        data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed,
+                                          train_law=budget.train_law)
         trainer = L.Trainer(
             max_epochs=budget.max_epochs,
             accelerator="cpu",
