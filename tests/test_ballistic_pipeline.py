@@ -226,8 +226,9 @@ def test_tracker_standardize_and_train_law_are_wired(registry: Path, tmp_path: P
     std = train_tracker("ground-truth", seed=0, budget=replace(TINY, standardize=True), out=tmp_path / "b")
     assert raw["standardize"] is False and std["standardize"] is True
     assert std["val_history"] != raw["val_history"]
-    wide = train_tracker("ground-truth", seed=0, budget=replace(TINY, train_law="oracles"), out=tmp_path / "c")
-    assert wide["train_law"] == "oracles" and wide["val_history"] != raw["val_history"]
+    narrow = train_tracker("ground-truth", seed=0, budget=replace(TINY, train_law="validation"), out=tmp_path / "c")
+    assert raw["train_law"] == "oracles" and narrow["train_law"] == "validation"
+    assert narrow["val_history"] != raw["val_history"]
 
 
 def test_tracker_train_laws() -> None:
@@ -239,6 +240,6 @@ def test_tracker_train_laws() -> None:
 
     torch.testing.assert_close(launch_speeds("validation"), torch.full((256,), 20.0))
     wide = launch_speeds("oracles")
-    assert 10.0 <= float(wide.min()) and float(wide.max()) <= 30.0 and float(wide.std()) > 3.0
+    assert float(wide.min()) >= 10.0 and float(wide.max()) <= 30.0 and float(wide.std()) > 3.0
     with pytest.raises(ValueError, match="train_law"):
         BallisticTrackerDataModule(train_law="everything")

@@ -66,9 +66,11 @@ lr_schedule), validated on ``val/tracking_error``."""
 PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
     # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4; max_epochs only bounds a runaway run.
     "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
-    # 12 000 iterations at a 300x larger learning rate (the best checkpoint is exported: 3e-2 is noisy); 6 000 left
-    # SRLfD level with end-to-end (docs/notes/ballistic.md).
-    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=24, patience=6, lr=3e-2, lr_schedule="cosine"),
+    # 36 000 iterations at a 300x larger learning rate, annealed to 0 (the best checkpoint is exported: 3e-2 is
+    # noisy early on). The cosine schedule sets the run's length, so early stopping never cuts it short: at 12 000
+    # iterations the heads were still coarse and the S_d = 4 state kept only 70 % of the horizontal velocity
+    # (docs/notes/ballistic.md).
+    "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=72, patience=72, lr=3e-2, lr_schedule="cosine"),
     # Seconds: exercises the plumbing only (tests); its numbers mean nothing.
     "smoke": PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
 }

@@ -49,7 +49,8 @@ class TrackerBudget:
             training paths (``False``: the paper's raw states).
         train_law: the tracker's training paths, a key of
             :data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS` (``validation``: v0 = 20, alpha0 ~ U[25°, 55°];
-            ``oracles``: the oracles' whole family). The paper does not say; validation is the paper's in both.
+            ``oracles``: the oracles' whole family). The paper does not say which; validation uses the paper's fixed
+            paths either way.
     """
 
     iterations_per_epoch: int
@@ -58,15 +59,18 @@ class TrackerBudget:
     lr: float
     lr_schedule: str = "constant"
     standardize: bool = False
-    train_law: str = "validation"
+    train_law: str = "oracles"
 
 
 TRACKER_BUDGETS: dict[str, TrackerBudget] = {
-    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run).
-    "paper": TrackerBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
-    # Minutes for the whole table on 2 cores: a few thousand iterations at a larger learning rate (measured in
-    # docs/notes/ballistic.md; at 1e-4 a few thousand iterations leave every tracker far from converged).
-    "quick": TrackerBudget(iterations_per_epoch=250, max_epochs=32, patience=8, lr=3e-2, lr_schedule="cosine"),
+    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run). The
+    # training law is not in the paper; "oracles" is the one under which the position baseline gives the paper's
+    # ~3 000e-3 (docs/notes/ballistic.md).
+    "paper": TrackerBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4, train_law="oracles"),
+    # About a minute per tracker on one core: 24 000 iterations at a larger, decaying learning rate, on standardised
+    # states (at 8 000 iterations, or on raw states, the trackers were far from converged: docs/notes/ballistic.md).
+    "quick": TrackerBudget(iterations_per_epoch=250, max_epochs=96, patience=24, lr=3e-2, lr_schedule="cosine",
+                           standardize=True, train_law="oracles"),
     # Seconds: exercises the plumbing only (tests, `--dry-run` checks); its numbers mean nothing.
     "smoke": TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3),
 }
@@ -88,6 +92,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--train-law", choices=("validation", "oracles"), default=None,
                         help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
                              "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)")
+    parser.add_argument("--hidden", type=int, default=32, help="psi_new's hidden width (paper: 32)")
     parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
     parser.add_argument("--kalman-position-var", type=float, default=0.0,
                         help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)")
@@ -105,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
         args.encoder, seed=args.seed, budget=resolve_budget(args.budget, args.iterations, args.epochs,
                                                             args.patience, args.lr, args.lr_schedule,
                                                             args.standardize, args.train_law),
-        budget_name=args.budget, state_dim=args.state_dim, kalman_position_var=args.kalman_position_var,
+        budget_name=args.budget, state_dim=args.state_dim, hidden=args.hidden,
+        kalman_position_var=args.kalman_position_var,
         registry=args.registry, out=args.out, experiment=args.experiment, name=args.name,
     )
     print(f"{summary['method']} seed {summary['seed']}: tracking error {summary['tracking_error']:.6g} m² "
@@ -183,6 +189,7 @@ def train_tracker(
     budget_name: str = "quick",
     state_dim: int = 4,
     kalman_position_var: float = 0.0,
+    hidden: int = 32,
     registry: str | None = None,
     out: str | Path = "runs",
     experiment: str = "ballistic",
@@ -198,6 +205,7 @@ def train_tracker(
         budget_name: recorded in hparams and the summary.
         state_dim: size of the random / end-to-end phi.
         kalman_position_var: the Kalman filter's initial position variance (m²).
+        hidden: psi_new's hidden width (paper: 32; recorded in the hparams when it differs).
         registry: folder to look the encoder up in (default: the search path).
         out: runs folder; the run folder ``out/transfer/experiment/name/seed<N>`` is replaced if it exists.
         experiment: experiment folder name (the sweeps of ``srlfd reproduce ballistic`` use their own).
@@ -226,6 +234,8 @@ def train_tracker(
                               **asdict(budget), **(hparams or {})}
     if encoder == "kalman":
         params["kalman_position_var"] = kalman_position_var
+    elif hidden != 32:
+        params["tracker_hidden"] = hidden
     logger = make_logger(out, "transfer", experiment, method, spec_dim, spec_k, seed, params)
     if encoder == "kalman":
         history = [_kalman_error(kalman_position_var)]
@@ -237,7 +247,9 @@ def train_tracker(
 
         assert states_module is not None
         torch.manual_seed(seed)
-        module = TrackerModule(states_module, s_dim, lr=budget.lr, lr_schedule=budget.lr_schedule,
+        if hidden <= 0:
+            raise SrlfdError(f"--hidden must be positive, got {hidden}")
+        module = TrackerModule(states_module, s_dim, lr=budget.lr, hidden=hidden, lr_schedule=budget.lr_schedule,
                                standardize=budget.standardize)
         data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed,
                                           train_law=budget.train_law)
