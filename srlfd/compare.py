@@ -439,7 +439,7 @@ def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str,
     for i, s in enumerate(stats, start=1):
         if s.paper is not None:
             ax.hlines(s.paper[0], i - 0.35, i + 0.35, colors="red", lw=2, zorder=4,
-                      label=None if paper_done else "paper (± std)")
+                      label="_nolegend_" if paper_done else "paper (± std)")
             if s.paper[1] is not None:
                 ax.errorbar(i + 0.35, s.paper[0], yerr=s.paper[1], color="red", lw=1, capsize=3, zorder=4)
             paper_done = True

@@ -41,6 +41,8 @@ class Encoder(nn.Module):
     obs_shape: tuple[int, ...]
     obs_dtype: str
     latent_dim: int
+    card: dict[str, Any]
+    """Set by :func:`srlfd.registry.load_encoder`: the registry card the weights came with."""
 
     def __init__(self, **init_args: Any) -> None:
         super().__init__()

@@ -362,5 +362,6 @@ def run(args: argparse.Namespace) -> int:
                        learning_rate=args.lr, batch_size=args.batch_size, learning_starts=args.learning_starts,
                        gradient_steps=args.gradient_steps, eval_episodes=args.eval_episodes,
                        overwrite=args.overwrite, command=command, device=args.device)
-    print(json.dumps({"name": args.name, **result["metrics"], "path": result["path"]}))
+    metrics: dict[str, Any] = result["metrics"]  # type: ignore[assignment]
+    print(json.dumps({"name": args.name, **metrics, "path": result["path"]}))
     return 0

@@ -31,6 +31,7 @@ import torch
 from torch import nn
 
 from srlfd.errors import RegistryError
+from srlfd.nn import Encoder
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -165,7 +166,7 @@ def list_encoders(pattern: str | None = None, registry: str | Path | None = None
     return out
 
 
-def _import_class(class_path: str, trust_class_path: bool) -> type:
+def _import_class(class_path: str, trust_class_path: bool) -> type[Encoder]:
     if not isinstance(class_path, str) or "." not in class_path:
         raise RegistryError(f"card class_path must be 'package.module.Class', got {class_path!r}")
     if not trust_class_path and not class_path.startswith(ALLOWED_CLASS_PREFIXES):
@@ -178,8 +179,8 @@ def _import_class(class_path: str, trust_class_path: bool) -> type:
         cls = getattr(importlib.import_module(module_name), cls_name)
     except (ImportError, AttributeError) as e:
         raise RegistryError(f"card class_path {class_path!r} does not import ({e}); is the right srlfd installed?") from None
-    if not (isinstance(cls, type) and issubclass(cls, nn.Module)):
-        raise RegistryError(f"card class_path {class_path!r} is not an nn.Module class")
+    if not (isinstance(cls, type) and issubclass(cls, Encoder)):
+        raise RegistryError(f"card class_path {class_path!r} is not an srlfd.nn.Encoder class")
     return cls
 
 
@@ -197,7 +198,7 @@ def load_encoder(
     *,
     trust_class_path: bool = False,
     device: str | torch.device = "cpu",
-) -> nn.Module:
+) -> Encoder:
     """Load the encoder ``name`` frozen (eval mode, no grad), with its card in ``.card``.
 
     Args:

@@ -26,7 +26,8 @@ import torch
 from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
-from torch import nn
+
+from srlfd.nn import Encoder
 
 __all__ = ["EncoderStateVecEnv", "FramePairVecEnv", "ShapedReward"]
 
@@ -89,11 +90,11 @@ class EncoderStateVecEnv(_PairVecEnv):
         device: where the encoder runs (the frames are moved there).
     """
 
-    def __init__(self, venv: VecEnv, encoder: nn.Module, device: str | torch.device = "cpu") -> None:
+    def __init__(self, venv: VecEnv, encoder: Encoder, device: str | torch.device = "cpu") -> None:
         assert not getattr(encoder, "recurrent", False), (
             "EncoderStateVecEnv takes frame encoders; a recurrent encoder's state is s_t itself, not a frame pair"
         )
-        assert tuple(venv.observation_space.shape) == tuple(encoder.obs_shape), (  # type: ignore[union-attr]
+        assert tuple(venv.observation_space.shape or ()) == tuple(encoder.obs_shape), (
             f"the env emits frames of shape {venv.observation_space.shape}, the encoder expects "
             f"{tuple(encoder.obs_shape)}; make the env with image_size={encoder.obs_shape[0]}"
         )

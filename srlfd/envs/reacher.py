@@ -384,7 +384,8 @@ def save_frame_strip(path: str, seed: int = 0, n_frames: int = 8, scale: int = 4
 
     oracle = AnalyticOracle()
     rows = []
-    for kwargs in ({}, {"noise_sigma": 10.0, "distractor": True}):
+    variants: tuple[dict[str, Any], ...] = ({}, {"noise_sigma": 10.0, "distractor": True})
+    for kwargs in variants:
         env = ReacherEnv(**kwargs)
         obs, info = env.reset(seed=seed)
         frames = [obs]
@@ -398,5 +399,5 @@ def save_frame_strip(path: str, seed: int = 0, n_frames: int = 8, scale: int = 4
         pad = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # white gutter between frames
         rows.append(np.concatenate([x for i in picks for x in (frames[i], pad)][:-1], axis=1))
     strip = np.concatenate([rows[0], np.full((2, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
-    Image.fromarray(strip).resize((strip.shape[1] * scale, strip.shape[0] * scale), Image.NEAREST).save(path)
+    Image.fromarray(strip).resize((strip.shape[1] * scale, strip.shape[0] * scale), Image.Resampling.NEAREST).save(path)
     return strip

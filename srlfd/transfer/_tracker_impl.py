@@ -98,14 +98,16 @@ class TrackerModule(L.LightningModule):
 
         A dimension that is constant on the batch keeps std 1 (it carries nothing to rescale).
         """
-        s = self.states(batch, generator=generator)[:, 1:-1].reshape(-1, self.state_mean.shape[0])
+        mean, std_buf = self.state_mean, self.state_std
+        assert isinstance(mean, Tensor) and isinstance(std_buf, Tensor)
+        s = self.states(batch, generator=generator)[:, 1:-1].reshape(-1, mean.shape[0])
         std = s.std(dim=0)
-        self.state_mean.copy_(s.mean(dim=0))
-        self.state_std.copy_(torch.where(std > 1e-12, std, torch.ones_like(std)))
+        mean.copy_(s.mean(dim=0))
+        std_buf.copy_(torch.where(std > 1e-12, std, torch.ones_like(std)))
 
     def on_fit_start(self) -> None:
         if self.standardize:
-            make = getattr(self.trainer.datamodule, "standardizer_batch", None)
+            make = getattr(getattr(self.trainer, "datamodule", None), "standardizer_batch", None)
             assert make is not None, "standardize=True needs a datamodule with standardizer_batch() (the tracker's)"
             self.fit_standardizer(make(), torch.Generator().manual_seed(self.val_seed + 1))
 

@@ -35,7 +35,8 @@ from srlfd.errors import SrlfdError
 
 if TYPE_CHECKING:  # heavy imports stay inside functions: this module is imported to build `srlfd --help`
     import numpy as np
-    from torch import nn
+
+    from srlfd.nn import Encoder
 
 __all__ = ["SacConfig", "train", "run_dir_for", "check_encoder", "task_goal", "add_arguments", "run"]
 
@@ -135,7 +136,7 @@ def task_goal(seed: int) -> np.ndarray:
     return sample_goals(np.random.default_rng(np.random.SeedSequence([seed, 0x5AC])))
 
 
-def check_encoder(encoder: nn.Module, name: str, experiment: str, registry: str | None = None) -> None:
+def check_encoder(encoder: Encoder, name: str, experiment: str, registry: str | None = None) -> None:
     """Refuse, before any training, an encoder whose card does not fit ``experiment``'s pixel observations."""
     from srlfd.registry import list_encoders
 
@@ -169,7 +170,7 @@ def __getattr__(name: str) -> Any:  # `sac.PairFrameReplayBuffer` etc. without i
 
 # ----------------------------------------------------------------------------------------------- building
 def make_vec_env(cfg: SacConfig, goal: np.ndarray, n_envs: int, seed: int, train: bool,
-                 encoder: nn.Module | None) -> Any:
+                 encoder: Encoder | None) -> Any:
     """The vectorised Reacher for ``cfg.encoder`` (frames wrapped into the encoder's state or frame pairs).
 
     ``Monitor`` sits right on the env, so SB3's ``rollout/ep_rew_mean`` is the sparse return (= success rate) even
@@ -203,7 +204,7 @@ def _parse_float_or_auto(text: str) -> float | str:
         return text
 
 
-def build(cfg: SacConfig) -> tuple[Any, Any, Any, nn.Module | None]:
+def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
     """Load and check the encoder, make the envs and the SAC agent: ``(model, train_env, eval_env, encoder)``."""
     import torch
     from stable_baselines3 import SAC

@@ -173,7 +173,7 @@ def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None)
     from srlfd.registry import load_encoder
 
     phi = load_encoder(encoder, registry=registry)  # RegistryError lists close names when unknown
-    card: dict[str, Any] = phi.card  # type: ignore[assignment]  # set by load_encoder
+    card = phi.card
     if tuple(card["obs_shape"]) != (2,):
         raise SrlfdError(f"encoder {encoder!r} takes observations of shape {tuple(card['obs_shape'])}; the tracker "
                          "feeds (x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')")
