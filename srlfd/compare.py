@@ -416,6 +416,23 @@ def plot_curves(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str
     fig.savefig(path, dpi=150)
 
 
+def _clip_log_floor(ax: Any, data: Sequence[Any], decades: float = 3.0) -> None:
+    """Keep a log axis readable when a group sits many decades below the rest (an exact Kalman filter's ~1e-25):
+    the axis stops ``decades`` below the smallest other group's median, and the far-off group is drawn as an
+    arrow at the bottom edge labelled with its value."""
+    medians = sorted((float(np.median(d)), i) for i, d in enumerate(data, start=1) if len(d) and np.median(d) > 0)
+    if len(medians) < 2:
+        return
+    floor = 10 ** (np.floor(np.log10(medians[1][0])) - decades)
+    low = [(m, i) for m, i in medians if m < floor]
+    if not low or len(low) == len(medians):
+        return
+    ax.set_ylim(bottom=floor)
+    for m, i in low:
+        ax.annotate(f"{m:.2g}", xy=(i, floor), xytext=(0, 14), textcoords="offset points", ha="center",
+                    fontsize="small", arrowprops={"arrowstyle": "->", "color": "black"})
+
+
 def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str, logy: str = "auto") -> None:
     """One box per group over the seeds' final values, seeds as dots, the paper's value as a red bar."""
     from matplotlib.figure import Figure
@@ -447,6 +464,7 @@ def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str,
     allv = np.concatenate([*data, [s.paper[0] for s in stats if s.paper is not None]])
     if _use_log(allv, logy):
         ax.set_yscale("log")
+        _clip_log_floor(ax, data)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, axis="y", alpha=0.3)

@@ -209,3 +209,22 @@ def test_lightning_and_sb3_loggers_write_in_the_layout(tmp_path: Path) -> None:
     report(tmp_path / "fit", tmp_path / "out", metric=METRIC)
     row = _csv(tmp_path / "out")["ballistic/srlfd-s4-k6"]
     assert row["n_seeds"] == "2" and float(row["mean"]) == 1.0
+
+
+def test_log_box_axis_is_not_stretched_by_an_exact_baseline() -> None:
+    from matplotlib.figure import Figure
+
+    from srlfd.compare import _clip_log_floor
+
+    ax = Figure().add_subplot()
+    data = [np.array([2e-28, 2e-28]), np.array([0.02, 0.03]), np.array([3.0, 3.2])]
+    ax.boxplot(data)
+    ax.set_yscale("log")
+    _clip_log_floor(ax, data)
+    bottom = ax.get_ylim()[0]
+    assert 1e-6 <= bottom <= 0.02  # three decades below the 0.02 group, not down at 1e-28
+    assert [t.get_text() for t in ax.texts] == ["2e-28"]  # the clipped group is labelled at the edge
+    ax2 = Figure().add_subplot()
+    ax2.set_yscale("log")
+    _clip_log_floor(ax2, data[1:])  # nothing far off: the axis is left alone
+    assert not ax2.texts
