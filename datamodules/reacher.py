@@ -122,50 +122,50 @@ def _worker_share(steps: int) -> int:
     return steps // info.num_workers + (1 if info.id < steps % info.num_workers else 0)
 
 
-class _PairBatches(IterableDataset):
-    """``steps`` batches of ``batch_per_task`` transitions for every task, drawn uniformly with replacement."""
+class _SeededBatches(IterableDataset):
+    """``steps`` training batches per pass over ``split``; pass N draws from the generator keyed (seed, rank, N)."""
 
-    def __init__(self, split: _Split, batch_per_task: int, steps: int, seed: int, rank: int) -> None:
-        self.split, self.batch_per_task, self.steps, self.seed, self.rank = split, batch_per_task, steps, seed, rank
+    def __init__(self, split: _Split, size: int, steps: int, seed: int, rank: int) -> None:
+        self.split, self.size, self.steps, self.seed, self.rank = split, size, steps, seed, rank
         self._n_iter = 0
 
     def __len__(self) -> int:
         return self.steps
 
-    def __iter__(self) -> Iterator[dict[str, Tensor]]:
-        s = self.split
+    def _next_generator(self) -> torch.Generator:
         gen = _generator(self.seed, self.rank, self._n_iter)
         self._n_iter += 1
+        return gen
+
+
+class _PairBatches(_SeededBatches):
+    """``steps`` batches of ``size`` transitions for every task, drawn uniformly with replacement."""
+
+    def __iter__(self) -> Iterator[dict[str, Tensor]]:
+        s = self.split
+        gen = self._next_generator()
         k = s.task_count.numel()
         tasks = torch.arange(k)
         for _ in range(_worker_share(self.steps)):
-            u = torch.rand(k, self.batch_per_task, generator=gen)
+            u = torch.rand(k, self.size, generator=gen)
             pos = s.task_start[:, None] + (u * s.task_count[:, None]).long()
             idx = s.pair_idx[pos]  # (K, B) indices into the split
             yield {"prev": s.pixels[s.prev[idx]], "obs": s.pixels[idx], "action": s.actions[idx], "task": tasks}
 
 
-class _ImageBatches(IterableDataset):
-    """Training frames in a seeded random order, ``batch_size`` at a time; ``steps`` batches per pass."""
-
-    def __init__(self, split: _Split, batch_size: int, steps: int, seed: int, rank: int) -> None:
-        self.split, self.batch_size, self.steps, self.seed, self.rank = split, batch_size, steps, seed, rank
-        self._n_iter = 0
-
-    def __len__(self) -> int:
-        return self.steps
+class _ImageBatches(_SeededBatches):
+    """Training frames in a seeded random order, ``size`` at a time; ``steps`` batches per pass."""
 
     def __iter__(self) -> Iterator[dict[str, Tensor]]:
         n = self.split.pixels.shape[0]
-        gen = _generator(self.seed, self.rank, self._n_iter)
-        self._n_iter += 1
+        gen = self._next_generator()
         perm = torch.randperm(n, generator=gen)
         pos = 0
         for _ in range(_worker_share(self.steps)):
-            if pos + self.batch_size > n:  # a new permutation when one pass is used up (steps_per_epoch > 1 pass)
+            if pos + self.size > n:  # a new permutation when one pass is used up (steps_per_epoch > 1 pass)
                 perm, pos = torch.randperm(n, generator=gen), 0
-            yield {"obs": self.split.pixels[perm[pos:pos + self.batch_size]]}
-            pos += self.batch_size
+            yield {"obs": self.split.pixels[perm[pos:pos + self.size]]}
+            pos += self.size
 
 
 class _FixedBatches(IterableDataset):
