@@ -34,6 +34,8 @@ __all__ = [
     "encode_states",
     "representation_quality",
     "quality_from_module",
+    "BALLISTIC_TARGETS",
+    "ballistic_probe_r2",
 ]
 
 TARGET_NAMES = ("cos_theta1", "sin_theta1", "cos_theta2", "sin_theta2", "dtheta1", "dtheta2")
@@ -132,3 +134,42 @@ def quality_from_module(module: Any, max_fit: int = 20_000, max_eval: int = 10_0
         return {}
     return representation_quality(module.encoder(), dm.quality_data("train", max_fit, seed=0),
                                   dm.quality_data("val", max_eval, seed=1))
+
+
+BALLISTIC_TARGETS = ("x", "y", "dx", "dy")
+"""What :func:`ballistic_probe_r2` looks for in a ballistic state: the position and the displacement per step
+``o_t - o_{t-1}`` (velocity × Δt, the part of the next position a state must carry beyond the position)."""
+
+
+def ballistic_probe_r2(encoder: Any, n_paths: int = 4096, seed: int = 12345, noise: float = 1e-2
+                       ) -> dict[str, float]:
+    """R² of least-squares linear probes from a recurrent ballistic encoder's states ``s_1 .. s_{T-2}`` to
+    :data:`BALLISTIC_TARGETS`, fitted on ``n_paths`` paths of the oracles' family and scored on as many others.
+
+    Each state dimension gets Gaussian noise of ``noise`` × its standard deviation first: information carried
+    only by a combination that cancels the dominant components to better than that (a random network's tiny
+    recurrent weights keep o_{t-1} exactly, but ~1e-2 below o_t: 0.999 without the noise, 0.79 with it) is hard
+    for a tracker trained by SGD to read, and an exact float64 fit would credit it fully. 1 = the quantity is a robust linear function of the state; the heads
+    and the tracker are nonlinear, so this is a lower bound on what they can read. ``dx`` well below 1 means the
+    state has lost part of the horizontal velocity that tracking unseen launches needs.
+    Returns ``{"probe_r2_x": …, "probe_r2_y": …, "probe_r2_dx": …, "probe_r2_dy": …}``.
+    """
+    from srlfd.datamodules.ballistic import TRACKER_TRAIN_LAWS, _generator, random_paths
+
+    def states_and_targets(key: int) -> tuple[np.ndarray, np.ndarray]:
+        paths = random_paths(n_paths, _generator(seed, key), 12, *TRACKER_TRAIN_LAWS["oracles"])
+        obs = paths["obs"]
+        with torch.no_grad():
+            s = encoder.unroll(obs, generator=torch.Generator().manual_seed(seed + key))[:, 1:-1]
+        y = torch.cat([obs[:, 1:-1], obs[:, 1:-1] - obs[:, :-2]], dim=-1)
+        z = s.reshape(-1, s.shape[-1]).double().numpy()
+        z = z + np.random.default_rng(seed + key).normal(size=z.shape) * noise * z.std(axis=0)
+        return z, y.reshape(-1, 4).double().numpy()
+
+    z_fit, y_fit = states_and_targets(0)
+    z_eval, y_eval = states_and_targets(1)
+    ones = np.ones((len(z_fit), 1))
+    w, *_ = np.linalg.lstsq(np.hstack([z_fit, ones]), y_fit, rcond=None)
+    pred = np.hstack([z_eval, np.ones((len(z_eval), 1))]) @ w
+    r2 = 1.0 - ((pred - y_eval) ** 2).mean(0) / y_eval.var(0)
+    return {f"probe_r2_{name}": float(v) for name, v in zip(BALLISTIC_TARGETS, r2, strict=True)}

@@ -111,3 +111,21 @@ def test_no_datamodule_gives_no_quality():
     from srlfd.models.srlfd import MultiHeadSRLfD
 
     assert quality_from_module(MultiHeadSRLfD(state_dim=4, tasks=2)) == {}
+
+
+def test_ballistic_probe_sees_displacement_only_when_the_state_keeps_the_past() -> None:
+    from srlfd.nn import LinearRecurrentEncoder
+    from srlfd.quality import ballistic_probe_r2
+
+    keeps = LinearRecurrentEncoder(4, s0_var=0.0)  # s_t = (o_t, o_{t-1}): [o, s] -> rows pick o and s[:2]
+    position = LinearRecurrentEncoder(2, s0_var=0.0)  # s_t = o_t
+    with torch.no_grad():
+        keeps.linear.weight.zero_(), keeps.linear.bias.zero_()
+        keeps.linear.weight[0, 0] = keeps.linear.weight[1, 1] = 1.0
+        keeps.linear.weight[2, 2] = keeps.linear.weight[3, 3] = 1.0
+        position.linear.weight.zero_(), position.linear.bias.zero_()
+        position.linear.weight[0, 0] = position.linear.weight[1, 1] = 1.0
+    full = ballistic_probe_r2(keeps, n_paths=512)
+    only_now = ballistic_probe_r2(position, n_paths=512)
+    assert min(full.values()) > 0.97  # dx = o_t - o_{t-1} is a small difference: the 1 % noise costs ~1.5 %
+    assert only_now["probe_r2_x"] > 0.99 and only_now["probe_r2_dx"] < 0.9 and only_now["probe_r2_dy"] < 0.9
