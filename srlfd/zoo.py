@@ -9,7 +9,8 @@ from typing import Any
 from srlfd.registry import find_entry, list_encoders, read_card
 
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
-TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "gt_correlation", "transfer")
+TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "gt_correlation", "probe_r2_dx",
+                 "transfer")
 #: the headline figure of each transfer result on a card, in order of preference
 TRANSFER_KEYS = (("tracking_error_x1e3", "e-3"), ("success_rate", ""), ("tracking_error", ""))
 

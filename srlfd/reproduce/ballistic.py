@@ -80,7 +80,8 @@ DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10, "smoke": 0}
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--budget", choices=sorted(PRETRAIN_BUDGETS), default="quick",
-                        help="quick: minutes on 2 CPU cores; paper: 10 000 iterations per epoch, patience 40")
+                        help="quick: ~30 min for all tables on 2 idle CPU cores (Table 2a alone: --sweep-seeds 0); "
+                             "paper: 10 000 iterations per epoch, Adam 1e-4, patience 40 (days)")
     parser.add_argument("--seeds", type=int, default=None,
                         help="seeds 0..N-1 for Table 2a (default: 3 quick, 10 paper)")
     parser.add_argument("--sweep-seeds", type=int, default=None,
