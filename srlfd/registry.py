@@ -166,7 +166,8 @@ def list_encoders(pattern: str | None = None, registry: str | Path | None = None
     return out
 
 
-def _import_class(class_path: str, trust_class_path: bool) -> type[Encoder]:
+def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module] = nn.Module) -> Any:
+    """The class at ``class_path`` (only under ``srlfd.`` unless trusted), refused unless it subclasses ``base``."""
     if not isinstance(class_path, str) or "." not in class_path:
         raise RegistryError(f"card class_path must be 'package.module.Class', got {class_path!r}")
     if not trust_class_path and not class_path.startswith(ALLOWED_CLASS_PREFIXES):
@@ -179,8 +180,8 @@ def _import_class(class_path: str, trust_class_path: bool) -> type[Encoder]:
         cls = getattr(importlib.import_module(module_name), cls_name)
     except (ImportError, AttributeError) as e:
         raise RegistryError(f"card class_path {class_path!r} does not import ({e}); is the right srlfd installed?") from None
-    if not (isinstance(cls, type) and issubclass(cls, Encoder)):
-        raise RegistryError(f"card class_path {class_path!r} is not an srlfd.nn.Encoder class")
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise RegistryError(f"card class_path {class_path!r} is not a {base.__module__}.{base.__qualname__} class")
     return cls
 
 
@@ -221,7 +222,7 @@ def load_encoder(
             f"entry {name!r}: sha256 of {weights_path.name} is {digest[:12]}…, the card says {str(card['sha256'])[:12]}…; "
             "the weights were modified or truncated — re-export or re-download the entry"
         )
-    cls = _import_class(card["class_path"], trust_class_path)
+    cls: type[Encoder] = _import_class(card["class_path"], trust_class_path, base=Encoder)
     try:
         module = cls(**card["init_args"])
     except TypeError as e:

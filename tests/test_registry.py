@@ -113,6 +113,13 @@ def test_class_path_outside_srlfd_is_refused(tmp_path):
         load_encoder("srlfd-test-s8")
 
 
+def test_class_path_that_is_not_an_encoder_is_refused(tmp_path):
+    _, path = _save(tmp_path)
+    _edit_card(path, class_path="srlfd.nn.HeadBank")  # an srlfd nn.Module, but not an encoder
+    with pytest.raises(RegistryError, match="not a srlfd.nn.Encoder class"):
+        load_encoder("srlfd-test-s8")
+
+
 def test_unknown_schema_version(tmp_path):
     _, path = _save(tmp_path)
     _edit_card(path, schema_version=99)
