@@ -243,3 +243,14 @@ def test_tracker_train_laws() -> None:
     assert float(wide.min()) >= 10.0 and float(wide.max()) <= 30.0 and float(wide.std()) > 3.0
     with pytest.raises(ValueError, match="train_law"):
         BallisticTrackerDataModule(train_law="everything")
+
+
+def test_quiet_lightning_silences_trainer_banners_in_a_fresh_process() -> None:
+    import subprocess
+    import sys
+
+    code = ("from srlfd.reproduce.ballistic import quiet_lightning\nquiet_lightning()\n"
+            "import lightning as L\nL.Trainer(accelerator='cpu', logger=False, enable_progress_bar=False)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert "GPU available" not in out.stdout + out.stderr

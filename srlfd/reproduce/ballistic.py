@@ -226,6 +226,8 @@ def quiet_lightning() -> None:
     import logging
     import warnings
 
+    import lightning.pytorch  # noqa: F401  # first: importing it resets its logger to INFO
+
     logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
     # Our IterableDataset yields whole batches in the main process: its __len__ is exact.
     warnings.filterwarnings("ignore", message=".*IterableDataset.*__len__.*")
