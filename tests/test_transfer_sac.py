@@ -259,6 +259,7 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
     assert "demos reacher: would run" in out and "--train-paths 238 --val-paths 60" in out
     assert "[sac] 8 runs, 0 done already" in out  # 4 configurations x 2 seeds
     assert "--trainer.max_epochs=3" in out  # the quick budget's short SRLfD pre-training
+    assert "--trainer.logger.init_args.save_dir=r/pretrain" in out  # fit logs stay under the runs root
     # by default a reproduction keeps its own registry under the runs root: the encoder in reg/ is not its own
     assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
     assert "srlfd-reacher-s16: would run" in capsys.readouterr().out

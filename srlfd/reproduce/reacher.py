@@ -172,6 +172,8 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
                     found = None
                     demos_needed.add(e)
                 fit_args = [*budget.fit_args.get(m, ()), *(budget.fit_args.get("*", ()) if m in TRAINED_METHODS else ())]
+                # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
+                fit_args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
                 fits.append((name, [*_srlfd(), "fit", "--config", str(_config_path(m, e, s)), *fit_args, *extra_fit],
                              found))
     oracle_log = logs / "oracle-analytic.log"
