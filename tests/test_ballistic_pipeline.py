@@ -112,6 +112,8 @@ def test_tracker_cli_validates_inputs(registry: Path, capsys: pytest.CaptureFixt
     assert main(["transfer", "tracker", "--encoder", "kalman", "--kalman-position-var", "-1"]) == 2
     with pytest.raises(SrlfdError, match="state-dim"):
         train_tracker("end-to-end", state_dim=0, budget=TINY)
+    assert main(["transfer", "tracker", "--encoder", "ground-truth", "--hidden", "0"]) == 2
+    assert "--hidden must be positive" in capsys.readouterr().err
 
 
 def test_tracker_cli_kalman(registry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -243,6 +245,10 @@ def test_tracker_train_laws() -> None:
     assert float(wide.min()) >= 10.0 and float(wide.max()) <= 30.0 and float(wide.std()) > 3.0
     with pytest.raises(ValueError, match="train_law"):
         BallisticTrackerDataModule(train_law="everything")
+    from srlfd.datamodules.ballistic import TRACKER_TRAIN_LAWS
+    from srlfd.transfer.tracker import TRAIN_LAWS
+
+    assert set(TRAIN_LAWS) == set(TRACKER_TRAIN_LAWS)  # the CLI's choices are the datamodule's laws
 
 
 def test_quiet_lightning_silences_trainer_banners_in_a_fresh_process() -> None:

@@ -32,6 +32,9 @@ from srlfd.errors import SrlfdError
 BASELINES = ("ground-truth", "position", "random", "end-to-end", "kalman")
 """Names ``--encoder`` accepts besides registry entries."""
 LAST_EPOCHS = 5
+TRAIN_LAWS = ("oracles", "validation")
+"""Names of the tracker's training laws (:data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS`; kept here so
+``srlfd --help`` need not import torch)."""
 """The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
 
 
@@ -89,7 +92,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override: learning-rate schedule (cosine anneals to 0 over the run)")
     parser.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=None,
                         help="override: standardise the tracker's input states (quick: on; paper: off)")
-    parser.add_argument("--train-law", choices=("validation", "oracles"), default=None,
+    parser.add_argument("--train-law", choices=TRAIN_LAWS, default=None,
                         help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
                              "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)")
     parser.add_argument("--hidden", type=int, default=32, help="psi_new's hidden width (paper: 32)")
@@ -126,17 +129,12 @@ def resolve_budget(name: str, iterations: int | None = None, epochs: int | None 
     """The named budget with overrides applied; refuses non-positive values."""
     if name not in TRACKER_BUDGETS:
         raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
-    b = TRACKER_BUDGETS[name]
-    overrides: dict[str, Any] = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
-    for key, value in overrides.items():
+    numeric: dict[str, Any] = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
+    for key, value in numeric.items():
         if value is not None and value <= 0:
             raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
-    b = replace(b, **{k: v for k, v in overrides.items() if v is not None})
-    if lr_schedule is not None:
-        b = replace(b, lr_schedule=lr_schedule)
-    if standardize is not None:
-        b = replace(b, standardize=standardize)
-    return b if train_law is None else replace(b, train_law=train_law)
+    overrides = {**numeric, "lr_schedule": lr_schedule, "standardize": standardize, "train_law": train_law}
+    return replace(TRACKER_BUDGETS[name], **{k: v for k, v in overrides.items() if v is not None})
 
 
 def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None) -> tuple[str, int | None, int | None]:
@@ -220,6 +218,8 @@ def train_tracker(
     from srlfd.runs import make_logger, run_dir
 
     budget = budget or resolve_budget(budget_name)
+    if hidden <= 0:
+        raise SrlfdError(f"--hidden must be positive, got {hidden}")
     t0 = time.perf_counter()
     L.seed_everything(seed, workers=True, verbose=False)
     if encoder == "kalman":
@@ -247,8 +247,6 @@ def train_tracker(
 
         assert states_module is not None
         torch.manual_seed(seed)
-        if hidden <= 0:
-            raise SrlfdError(f"--hidden must be positive, got {hidden}")
         module = TrackerModule(states_module, s_dim, lr=budget.lr, hidden=hidden, lr_schedule=budget.lr_schedule,
                                standardize=budget.standardize)
         data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed,
