@@ -49,7 +49,7 @@ TRACKER_VAL_V0 = 20.0
 TRACKER_VAL_ALPHA_DEG = (25.0, 30.0, 35.0, 40.0, 45.0, 50.0, 55.0)
 """Tracker validation launch angles, degrees."""
 TRACKER_V0_RANGE = (TRACKER_VAL_V0, TRACKER_VAL_V0)
-"""Tracker training law: v0 = 20 m/s (the validation speed) ..."""
+"""The tracker's narrow ``validation`` training law: v0 = 20 m/s (the validation speed) ..."""
 TRACKER_ALPHA_DEG_RANGE = (25.0, 55.0)
 """... and alpha0 ~ U[25°, 55°], the span of the validation angles."""
 TRACKER_TRAIN_LAWS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
@@ -80,8 +80,8 @@ def random_paths(
 ) -> dict[str, Tensor]:
     """``n`` paths with v0 ~ U[v0_range] m/s, alpha0 ~ U[alpha_deg_range]°, y0 ~ U[0, 30] m, each drawn per path.
 
-    The defaults are the tracker's training law (v0 = 20, alpha0 ~ U[25°, 55°]); pass the oracle ranges
-    (``ORACLE_V0_RANGE``, ``ORACLE_ALPHA_DEG_RANGE``) for paths from the oracles' whole family.
+    The defaults are the narrow ``validation`` law (v0 = 20, alpha0 ~ U[25°, 55°]); ``TRACKER_TRAIN_LAWS["oracles"]``
+    gives the oracles' whole family (the tracker's default).
     """
     v0 = _uniform((n,), *v0_range, gen)
     alpha0 = torch.deg2rad(_uniform((n,), *alpha_deg_range, gen))
@@ -235,14 +235,15 @@ class BallisticTrackerDataModule(_BaseBallistic):
         iterations_per_epoch: iterations per "epoch" (paper: 10 000).
         seed: seed of the training paths (the rank is added under DDP).
         n_positions: T, positions per path (paper: 12).
-        train_law: where the training paths' (v0, alpha0) come from: ``"validation"`` (v0 = 20 m/s, alpha0 ~
-            U[25°, 55°], the span of the validation paths) or ``"oracles"`` (v0 ~ U[10, 30] m/s, alpha0 ~
-            U[20°, 70°], the whole family the pretraining oracles are drawn from). y0 ~ U[0, 30] m in both.
+        train_law: where the training paths' (v0, alpha0) come from: ``"oracles"`` (v0 ~ U[10, 30] m/s, alpha0 ~
+            U[20°, 70°], the whole family the pretraining oracles are drawn from; the default, under which the
+            position baseline matches the paper) or ``"validation"`` (v0 = 20 m/s, alpha0 ~ U[25°, 55°], the span
+            of the validation paths). y0 ~ U[0, 30] m in both.
     """
 
     def __init__(
         self, batch_size: int = 256, iterations_per_epoch: int = 10_000, seed: int = 0, n_positions: int = T_POSITIONS,
-        train_law: str = "validation",
+        train_law: str = "oracles",
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
         if batch_size <= 0:

@@ -102,11 +102,11 @@ def test_pretrain_data_seeding_epochs_and_ranks() -> None:
 
 
 def test_tracker_datamodule_and_validation_set() -> None:
-    dm = BallisticTrackerDataModule(batch_size=256, iterations_per_epoch=2, seed=0)
+    dm = BallisticTrackerDataModule(batch_size=256, iterations_per_epoch=2, seed=0, train_law="validation")
     b = next(iter(dm.train_dataloader()))
     assert b["obs"].shape == (256, 12, 2) and b["vel"].shape == (256, 12, 2) and b["dt"].shape == (256,)
     speed0 = b["vel"][:, 0].norm(dim=-1)
-    torch.testing.assert_close(speed0, torch.full((256,), 20.0))  # training law: v0 = 20 m/s
+    torch.testing.assert_close(speed0, torch.full((256,), 20.0))  # the validation law: v0 = 20 m/s
     angle = torch.rad2deg(torch.atan2(b["vel"][:, 0, 1], b["vel"][:, 0, 0]))
     assert (angle >= 25 - 1e-3).all() and (angle <= 55 + 1e-3).all()
     val = tracker_validation_set()

@@ -69,7 +69,8 @@ class TrackerModule(L.LightningModule):
         val_seed: seed of the s_0 drawn at validation, so the metric is deterministic.
         lr_schedule: ``constant`` (paper) or ``cosine`` (anneal ``lr`` to 0 over the run; the quick budget).
         standardize: feed psi_new ``(s - mean) / std``, per state dimension, with the mean and std measured once
-            at the start of training on ``stats_paths`` training paths (see :meth:`fit_standardizer`). The states
+            at the start of training on the datamodule's ``standardizer_batch()`` (4 096 training paths; see
+            :meth:`fit_standardizer`). The states
             of different methods differ in scale by orders of magnitude (metres and m/s for ground truth, ~1e-2
             for the random network); one fixed affine map per run puts every method on the same footing for the
             same optimiser budget. ``False`` is the paper's setting.
