@@ -125,12 +125,7 @@ class RecurrentSRLfD(RepresentationModule):
         """Linear-probe R² of the state to position and displacement per step (:func:`srlfd.quality.ballistic_probe_r2`)."""
         from srlfd.quality import ballistic_probe_r2
 
-        was_training = self.phi.training
-        self.phi.eval()
-        try:
-            return ballistic_probe_r2(self.phi)
-        finally:
-            self.phi.train(was_training)
+        return ballistic_probe_r2(self.phi)  # phi is linear: train/eval mode does not change it
 
     def predict_next(self, obs: Tensor, heads: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Head predictions ``(K', P, T - 2, 2)`` of o_{t+1}, t = 1..T-2, for ``obs (K', P, T, 2)``."""

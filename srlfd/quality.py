@@ -149,27 +149,28 @@ def ballistic_probe_r2(encoder: Any, n_paths: int = 4096, seed: int = 12345, noi
     Each state dimension gets Gaussian noise of ``noise`` × its standard deviation first: information carried
     only by a combination that cancels the dominant components to better than that (a random network's tiny
     recurrent weights keep o_{t-1} exactly, but ~1e-2 below o_t: 0.999 without the noise, 0.79 with it) is hard
-    for a tracker trained by SGD to read, and an exact float64 fit would credit it fully. 1 = the quantity is a robust linear function of the state; the heads
-    and the tracker are nonlinear, so this is a lower bound on what they can read. ``dx`` well below 1 means the
+    for a tracker trained by SGD to read, and an exact float64 fit would credit it fully. 1 = the quantity is a
+    robust linear function of the state; the heads and the tracker are nonlinear, so this is a lower bound on what
+    they can read. ``dx`` well below 1 means the
     state has lost part of the horizontal velocity that tracking unseen launches needs.
     Returns ``{"probe_r2_x": …, "probe_r2_y": …, "probe_r2_dx": …, "probe_r2_dy": …}``.
     """
     from srlfd.datamodules.ballistic import TRACKER_TRAIN_LAWS, _generator, random_paths
+    from srlfd.envs.ballistic import T_POSITIONS
 
     def states_and_targets(key: int) -> tuple[np.ndarray, np.ndarray]:
-        paths = random_paths(n_paths, _generator(seed, key), 12, *TRACKER_TRAIN_LAWS["oracles"])
+        paths = random_paths(n_paths, _generator(seed, key), T_POSITIONS, *TRACKER_TRAIN_LAWS["oracles"])
         obs = paths["obs"]
         with torch.no_grad():
             s = encoder.unroll(obs, generator=torch.Generator().manual_seed(seed + key))[:, 1:-1]
         y = torch.cat([obs[:, 1:-1], obs[:, 1:-1] - obs[:, :-2]], dim=-1)
         z = s.reshape(-1, s.shape[-1]).double().numpy()
         z = z + np.random.default_rng(seed + key).normal(size=z.shape) * noise * z.std(axis=0)
-        return z, y.reshape(-1, 4).double().numpy()
+        return np.hstack([z, np.ones((len(z), 1))]), y.reshape(-1, 4).double().numpy()  # bias column
 
     z_fit, y_fit = states_and_targets(0)
     z_eval, y_eval = states_and_targets(1)
-    ones = np.ones((len(z_fit), 1))
-    w, *_ = np.linalg.lstsq(np.hstack([z_fit, ones]), y_fit, rcond=None)
-    pred = np.hstack([z_eval, np.ones((len(z_eval), 1))]) @ w
+    w, *_ = np.linalg.lstsq(z_fit, y_fit, rcond=None)
+    pred = z_eval @ w
     r2 = 1.0 - ((pred - y_eval) ** 2).mean(0) / y_eval.var(0)
     return {f"probe_r2_{name}": float(v) for name, v in zip(BALLISTIC_TARGETS, r2, strict=True)}

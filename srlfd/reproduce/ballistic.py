@@ -68,8 +68,8 @@ PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
     "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
     # 36 000 iterations at a 300x larger learning rate, annealed to 0 (the best checkpoint is exported: 3e-2 is
     # noisy early on). The cosine schedule sets the run's length, so early stopping never cuts it short: at 12 000
-    # iterations the heads were still coarse and the S_d = 4 state kept only 70 % of the horizontal velocity
-    # (docs/notes/ballistic.md).
+    # iterations the heads were still coarse and the S_d = 4 state kept only part of the horizontal velocity
+    # (probe_r2_dx 0.78 vs 0.997 at 36 000; docs/notes/ballistic.md).
     "quick": PretrainBudget(iterations_per_epoch=500, max_epochs=72, patience=72, lr=3e-2, lr_schedule="cosine"),
     # Seconds: exercises the plumbing only (tests); its numbers mean nothing.
     "smoke": PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
