@@ -5,7 +5,9 @@ synthetic demonstrations (:func:`srlfd.datamodules.reacher.synthetic_demos`; pix
 plain loop iterates over batches prepared beforehand in memory; the Lightning run builds its batches in the
 datamodule (one gather per step) inside ``Trainer.fit``. Samples = transitions ``(o_{t-1}, o_t, a_t)``, i.e.
 ``K × batch_per_task`` per step; the first steps are warm-up and not timed. Runs alternate (plain, Lightning, …)
-and the median of the repeats is reported; ratio = Lightning / plain (target ≥ 0.9).
+and the median of the repeats is reported; ratio = Lightning / plain (target ≥ 0.9). A third variant is the
+recipe ``srlfd fit`` trains the Reacher methods with: Lightning at :func:`srlfd.optim.auto_precision` (bf16 mixed
+precision on CPUs with AMX-BF16 / AVX512-BF16), its ratio against the plain fp32 loop (target ≥ 1.5).
 
 Also: batches/s the datamodule serves vs indexing the same in-memory tensors directly (ratio, target ≥ 0.9).
 On CPU the benchmark uses one thread (``torch.set_num_threads(1)``) so that shared cores give stable numbers;
@@ -19,6 +21,8 @@ import statistics
 import time
 
 import torch
+
+from srlfd.optim import auto_precision
 
 TASKS = 16
 
@@ -53,7 +57,7 @@ def _plain(model, batches, warm: int, device: torch.device) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _lightning(model, dm, steps: int, warm: int, device: torch.device) -> float:
+def _lightning(model, dm, steps: int, warm: int, device: torch.device, precision: str = "32-true") -> float:
     import lightning as L
 
     class Clock(L.Callback):
@@ -68,7 +72,7 @@ def _lightning(model, dm, steps: int, warm: int, device: torch.device) -> float:
     clock = Clock()
     trainer = L.Trainer(max_steps=steps, limit_val_batches=0, num_sanity_val_steps=0, logger=False,
                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-                        accelerator=device.type, devices=1, callbacks=[clock])
+                        accelerator=device.type, devices=1, callbacks=[clock], precision=precision)
     trainer.fit(model, dm)
     # t[warm - 1] is the end of the last warm-up step: the timed steps are warm … steps - 1, as in the plain loop
     return TASKS * dm.batch_per_task * (steps - warm) / (clock.t[-1] - clock.t[warm - 1])
@@ -96,16 +100,22 @@ def run(quick: bool = False) -> list[dict]:
         pin = device.type == "cuda"
         batches = [{k: v.pin_memory() if pin else v for k, v in b.items()} for b in dm.train_dataloader()]
         base = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
-        plain, light = [], []
-        for _ in range(repeats):
+        recipe = auto_precision(device.type)
+        plain, light, fast = [], [], []
+        for _ in range(repeats):  # alternate, so load changes on a shared machine hit every variant alike
             plain.append(_plain(copy.deepcopy(base), batches, warm, device))
             fresh = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
             light.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device))
-        p, q = statistics.median(plain), statistics.median(light)
+            fresh = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+            fast.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
+        p, q, r = statistics.median(plain), statistics.median(light), statistics.median(fast)
         tag = f"{device.type}, K={TASKS}x{batch_per_task}, S=16"
-        rows.append({"name": f"plain PyTorch loop samples/s ({tag})", "value": p, "unit": "samples/s"})
-        rows.append({"name": f"Lightning MultiHeadSRLfD samples/s ({tag})", "value": q, "unit": "samples/s",
+        rows.append({"name": f"plain PyTorch loop fp32 samples/s ({tag})", "value": p, "unit": "samples/s"})
+        rows.append({"name": f"Lightning MultiHeadSRLfD fp32 samples/s ({tag})", "value": q, "unit": "samples/s",
                      "ratio": q / p})
+        # The recipe `srlfd fit` uses (srlfd.optim.auto_precision): bf16 autocast where the hardware has it.
+        rows.append({"name": f"Lightning MultiHeadSRLfD {recipe} (the fit recipe) samples/s ({tag}), "
+                             "ratio vs the plain fp32 loop", "value": r, "unit": "samples/s", "ratio": r / p})
 
         # Serving: the datamodule's loader vs gathering the same indices from the same tensors directly.
         s = dm.train_split

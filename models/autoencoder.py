@@ -64,6 +64,7 @@ class AutoEncoder(RepresentationModule):
         experiment: ``"reacher"`` or ``"reacher-noisy"``.
         state_dim: S; the code of one frame has S/2 dimensions (paper: 8 or 24).
         lr: Adam learning rate of encoder and decoder.
+        lr_schedule: ``constant`` or ``cosine`` (annealed to 0 over the run, per step).
         obs_shape: ``(H, W, 3)`` of the uint8 frames.
         n_logged_images: frames shown in the TensorBoard reconstruction grid.
         init_seed: seed of the initialisation (``None``: the global RNG).
@@ -71,9 +72,11 @@ class AutoEncoder(RepresentationModule):
 
     method = "ae"
     monitor = "val/loss"
+    prefers_bf16 = True
 
     def __init__(self, experiment: str = "reacher", state_dim: int = 16, lr: float = 1e-4,
-                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None) -> None:
+                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
+                 lr_schedule: str = "constant") -> None:
         super().__init__(experiment=experiment, lr=lr)
         assert state_dim % 2 == 0 and state_dim > 0, f"state_dim must be even and positive, got {state_dim}"
         self.save_hyperparameters()
@@ -140,10 +143,11 @@ class VAE(AutoEncoder):
     method = "vae"
 
     def __init__(self, experiment: str = "reacher", state_dim: int = 16, lr: float = 1e-4, beta: float = 1.0,
-                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None) -> None:
+                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
+                 lr_schedule: str = "constant") -> None:
         assert beta >= 0, f"beta must be non-negative, got {beta}"
         super().__init__(experiment=experiment, state_dim=state_dim, lr=lr, obs_shape=obs_shape,
-                         n_logged_images=n_logged_images, init_seed=init_seed)
+                         n_logged_images=n_logged_images, init_seed=init_seed, lr_schedule=lr_schedule)
         self.save_hyperparameters()
 
     def _build(self, latent: int, obs_shape: tuple[int, ...]) -> None:

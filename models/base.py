@@ -18,6 +18,8 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
+from srlfd.optim import adam_with_schedule
+
 __all__ = ["RepresentationModule"]
 
 
@@ -28,10 +30,14 @@ class RepresentationModule(L.LightningModule):
         method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…).
         experiment: ``"ballistic"``, ``"reacher"`` or ``"reacher-noisy"``.
         monitor: the validation metric that selects the checkpoint to export (``mode="min"``).
+        prefers_bf16: train under bf16 mixed precision where the hardware supports it (see below).
     """
 
     method: str = "unknown"
     monitor: str = "val/loss"
+    prefers_bf16: bool = False
+    """Conv methods set this: ``srlfd fit`` then trains them under bf16 autocast where the CPU (AMX / AVX512-BF16)
+    or GPU runs bf16 natively, unless ``--trainer.precision`` is given (the card records the precision used)."""
 
     def __init__(self, experiment: str = "unknown", lr: float = 1e-4) -> None:
         super().__init__()
@@ -91,8 +97,9 @@ class RepresentationModule(L.LightningModule):
         """Optimiser parameter groups; default: every parameter at ``self.lr``."""
         return [{"params": [p for p in self.parameters() if p.requires_grad], "lr": self.lr}]
 
-    def configure_optimizers(self) -> torch.optim.Optimizer:
-        return torch.optim.Adam(self.param_groups())
+    def configure_optimizers(self) -> Any:
+        # A method with an ``lr_schedule`` hyperparameter gets it; every other method trains at constant rates.
+        return adam_with_schedule(self, self.param_groups(), self.lr, str(self.hparams.get("lr_schedule", "constant")))
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # `srlfd export CKPT` rebuilds the module from this, without unpickling any class.

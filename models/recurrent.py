@@ -16,33 +16,10 @@ from torch import Tensor
 
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
+from srlfd.optim import LR_SCHEDULES, adam_with_schedule
 
 __all__ = ["LR_SCHEDULES", "RecurrentSRLfD", "adam_with_schedule", "log_this_step", "supervised_states",
            "supervised_targets"]
-
-LR_SCHEDULES = ("constant", "cosine")
-"""Learning-rate schedules: ``constant`` (the paper) or ``cosine`` (decay to 0 over the run, per step)."""
-
-
-def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> Any:
-    """Adam on ``params`` at ``lr``, with the learning-rate ``schedule`` (one of :data:`LR_SCHEDULES`).
-
-    ``cosine`` anneals the rate from ``lr`` to 0 over the trainer's total optimizer steps
-    (``trainer.estimated_stepping_batches``, i.e. ``max_epochs x iterations_per_epoch`` or ``max_steps``), stepping
-    every iteration: the standard fix for a short budget, where a constant large rate leaves the last iterations
-    bouncing around the optimum instead of settling into it. Returns what ``configure_optimizers`` returns.
-    """
-    if schedule not in LR_SCHEDULES:
-        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
-    opt = torch.optim.Adam(params, lr=lr)
-    if schedule == "constant":
-        return opt
-    total = module.trainer.estimated_stepping_batches
-    if not (0 < total < float("inf")):
-        raise ValueError("lr_schedule='cosine' needs a finite run: set trainer max_epochs or max_steps")
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(total), eta_min=0.0)
-    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step", "frequency": 1}}
-
 
 def log_this_step(module: Any) -> bool:
     """Whether the trainer's logger writes train-step metrics at this step (``log_every_n_steps``)."""

@@ -54,12 +54,14 @@ class MultiHeadSRLfD(RepresentationModule):
         action_dim: size of the action (Reacher: 2 torques).
         lr_encoder: Adam learning rate of φ (paper: 1e-4).
         lr_heads: Adam learning rate of the heads (paper: 1e-3).
+        lr_schedule: ``constant`` (the paper) or ``cosine`` (both rates annealed to 0 over the run, per step).
         obs_shape: ``(H, W, 3)`` of the uint8 observations.
         init_seed: seed of φ's and the heads' initialisation (``None``: the global RNG, i.e. ``seed_everything``).
     """
 
     method = "srlfd"
     monitor = "val/loss"
+    prefers_bf16 = True
 
     def __init__(
         self,
@@ -70,6 +72,7 @@ class MultiHeadSRLfD(RepresentationModule):
         action_dim: int = 2,
         lr_encoder: float = 1e-4,
         lr_heads: float = 1e-3,
+        lr_schedule: str = "constant",
         obs_shape: Sequence[int] = (64, 64, 3),
         init_seed: int | None = None,
     ) -> None:

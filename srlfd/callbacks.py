@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +13,7 @@ import torch
 
 from srlfd.errors import SrlfdError
 
-__all__ = ["ExportEncoder", "export_checkpoint", "load_checkpoint_module"]
+__all__ = ["ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
 
 
 class ExportEncoder(L.Callback):
@@ -37,6 +38,10 @@ class ExportEncoder(L.Callback):
         self.budget = budget
         self.config_yaml: str | None = None  # set by the CLI: the exact config that produced the run
         self.exported_path: Path | None = None
+        self._t0: float | None = None
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t0 = time.perf_counter()
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if not trainer.is_global_zero:
@@ -47,7 +52,8 @@ class ExportEncoder(L.Callback):
             ckpt = torch.load(best, map_location=pl_module.device, weights_only=True)
             pl_module.load_state_dict(ckpt["state_dict"])
         extra: dict[str, Any] = {"checkpoint": best or None, "epochs": trainer.current_epoch,
-                                 "global_step": trainer.global_step}
+                                 "global_step": trainer.global_step, "precision": str(trainer.precision),
+                                 "fit_wall_s": round(time.perf_counter() - self._t0, 1) if self._t0 else None}
         dm = getattr(trainer, "datamodule", None)
         metrics: dict[str, float] = {}
         if dm is not None and hasattr(dm, "val_dataloader"):
@@ -113,3 +119,39 @@ def export_checkpoint(path: str | Path, name: str | None = None, registry: str |
     module = load_checkpoint_module(path, trust_class_path=trust_class_path)
     return export_module(module, name=name, registry=registry, overwrite=overwrite,
                          extra={"checkpoint": str(path)})
+
+
+class QualityCurve(L.Callback):
+    """After every validation epoch, log representation quality (:mod:`srlfd.quality`) and wall time.
+
+    Logs ``quality/{knn_mse, knn_probe_r2, linear_probe_r2}``, ``quality/knn_probe_r2_{target}`` and
+    ``time/wall_s`` (seconds since ``fit`` started) at the current step, so validation loss and quality can be
+    plotted against wall time. Costs one encoding of ``max_fit + max_eval`` frame pairs per epoch; add it for
+    recipe studies: ``srlfd fit --config … --trainer.callbacks+=srlfd.callbacks.QualityCurve``.
+
+    Args:
+        max_fit: training samples the read-outs are fitted on.
+        max_eval: validation samples they are scored on.
+    """
+
+    def __init__(self, max_fit: int = 5_000, max_eval: int = 3_000) -> None:
+        self.max_fit = max_fit
+        self.max_eval = max_eval
+        self._t0 = time.perf_counter()
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._t0 = time.perf_counter()
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        from srlfd.quality import quality_from_module
+
+        if trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        q = quality_from_module(pl_module, max_fit=self.max_fit, max_eval=self.max_eval)
+        if not q:
+            return
+        metrics = {f"quality/{k}": float(q[k]) for k in ("knn_mse", "knn_probe_r2", "linear_probe_r2")}
+        metrics.update({f"quality/knn_probe_r2_{t}": float(v) for t, v in q["knn_probe_r2_per_target"].items()})
+        metrics["time/wall_s"] = time.perf_counter() - self._t0
+        for logger in trainer.loggers:
+            logger.log_metrics(metrics, step=trainer.global_step)

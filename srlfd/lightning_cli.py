@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import importlib
+
 from lightning.pytorch.cli import LightningCLI
 
 from srlfd.callbacks import ExportEncoder
 from srlfd.models.base import RepresentationModule
+from srlfd.optim import auto_precision
 
 TRAINER_DEFAULTS = {
     "logger": {
@@ -28,6 +31,20 @@ class SrlfdCLI(LightningCLI):
             args=args,
             run=run,
         )
+
+    def before_instantiate_classes(self) -> None:
+        # Conv methods train in bf16 where the hardware runs it natively, unless the user chose a precision.
+        cfg = self.config.get(self.subcommand, self.config) if self.subcommand else self.config
+        trainer, model = cfg.get("trainer"), cfg.get("model")
+        if trainer is None or model is None or trainer.get("precision") is not None:
+            return
+        module_name, _, cls_name = str(model.get("class_path", "")).rpartition(".")
+        try:
+            cls = getattr(importlib.import_module(module_name), cls_name)
+        except (ImportError, AttributeError, ValueError):
+            return  # jsonargparse reports a bad class_path itself, with a better message
+        if getattr(cls, "prefers_bf16", False):
+            trainer.precision = auto_precision(str(trainer.get("accelerator") or "auto"))
 
     def before_fit(self) -> None:
         # Put the exact resolved config on the card of whatever this run exports.

@@ -11,6 +11,11 @@ policy state ``[φ(o_{t-1}), φ(o_t)]`` (``2 × latent_dim``), the same input a 
   (Euclidean, itself excluded) of the squared distance between their targets, each target standardised to unit
   variance on the validation set; averaged over samples. 0 = neighbours in z are neighbours in the ground truth;
   an uninformative representation gives ≈ 2 × 6 = 12.
+* ``knn_mse_per_target``: the same quantity split by target (they sum to ``knn_mse``; each ≈ 2 when uninformative),
+  which shows whether the state holds the joint velocities as well as the angles.
+* ``knn_probe_r2``: a nonlinear read-out: a 5-nearest-neighbour regressor ``z → y`` fitted on the training sample,
+  R² on the validation sample, per target (``knn_probe_r2_per_target``) and averaged. Unlike the linear probe it
+  credits information a policy network can read through any smooth function of the state.
 * ``gt_correlation``: for each target, the largest absolute Pearson correlation with any single state dimension,
   on the validation set; the card stores their mean and the per-target values (``gt_correlation_per_target``).
 """
@@ -30,6 +35,8 @@ __all__ = [
     "probe_targets",
     "linear_probe_r2",
     "knn_mse",
+    "knn_mse_per_target",
+    "knn_probe_r2",
     "gt_correlation",
     "encode_states",
     "representation_quality",
@@ -64,6 +71,11 @@ def linear_probe_r2(z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_
 
 def knn_mse(z: np.ndarray, y: np.ndarray, k: int = 5) -> float:
     """Mean squared target distance (targets standardised) to the ``k`` nearest neighbours of each sample in ``z``."""
+    return float(sum(knn_mse_per_target(z, y, k)))
+
+
+def knn_mse_per_target(z: np.ndarray, y: np.ndarray, k: int = 5) -> list[float]:
+    """:func:`knn_mse` split by target column of ``y`` (``(N, T)`` → ``T`` values summing to the total)."""
     from sklearn.neighbors import NearestNeighbors
 
     n = z.shape[0]
@@ -76,7 +88,21 @@ def knn_mse(z: np.ndarray, y: np.ndarray, k: int = 5) -> float:
     for i in range(n):
         row = nbr[i][nbr[i] != i]
         others[i] = row[:k]
-    return float(((y[others] - y[:, None, :]) ** 2).sum(axis=2).mean())
+    return [float(v) for v in ((y[others] - y[:, None, :]) ** 2).mean(axis=(0, 1))]
+
+
+def knn_probe_r2(z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray, k: int = 5
+                 ) -> tuple[float, list[float]]:
+    """``k``-nearest-neighbour regression ``z → y`` (features standardised on the fit set), R² on the eval set:
+    (uniform mean, per-target list)."""
+    from sklearn.metrics import r2_score
+    from sklearn.neighbors import KNeighborsRegressor
+
+    mu, sd = z_fit.mean(axis=0), z_fit.std(axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    pred = KNeighborsRegressor(n_neighbors=k).fit((z_fit - mu) / sd, y_fit).predict((z_eval - mu) / sd)
+    per = r2_score(y_eval, pred, multioutput="raw_values")
+    return float(np.mean(per)), [float(v) for v in per]
 
 
 def gt_correlation(z: np.ndarray, y: np.ndarray) -> list[float]:
@@ -112,10 +138,15 @@ def representation_quality(encoder: FrameEncoder, train: dict[str, Tensor], val:
     y_fit, y_val = probe_targets(train["state"]), probe_targets(val["state"])
     r2, r2_per = linear_probe_r2(z_fit, y_fit, z_val, y_val)
     corr = gt_correlation(z_val, y_val)
+    knn_per = knn_mse_per_target(z_val, y_val, k=k)
+    knn_r2, knn_r2_per = knn_probe_r2(z_fit, y_fit, z_val, y_val, k=k)
     return {
         "linear_probe_r2": r2,
         "linear_probe_r2_per_target": dict(zip(TARGET_NAMES, r2_per, strict=True)),
-        "knn_mse": knn_mse(z_val, y_val, k=k),
+        "knn_mse": float(sum(knn_per)),
+        "knn_mse_per_target": dict(zip(TARGET_NAMES, knn_per, strict=True)),
+        "knn_probe_r2": knn_r2,
+        "knn_probe_r2_per_target": dict(zip(TARGET_NAMES, knn_r2_per, strict=True)),
         "gt_correlation": float(np.mean(corr)),
         "gt_correlation_per_target": dict(zip(TARGET_NAMES, corr, strict=True)),
         "quality_samples": {"fit": int(z_fit.shape[0]), "eval": int(z_val.shape[0]), "knn_k": k},

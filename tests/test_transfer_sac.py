@@ -257,24 +257,78 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
     assert "srlfd-reacher-s16: skip, in the registry" in out
     assert "pca-reacher-s16: would run" in out and "configs/reacher/pca-reacher-s16.yaml" in out
     assert "demos reacher: would run" in out and "--train-paths 238 --val-paths 60" in out
-    assert "[sac] 8 runs, 0 done already" in out  # 4 configurations x 2 seeds
-    assert "--trainer.max_epochs=3" in out  # the quick budget's short SRLfD pre-training
+    assert "8 SAC runs (0 done already, 8 to run)" in out  # 4 configurations x 2 seeds
+    assert "--trainer.max_epochs" not in out  # the configs' own budget (srlfd.budgets), unchanged
     assert "--trainer.logger.init_args.save_dir=r/pretrain" in out  # fit logs stay under the runs root
     # by default a reproduction keeps its own registry under the runs root: the encoder in reg/ is not its own
     assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
     assert "srlfd-reacher-s16: would run" in capsys.readouterr().out
 
 
-def test_reproduce_reacher_smoke_runs_sac_and_resumes(tmp_path, monkeypatch, capsys):
+def test_reproduce_reacher_orders_fits_before_their_runs_and_headline_first(tmp_path, monkeypatch):
+    from srlfd.reproduce.reacher import BUDGETS, plan
+
+    _isolated_registry(tmp_path, monkeypatch)
+    p = plan(BUDGETS["zoo"], 2, tmp_path / "r", 1, [])
+    labels = [j.label for j in p.jobs]
+    for j in p.sac:  # every SAC run comes after the fit of its encoder
+        if j.needs:
+            assert labels.index(j.needs) < labels.index(j.label)
+    first_48 = min(i for i, j in enumerate(p.jobs) if j.kind == "sac" and j.size == 48)
+    assert all(j.size != 48 for j in p.jobs[:first_48 - 1])  # every size-16 job before the first size-48 fit
+    assert p.jobs[first_48 - 1].kind == "fit" and p.jobs[first_48 - 1].size == 48
+    assert sum(j.kind == "sac" and j.method == "ground-truth" for j in p.jobs) == 2  # clean only
+    assert {j.label for j in p.fits} >= {"ae-reacher-noisy-s48", "random-reacher-s48"}  # the whole zoo
+
+
+def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_path, monkeypatch, capsys):
     _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "random-reacher-s16", "reacher")  # so oracles, demos and fit are skipped
-    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r", "--registry", "reg"]
+    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r", "--registry", "reg",
+            "--results", "res"]
     assert _reproduce(argv) == 0
     out = capsys.readouterr().out
     assert "demos reacher: skip" in out and "random-reacher-s16: skip, in the registry" in out
     assert "| random network | 16 | " in out and "| 0.239 ± 0.13 |" in out
     table = (tmp_path / "r" / "report" / "table1.md").read_text()
-    assert "random network" in table and "0.239" in table
-    assert (tmp_path / "r" / "report" / "reacher" / "curves.png").is_file()
-    assert _reproduce(argv) == 0  # resume: nothing left to run
-    assert "1 done already, 0 to run" in capsys.readouterr().out
+    assert "random network" in table and "0.239" in table and "(n=1)" in table
+    assert (tmp_path / "r" / "report" / "curves.png").is_file()
+    result = tmp_path / "res" / "reacher" / "random-reacher-s16" / "seed0.json"
+    assert json.loads(result.read_text())["status"] == "done"  # the summary to commit
+    card = json.loads((tmp_path / "reg" / "random-reacher-s16.json").read_text())
+    assert card["transfer"]["sac"]["seeds"] == [0] and card["transfer"]["sac"]["timesteps"] == 200
+    # resume elsewhere: the runs folder is gone, the committed result alone skips the run
+    import shutil
+
+    shutil.rmtree(tmp_path / "r")
+    assert _reproduce(argv) == 0
+    assert "0 to run" in capsys.readouterr().out
+    # and the report rebuilds from the results alone
+    shutil.rmtree(tmp_path / "r")
+    assert _reproduce([*argv, "--report-only"]) == 0
+    assert (tmp_path / "r" / "report" / "table1.md").read_text().count("random network") == 1
+
+
+def _summary(seed, rates, encoder="srlfd-reacher-s16", method="srlfd", experiment="reacher", sha="a" * 64):
+    return {"encoder": encoder, "experiment": experiment, "seed": seed, "state_dim": 16, "status": "done",
+            "timesteps_done": 200, "encoder_card": {"method": method, "sha256": sha} if method != "ground-truth"
+            else None, "eval": [{"timesteps": 100 * (i + 1), "success_rate": r} for i, r in enumerate(rates)]}
+
+
+def test_report_compares_with_bootstrap_intervals(tmp_path):
+    from srlfd.reproduce.reacher import report
+
+    res = tmp_path / "res"
+    for seed in range(5):
+        for enc, method, rates in (("srlfd-reacher-s16", "srlfd", [0.5, 0.9 + 0.02 * seed]),
+                                   ("pca-reacher-s16", "pca", [0.3, 0.5 + 0.05 * seed]),
+                                   ("vae-reacher-s16", "vae", [0.3, 0.85 + 0.05 * seed])):
+            path = res / "reacher" / enc / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(_summary(seed, rates, enc, method, sha=method[0] * 64)))
+    text = report(res, tmp_path / "out", "zoo", timesteps=200)
+    rows = {line.split("|")[2].strip(): line for line in text.splitlines() if line.startswith("| reacher |")}
+    assert rows["PCA"].rstrip(" |").endswith("holds")  # 0.94 vs 0.60, no overlap at all
+    assert rows["VAE"].rstrip(" |").endswith("tie")  # 0.94 vs 0.95: the interval contains 0
+    assert "0.940 ± 0.032" in text  # SRLfD's mean ± sample std of the final evaluations
+    assert (tmp_path / "out" / "curves.png").is_file()

@@ -7,7 +7,8 @@ model:
   init_args:
     experiment: reacher-noisy
     state_dim: 16
-    lr: 0.0001
+    lr: 0.001
+    lr_schedule: cosine
 data:
   class_path: srlfd.datamodules.reacher.ReacherDemoDataModule
   init_args:
@@ -16,11 +17,11 @@ data:
     seed: 0
     mode: images
     image_batch_size: 256
-    steps_per_epoch: 500
+    steps_per_epoch: 250
 trainer:
   log_every_n_steps: 50
   enable_progress_bar: false
-  max_epochs: 100
+  max_epochs: 12
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
@@ -33,11 +34,6 @@ trainer:
       monitor: val/loss
       mode: min
       filename: best
-  - class_path: lightning.pytorch.callbacks.EarlyStopping
-    init_args:
-      monitor: val/loss
-      mode: min
-      patience: 5
   - class_path: srlfd.callbacks.ExportEncoder
     init_args:
-      budget: paper
+      budget: zoo-v2

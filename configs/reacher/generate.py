@@ -2,7 +2,8 @@
 
 The files are generated so the 20 method × experiment × state-size combinations cannot drift apart; each one is a
 complete LightningCLI config that parses alone. ``tests/test_image_methods.py`` checks the files on disk match.
-Budgets (epochs, steps, patience) are ours: the paper does not state its Reacher pretraining length.
+Budgets (epochs, steps, learning rates, schedule) come from :data:`srlfd.budgets.REACHER_PRETRAIN`, the one place
+they are defined; the paper does not state its Reacher pretraining length.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ import sys
 from pathlib import Path
 
 import yaml
+
+from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME
 
 METHODS = ("srlfd", "ae", "vae", "pca", "random")
 EXPERIMENTS = ("reacher", "reacher-noisy")
@@ -25,8 +28,8 @@ MODEL_CLASS = {
     "random": "srlfd.models.random_net.RandomNetwork",
 }
 HEADER = {
-    "srlfd": "Multi-head SRLfD (paper §4): conv φ, K = 16 heads FC 256-256-2, Adam 1e-4 (φ) / 1e-3 (heads), "
-             "64 transitions per head per step",
+    "srlfd": "Multi-head SRLfD (paper §4): conv φ, K = 16 heads FC 256-256-2, 64 transitions per head per step; "
+             "Adam peak 1e-3 (φ and heads), cosine decay (srlfd.budgets.REACHER_PRETRAIN)",
     "ae": "Autoencoder baseline: the same φ as encoder, deconvolution decoder, trained on the demonstration frames",
     "vae": "VAE baseline (β = 1): the same φ gives the posterior mean, which is exported",
     "pca": "PCA as a layer: IncrementalPCA over one pass of the training frames (bounded memory)",
@@ -38,34 +41,31 @@ def config(method: str, experiment: str, state_dim: int) -> dict:
     model_args: dict = {"experiment": experiment, "state_dim": state_dim}
     data_args: dict = {"dataset": f"srlfd/{experiment}-k{TASKS}-train-v0", "tasks": TASKS, "seed": 0}
     trainer: dict = {"log_every_n_steps": 50, "enable_progress_bar": False}
-    monitor_callbacks = [
-        {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
-         "init_args": {"monitor": "val/loss", "mode": "min", "filename": "best"}},
-        {"class_path": "lightning.pytorch.callbacks.EarlyStopping",
-         "init_args": {"monitor": "val/loss", "mode": "min", "patience": 5}},
-    ]
-    if method == "srlfd":
-        model_args.update(tasks=TASKS, lr_encoder=1.0e-4, lr_heads=1.0e-3)
-        data_args.update(mode="pairs", batch_per_task=64, steps_per_epoch=500)
-        trainer.update(max_epochs=100)
-        callbacks = monitor_callbacks
-    elif method in ("ae", "vae"):
-        model_args.update(lr=1.0e-4)
-        if method == "vae":
-            model_args.update(beta=1.0)
-        data_args.update(mode="images", image_batch_size=256, steps_per_epoch=500)
-        trainer.update(max_epochs=100)
-        callbacks = monitor_callbacks
+    best = {"class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+            "init_args": {"monitor": "val/loss", "mode": "min", "filename": "best"}}
+    if method in REACHER_PRETRAIN:
+        b = REACHER_PRETRAIN[method]
+        if method == "srlfd":
+            model_args.update(tasks=TASKS, lr_encoder=b.lr, lr_heads=b.lr_heads, lr_schedule=b.lr_schedule)
+            data_args.update(mode="pairs", batch_per_task=64, steps_per_epoch=b.steps_per_epoch)
+        else:
+            model_args.update(lr=b.lr, lr_schedule=b.lr_schedule)
+            if method == "vae":
+                model_args.update(beta=1.0)
+            data_args.update(mode="images", image_batch_size=256, steps_per_epoch=b.steps_per_epoch)
+        # A fixed cosine budget, no early stopping: the schedule itself ends the run on the plateau.
+        trainer.update(max_epochs=b.max_epochs)
+        callbacks = [best]
     elif method == "pca":
         data_args.update(mode="images", image_batch_size=512)
         trainer.update(max_epochs=1)  # one pass over the frames; no early stopping to do
-        callbacks = monitor_callbacks[:1]
+        callbacks = [best]
     else:
         data_args.update(mode="images")
         # Nothing to train or select: no ModelCheckpoint (it would never save), the final weights are exported.
         trainer.update(max_steps=0, num_sanity_val_steps=0)
         callbacks = []
-    callbacks = [*callbacks, {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": "paper"}}]
+    callbacks = [*callbacks, {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": REACHER_PRETRAIN_NAME}}]
     trainer["logger"] = {
         "class_path": "lightning.pytorch.loggers.TensorBoardLogger",
         "init_args": {"save_dir": "runs/pretrain", "name": f"{experiment}/{method}-s{state_dim}",

@@ -33,4 +33,4 @@ trainer:
       filename: best
   - class_path: srlfd.callbacks.ExportEncoder
     init_args:
-      budget: paper
+      budget: zoo-v2

@@ -28,4 +28,4 @@ trainer:
   callbacks:
   - class_path: srlfd.callbacks.ExportEncoder
     init_args:
-      budget: paper
+      budget: zoo-v2

@@ -7,40 +7,53 @@ alone and an interrupted reproduction resumes where it stopped:
    once its log exists);
 2. demos: ``srlfd demos reacher --experiment E --tasks 16 …`` writes ``srlfd/{E}-k16-{train,val}-v0`` (only
    when some encoder below is missing; the command itself skips complete splits);
-3. methods: ``srlfd fit --config configs/reacher/{method}-{E}-s{S}.yaml`` exports ``{method}-{E}-s{S}`` to the
-   registry (skipped when the registry already has that name);
-4. SAC: ``srlfd transfer sac --encoder … --seed N`` per (encoder, seed), ``--jobs`` at a time with one torch
-   thread each (skipped when the run's ``summary.json`` says done with the budget's timesteps).
+3. methods: ``srlfd fit --config configs/reacher/{method}-{E}-s{S}.yaml``, unchanged: the pretraining budget is
+   the configs' (:data:`srlfd.budgets.REACHER_PRETRAIN`), the one the shipped zoo was trained at. Exports go to the
+   reproduction's registry; a fit is skipped when that registry, or the shipped zoo at this pretraining budget,
+   already holds the encoder;
+4. SAC: ``srlfd transfer sac --encoder … --seed N`` per (encoder, seed).
 
-Then it prints Table 1's form (final success rate, mean ± std over seeds, clean and noisy, the paper's numbers
-beside ours), and ``srlfd compare`` writes per-experiment tables, learning curves (mean line, shaded std) and
-box plots under ``{runs}/report/{E}/``.
+Fits and SAC runs form one job graph, run ``--jobs`` at a time with one torch thread each: a SAC run starts as
+soon as its encoder exists, in priority order (the configurations of Table 1's headline first, seed by seed).
+
+**Results accumulate.** Each finished SAC run's ``summary.json`` (configuration, encoder hash, evaluation
+history) is copied to ``--results`` (default ``results/reacher-{budget}/``, meant to be committed), as
+``{experiment}/{group}/seed{N}.json``, and each fit's curves to ``pretrain/{name}.csv``. A run whose summary is
+there with the budget's steps is skipped, on any machine. ``--report-only`` rebuilds everything from that folder
+alone in seconds: Table 1 (mean ± std and a 95 % bootstrap interval per cell), the pairwise differences
+SRLfD − baseline with their intervals and a verdict, the learning curves of both experiments (the paper's
+Figure 3) and the ``transfer`` field of every card whose encoder (same sha256) the summaries name.
 
 Budgets: ``quick`` (clean experiment, state size 16, SRLfD, PCA, random network and ground truth, 2 seeds, 20 000
-SAC steps; SRLfD pre-trained for 3 epochs), ``paper`` (everything, 8 seeds, 100 000 SAC steps, the configs'
-full training), and a hidden ``smoke`` budget (tiny everything) that tests the plumbing.
+SAC steps), ``zoo`` (what the shipped Reacher cards carry: both experiments, every method at 16, SRLfD, PCA and
+VAE at 48, 5 seeds, 20 000 steps; every Reacher encoder of the zoo is trained), ``paper`` (everything, 8 seeds,
+100 000 SAC steps) and a hidden ``smoke`` budget (tiny everything) that tests the plumbing.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import json
-import math
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from srlfd.errors import SrlfdError
+from srlfd.budgets import REACHER_PRETRAIN_NAME
+from srlfd.errors import RegistryError, SrlfdError
+from srlfd.stats import bootstrap_diff, bootstrap_mean, verdict
 
-__all__ = ["Budget", "BUDGETS", "PAPER_TABLE1", "Plan", "plan", "add_arguments", "run"]
+__all__ = ["Budget", "BUDGETS", "PAPER_TABLE1", "Job", "plan", "add_arguments", "run", "load_results", "table1",
+           "comparisons", "report"]
 
-TRAINED_METHODS = ("srlfd", "vae", "ae")  # methods whose fit takes epochs (PCA: one pass; random: none)
+EXPERIMENTS = ("reacher", "reacher-noisy")
 #: Table 1 (mean, std): (method, state size) -> {experiment: (mean, std)}
 PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("srlfd", 48): {"reacher": (0.992, 0.0080), "reacher-noisy": (0.928, 0.029)},
@@ -57,6 +70,7 @@ PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
 }
 LABELS = {"srlfd": "SRLfD", "pca": "PCA", "vae": "VAE", "ae": "AE", "raw-pixels": "raw pixels",
           "random": "random network", "ground-truth": "ground truth"}
+SPECIAL = ("raw-pixels", "ground-truth")  # SAC states that are not registry encoders
 
 
 @dataclass(frozen=True)
@@ -65,10 +79,9 @@ class Budget:
 
     experiments: tuple[str, ...]
     """``reacher`` and/or ``reacher-noisy``."""
-    sizes: tuple[int, ...]
-    """State sizes S = 2 × latent_dim (the paper: 16 and 48)."""
-    methods: tuple[str, ...]
-    """Representation methods (registry ``{method}-{E}-s{S}``) plus ``raw-pixels``; ground truth is separate."""
+    sac: tuple[tuple[str, int], ...]
+    """(method, state size) SAC configurations per experiment, in priority order; ``raw-pixels`` is SAC on
+    the frames; ground truth is separate."""
     ground_truth: bool
     """Also run SAC on the ground-truth state (clean experiment only: the state has no pixels)."""
     seeds: int
@@ -83,43 +96,72 @@ class Budget:
     """Demonstration paths per task (train, val); the paper: 238 + 60."""
     oracle_episodes: int
     """Episodes of the oracle check."""
+    fit_only: tuple[tuple[str, int], ...] = ()
+    """Encoders trained for the zoo without a SAC run (after every SAC configuration's)."""
     fit_args: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    """Extra ``srlfd fit`` arguments per method (``*`` = every method that trains)."""
+    """Extra ``srlfd fit`` arguments per method (``*`` = every method); only the smoke budget uses them."""
     sac_args: tuple[str, ...] = ()
     """Extra ``srlfd transfer sac`` arguments."""
 
+    def encoders(self) -> list[tuple[str, int]]:
+        """(method, size) of every encoder to fit, SAC configurations first."""
+        out = [c for c in self.sac if c[0] not in SPECIAL]
+        return out + [c for c in self.fit_only if c not in out]
 
+
+_ALL = (("srlfd", 16), ("pca", 16), ("vae", 16), ("random", 16), ("raw-pixels", 16),
+        ("srlfd", 48), ("pca", 48), ("vae", 48), ("random", 48), ("raw-pixels", 48))
 BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(("reacher",), (16,), ("random",), True, 1, 200, 100, 2, (2, 1), 5,
-                    {"*": ("--trainer.max_epochs=1", "--data.init_args.steps_per_epoch=2",
-                           "--trainer.limit_val_batches=2")},
-                    ("--learning-starts", "50", "--batch-size", "32", "--buffer-size", "1000", "--net-arch", "32", "32")),
-    "quick": Budget(("reacher",), (16,), ("srlfd", "pca", "random"), True, 2, 20_000, 2_500, 50, (238, 60), 100,
-                    {"*": ("--trainer.max_epochs=3",)}),
-    "paper": Budget(("reacher", "reacher-noisy"), (16, 48), ("srlfd", "pca", "vae", "random", "raw-pixels"), True, 8,
-                    100_000, 5_000, 50, (238, 60), 500),
+    "smoke": Budget(("reacher",), (("random", 16),), True, 1, 200, 100, 2, (2, 1), 5,
+                    fit_args={"*": ("--trainer.max_epochs=1", "--data.init_args.steps_per_epoch=2",
+                                    "--trainer.limit_val_batches=2")},
+                    sac_args=("--learning-starts", "50", "--batch-size", "32", "--buffer-size", "1000",
+                              "--net-arch", "32", "32")),
+    "quick": Budget(("reacher",), (("srlfd", 16), ("pca", 16), ("random", 16)), True, 2, 20_000, 2_500, 50,
+                    (238, 60), 100),
+    "zoo": Budget(EXPERIMENTS, (("srlfd", 16), ("pca", 16), ("random", 16), ("vae", 16), ("srlfd", 48),
+                                ("pca", 48), ("vae", 48)), True, 5, 20_000, 2_500, 50, (238, 60), 100,
+                  fit_only=(("ae", 16), ("ae", 48), ("random", 48))),
+    "paper": Budget(EXPERIMENTS, _ALL, True, 8, 100_000, 5_000, 50, (238, 60), 500,
+                    fit_only=(("ae", 16), ("ae", 48))),
 }
 
 
 @dataclass
-class SacJob:
-    experiment: str
-    method: str
-    size: int
-    seed: int
-    encoder: str  # registry name, ground-truth or raw-pixels
-    args: list[str]
-    run_dir: Path
+class Job:
+    """One command of the reproduction: a fit (``kind="fit"``) or a SAC run (``kind="sac"``)."""
+
+    kind: str
+    label: str
+    argv: list[str]
+    log: Path
+    skip: str | None = None
+    """Why it is not run (``None``: to run)."""
+    needs: str | None = None
+    """Label of the fit job this one waits for."""
+    experiment: str = ""
+    method: str = ""
+    size: int = 0
+    seed: int = 0
+    encoder: str = ""
+    run_dir: Path | None = None
+    result: Path | None = None
+    """Where the finished SAC run's summary is copied (the committed results)."""
 
 
 @dataclass
 class Plan:
-    """The commands of one reproduction, in stage order; ``stages`` entries are ``(label, argv, skip_reason)``."""
-
     oracle: list[tuple[str, list[str], str | None]]
     demos: list[tuple[str, list[str], str | None]]
-    fits: list[tuple[str, list[str], str | None]]
-    sac: list[tuple[SacJob, str | None]]
+    jobs: list[Job]
+
+    @property
+    def fits(self) -> list[Job]:
+        return [j for j in self.jobs if j.kind == "fit"]
+
+    @property
+    def sac(self) -> list[Job]:
+        return [j for j in self.jobs if j.kind == "sac"]
 
 
 def _srlfd() -> list[str]:
@@ -132,50 +174,71 @@ def _config_path(method: str, experiment: str, size: int) -> Path:
 
     path = Path(srlfd.configs.__file__).parent / "reacher" / f"{method}-{experiment}-s{size}.yaml"
     if not path.is_file():
-        raise SrlfdError(f"no config {path}; the Reacher methods are {sorted(set(LABELS) - {'raw-pixels', 'ground-truth'})}"
-                         " (configs/reacher/{method}-{experiment}-s{S}.yaml)")
+        raise SrlfdError(f"no config {path}; write it with `python -m srlfd.configs.reacher.generate` "
+                         "(configs/reacher/{method}-{experiment}-s{S}.yaml)")
     return path
 
 
-def _sac_done(run_dir: Path, timesteps: int) -> bool:
+def _read_json(path: Path) -> dict[str, Any] | None:
     try:
-        s = json.loads((run_dir / "summary.json").read_text())
+        data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError):
-        return False
-    return s.get("status") == "done" and int(s.get("timesteps_done", 0)) >= timesteps
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def _sac_done(summary: dict[str, Any] | None, timesteps: int) -> bool:
+    return bool(summary) and summary.get("status") == "done" and int(summary.get("timesteps_done", 0)) >= timesteps
+
+
+def _group(method: str, experiment: str, size: int) -> str:
+    if method == "ground-truth":
+        return "ground-truth"
+    return f"raw-pixels-s{size}" if method == "raw-pixels" else f"{method}-{experiment}-s{size}"
+
+
+def _fit_skip(name: str, registry: Path) -> str | None:
+    """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget."""
+    from srlfd.registry import find_entry, read_card, shipped_zoo
+
+    try:
+        return f"in the registry ({find_entry(name, registry=registry).parent})"
+    except RegistryError:
+        pass
+    try:
+        card = read_card(find_entry(name, registry=shipped_zoo()))
+    except RegistryError:
+        return None
+    if card.get("budget") == REACHER_PRETRAIN_NAME:
+        return f"shipped in the zoo at the {REACHER_PRETRAIN_NAME} pretraining budget"
+    return None
 
 
 def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[str],
-         registry: Path | None = None) -> Plan:
+         registry: Path | None = None, results: Path | None = None) -> Plan:
     """Every command of the reproduction with the reason each is skipped (``None`` = to run).
 
-    Encoders are looked up, and exported, only in ``registry`` (default ``<runs>/registry``): a reproduction never
-    mistakes the shipped zoo's entries (trained at another budget) for its own, and never writes into it.
+    Encoders are exported to ``registry`` (default ``<runs>/registry``), never into the shipped zoo.
     """
     registry = registry if registry is not None else runs / "registry"
-    from srlfd.errors import RegistryError
-    from srlfd.registry import find_entry
-    from srlfd.transfer.sac import SacConfig, run_dir_for
-
+    results = results if results is not None else runs / "results"
     logs = runs / "logs"
-    fits: list[tuple[str, list[str], str | None]] = []
+    jobs: list[Job] = []
     demos_needed: set[str] = set()
+    fit_label: dict[tuple[str, str, int], str] = {}
     for e in budget.experiments:
-        for m in budget.methods:
-            if m == "raw-pixels":
-                continue
-            for s in budget.sizes:
-                name = f"{m}-{e}-s{s}"
-                try:
-                    found: str | None = f"in the registry ({find_entry(name, registry=registry).parent})"
-                except RegistryError:
-                    found = None
-                    demos_needed.add(e)
-                fit_args = [*budget.fit_args.get(m, ()), *(budget.fit_args.get("*", ()) if m in TRAINED_METHODS else ())]
-                # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
-                fit_args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
-                fits.append((name, [*_srlfd(), "fit", "--config", str(_config_path(m, e, s)), *fit_args, *extra_fit],
-                             found))
+        for m, s in budget.encoders():
+            name = f"{m}-{e}-s{s}"
+            skip = _fit_skip(name, registry)
+            if skip is None:
+                demos_needed.add(e)
+            args = [*budget.fit_args.get(m, ()), *budget.fit_args.get("*", ())]
+            # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
+            args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
+            fit_label[(m, e, s)] = name
+            jobs.append(Job("fit", name, [*_srlfd(), "fit", "--config", str(_config_path(m, e, s)), *args,
+                                          *extra_fit], logs / f"fit-{name}.log", skip, experiment=e, method=m,
+                            size=s, encoder=name, result=results / "pretrain" / f"{name}.csv"))
     oracle_log = logs / "oracle-analytic.log"
     oracle = [("oracle analytic", [*_srlfd(), "oracle", "eval", "--oracle", "analytic", "--experiment",
                                    budget.experiments[0], "--episodes", str(budget.oracle_episodes)],
@@ -183,31 +246,51 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
     train_p, val_p = budget.demo_paths
     demos = [(f"demos {e}", [*_srlfd(), "demos", "reacher", "--experiment", e, "--tasks", "16", "--train-paths",
                              str(train_p), "--val-paths", str(val_p), "--workers", str(workers), "--no-progress"],
-              None if e in demos_needed else "every encoder of this experiment is in the registry")
+              None if e in demos_needed else "every encoder of this experiment is trained")
              for e in budget.experiments]
-    sac: list[tuple[SacJob, str | None]] = []
-    configs: list[tuple[str, str, int, str, list[str]]] = []
-    for e in budget.experiments:
-        if budget.ground_truth and e == "reacher":
-            configs.append((e, "ground-truth", 4, "ground-truth", []))
-        for m in budget.methods:
-            for s in budget.sizes:
-                if m == "raw-pixels":
-                    configs.append((e, m, s, "raw-pixels", ["--latent-dim", str(s // 2)]))
-                else:
-                    configs.append((e, m, s, f"{m}-{e}-s{s}", []))
-    for e, m, s, enc, more in configs:
-        for seed in range(seeds):
-            args = [*_srlfd(), "transfer", "sac", "--encoder", enc, "--experiment", e, "--seed", str(seed),
-                    "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every), "--eval-episodes",
-                    str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--overwrite", *more,
-                    *budget.sac_args]  # --overwrite: only runs not done with this budget's steps get here
-            cfg = SacConfig(encoder=enc, experiment=e, seed=seed, out=str(runs),
-                            latent_dim=s // 2 if m == "raw-pixels" else 8)
-            rd = run_dir_for(cfg)
-            done = "done" if _sac_done(rd, budget.timesteps) else None
-            sac.append((SacJob(e, m, s, seed, enc, args, rd), done))
-    return Plan(oracle, demos, fits, sac)
+    # Tier 1: the headline state size (every method at the first configuration's size) and ground truth;
+    # tier 2: the rest. Seed-major inside a tier, so an interrupted reproduction has every tier-1 cell at a few
+    # seeds before any tier-2 run starts.
+    head_size = budget.sac[0][1] if budget.sac else 0
+    tiers: list[list[tuple[str, str, int]]] = [[], []]
+    for m, s in budget.sac:
+        tiers[0 if s == head_size else 1].extend((e, m, s) for e in budget.experiments)
+    if budget.ground_truth and "reacher" in budget.experiments:
+        tiers[0].insert(min(len(tiers[0]), len(budget.experiments)), ("reacher", "ground-truth", 4))
+    sac: list[Job] = [_sac_job(budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)))
+                      for tier in tiers for seed in range(seeds) for e, m, s in tier]
+    # Each fit goes right before the first SAC run that needs it; zoo-only fits come last.
+    ordered: list[Job] = []
+    fits = {j.label: j for j in jobs}
+    for j in sac:
+        if j.needs in fits:
+            ordered.append(fits.pop(j.needs))
+        ordered.append(j)
+    return Plan(oracle, demos, [*ordered, *fits.values()])
+
+
+def _sac_job(budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int,
+             needs: str | None) -> Job:
+    from srlfd.transfer.sac import SacConfig, run_dir_for
+
+    enc = m if m in SPECIAL else f"{m}-{e}-s{s}"
+    more = ["--latent-dim", str(s // 2)] if m == "raw-pixels" else []
+    argv = [*_srlfd(), "transfer", "sac", "--encoder", enc, "--experiment", e, "--seed", str(seed),
+            "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every), "--eval-episodes",
+            str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--overwrite", *more,
+            *budget.sac_args]  # --overwrite: only runs not done with this budget's steps get here
+    rd = run_dir_for(SacConfig(encoder=enc, experiment=e, seed=seed, out=str(runs),
+                               latent_dim=s // 2 if m == "raw-pixels" else 8))
+    result = results / e / _group(m, e, s) / f"seed{seed}.json"
+    if _sac_done(_read_json(result), budget.timesteps):
+        skip: str | None = f"done ({result})"
+    elif _sac_done(_read_json(rd / "summary.json"), budget.timesteps):
+        skip = "done"
+    else:
+        skip = None
+    label = f"sac {enc} {e} seed{seed}"
+    return Job("sac", label, argv, runs / "logs" / f"sac-{e}-{rd.parent.name}-seed{seed}.log", skip, needs, e, m,
+               s, seed, enc, rd, result)
 
 
 def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
@@ -232,62 +315,277 @@ def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
     return dt
 
 
-def _final(run_dir: Path, last: int) -> float | None:
-    try:
-        s = json.loads((run_dir / "summary.json").read_text())
-    except (OSError, json.JSONDecodeError):
-        return None
-    evals = [e["success_rate"] for e in s.get("eval", [])]
-    return sum(evals[-last:]) / len(evals[-last:]) if evals else None
+def _save_fit_curves(job: Job, runs: Path) -> None:
+    """The fit's TensorBoard scalars (validation loss, quality, wall time per epoch) as a small CSV result."""
+    from srlfd.compare import _read_scalars
+
+    versions = sorted((runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}").glob("version_*"),
+                      key=lambda p: int(p.name.split("_")[-1]) if p.name.split("_")[-1].isdigit() else -1)
+    if not versions or job.result is None:
+        return
+    scalars = _read_scalars(versions[-1])
+    keep = sorted(t for t in scalars if t.startswith(("val/loss", "quality/", "time/")) and "head" not in t)
+    if "val/loss" not in keep:
+        return
+    steps = sorted({int(s) for t in keep for s in scalars[t][0]})
+    table = {t: dict(zip((int(s) for s in scalars[t][0]), scalars[t][1], strict=True)) for t in keep}
+    job.result.parent.mkdir(parents=True, exist_ok=True)
+    with job.result.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", *keep])
+        for s in steps:
+            w.writerow([s, *(f"{table[t][s]:.6g}" if s in table[t] else "" for t in keep)])
 
 
-def _mean_std(values: list[float]) -> tuple[float, float]:
-    m = sum(values) / len(values)
-    sd = math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1)) if len(values) > 1 else 0.0
-    return m, sd
+def _execute(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
+    """Run the jobs ``workers`` at a time, each after the fit it needs; returns the failures' messages."""
+    done = {j.label for j in jobs if j.kind == "fit" and j.skip}
+    for j in jobs:  # fits made by an earlier invocation: their curves may not be among the results yet
+        if j.kind == "fit" and j.skip and j.result is not None and not j.result.is_file():
+            _save_fit_curves(j, runs)
+    failed: set[str] = set()
+    pending = [j for j in jobs if not j.skip]
+    errors: list[str] = []
+    running: dict[Future[float], Job] = {}
+    with ThreadPoolExecutor(max_workers=workers) as pool:
+        while pending or running:
+            for j in [j for j in pending if j.needs in failed]:
+                pending.remove(j)
+                errors.append(f"{j.label}: not run, its encoder's fit {j.needs!r} failed")
+            ready = [j for j in pending if j.needs is None or j.needs in done]
+            while ready and len(running) < workers:
+                j = ready.pop(0)
+                pending.remove(j)
+                running[pool.submit(_run, j.label, j.argv, j.log, registry)] = j
+            if not running:
+                if pending:  # nothing can start: a needed fit is not in this plan
+                    errors.extend(f"{j.label}: its encoder {j.needs!r} is neither trained nor planned"
+                                  for j in pending)
+                break
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                j = running.pop(fut)
+                if fut.exception() is not None:
+                    failed.add(j.label)
+                    errors.append(str(fut.exception()))
+                    continue
+                done.add(j.label)
+                if j.kind == "fit":
+                    _save_fit_curves(j, runs)
+                elif j.run_dir is not None and j.result is not None:
+                    j.result.parent.mkdir(parents=True, exist_ok=True)
+                    shutil.copyfile(j.run_dir / "summary.json", j.result)
+    return errors
 
 
-def table1(jobs: list[SacJob], last: int) -> str:
-    """Table 1's form: one row per (method, size), ours and the paper's per experiment (mean ± std over seeds)."""
-    cells: dict[tuple[str, int], dict[str, list[float]]] = {}
-    for j in jobs:
-        v = _final(j.run_dir, last)
-        if v is not None:
-            cells.setdefault((j.method, j.size), {}).setdefault(j.experiment, []).append(v)
-    exps = ("reacher", "reacher-noisy")
-    head = "| SAC + | dim | " + " | ".join(f"{e} (ours) | {e} (paper)" for e in exps) + " |"
-    lines = [head, "|" + "---|" * (2 + 2 * len(exps))]
-    for (method, size), paper in PAPER_TABLE1.items():
-        ours = cells.get((method, size), {})
-        if not ours:
+# ----------------------------------------------------------------------------------------------- results
+@dataclass
+class Cell:
+    """The finished runs of one (experiment, method, size) configuration."""
+
+    experiment: str
+    method: str
+    size: int
+    finals: dict[int, float]
+    """seed → final success rate (mean of the last ``last`` evaluations)."""
+    curves: dict[int, tuple[list[int], list[float]]]
+    """seed → (env steps, success rate) of every evaluation."""
+    encoder_sha256: set[str]
+    timesteps: int
+
+
+def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> list[Cell]:
+    """Every finished SAC summary under ``results`` (``{experiment}/{group}/seed{N}.json``), by configuration."""
+    cells: dict[tuple[str, str, int], Cell] = {}
+    for path in sorted(results.glob("*/*/seed*.json")):
+        s = _read_json(path)
+        if not s or s.get("status") != "done" or not s.get("eval"):
             continue
+        if timesteps is not None and int(s.get("timesteps_done", 0)) < timesteps:
+            continue
+        card = s.get("encoder_card") or {}
+        enc = str(s["encoder"])
+        method = card.get("method") or ("ground-truth" if enc == "ground-truth" else enc)
+        size = int(s.get("state_dim") or 0)
+        key = (str(s["experiment"]), str(method), size)
+        cell = cells.setdefault(key, Cell(*key, {}, {}, set(), int(s.get("timesteps_done", 0))))
+        evals = s["eval"]
+        rates = [float(e["success_rate"]) for e in evals]
+        cell.finals[int(s["seed"])] = sum(rates[-last:]) / len(rates[-last:])
+        cell.curves[int(s["seed"])] = ([int(e["timesteps"]) for e in evals], rates)
+        if card.get("sha256"):
+            cell.encoder_sha256.add(str(card["sha256"]))
+        cell.timesteps = min(cell.timesteps, int(s.get("timesteps_done", 0)))
+    order = {k: i for i, k in enumerate(PAPER_TABLE1)}
+    return sorted(cells.values(), key=lambda c: (order.get((c.method, c.size), len(order)), c.method, c.size,
+                                                 c.experiment))
+
+
+def _fmt_cell(values: list[float]) -> str:
+    import numpy as np
+
+    m, sd = float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+    ci = bootstrap_mean(values)
+    return f"{m:.3f} ± {sd:.3f} [{ci.low:.2f}, {ci.high:.2f}] (n={len(values)})"
+
+
+def table1(cells: list[Cell]) -> str:
+    """Table 1's form: one row per (method, size), ours (mean ± std [95 % bootstrap CI] (n)) and the paper's."""
+    head = "| SAC + | dim | " + " | ".join(f"{e} (ours) | {e} (paper)" for e in EXPERIMENTS) + " |"
+    lines = [head, "|" + "---|" * (2 + 2 * len(EXPERIMENTS))]
+    rows: dict[tuple[str, int], dict[str, Cell]] = {}
+    for c in cells:
+        rows.setdefault((c.method, c.size), {})[c.experiment] = c
+    for (method, size), by_exp in rows.items():
+        paper = PAPER_TABLE1.get((method, size), {})
         row = [LABELS.get(method, method), str(size)]
-        for e in exps:
-            vals = ours.get(e)
+        for e in EXPERIMENTS:
             if method == "ground-truth" and e == "reacher-noisy":
                 row.append("= clean (no pixels)")
-            elif vals:
-                m, sd = _mean_std(vals)
-                row.append(f"{m:.3f} ± {sd:.3f} (n={len(vals)})")
+            elif e in by_exp:
+                row.append(_fmt_cell(list(by_exp[e].finals.values())))
             else:
                 row.append("—")
-            pm, ps = paper[e]
-            row.append(f"{pm:.3g} ± {ps:.2g}")
+            row.append(f"{paper[e][0]:.3g} ± {paper[e][1]:.2g}" if e in paper else "—")
         lines.append("| " + " | ".join(row) + " |")
     return "\n".join(lines) + "\n"
 
 
+def comparisons(cells: list[Cell]) -> str:
+    """SRLfD minus every other pixel method of the same size, per experiment: difference of the mean final
+    success rates with its 95 % bootstrap interval and a verdict (holds / tie / reversed)."""
+    lines = ["| experiment | SRLfD − | dim | difference [95 % CI] | verdict |", "|---|---|---|---|---|"]
+    by_key = {(c.experiment, c.method, c.size): c for c in cells}
+    for c in cells:
+        if c.method in ("srlfd", "ground-truth"):
+            continue
+        ours = by_key.get((c.experiment, "srlfd", c.size))
+        if ours is None:
+            continue
+        d = bootstrap_diff(list(ours.finals.values()), list(c.finals.values()))
+        lines.append(f"| {c.experiment} | {LABELS.get(c.method, c.method)} | {c.size} | {d} | {verdict(d)} |")
+    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
+
+
+def plot_curves(cells: list[Cell], path: Path) -> None:
+    """The paper's Figure 3: success rate against env steps, one panel per experiment, mean line and shaded
+    95 % bootstrap band over seeds for every configuration."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    exps = [e for e in EXPERIMENTS if any(c.experiment == e for c in cells)]
+    if not exps:
+        return
+    gt = [c for c in cells if c.method == "ground-truth"]
+    fig, axes = plt.subplots(1, len(exps), figsize=(6.2 * len(exps), 4.2), squeeze=False, sharey=True)
+    keys = sorted({(c.method, c.size) for c in cells}, key=lambda k: list(PAPER_TABLE1).index(k)
+                  if k in PAPER_TABLE1 else 99)
+    colors = dict(zip(keys, plt.get_cmap("tab10").colors, strict=False))
+    for ax, e in zip(axes[0], exps, strict=True):
+        for c in [c for c in cells if c.experiment == e] + (gt if e != "reacher" else []):
+            steps = sorted(set.intersection(*(set(x) for x, _ in c.curves.values())))
+            y = np.array([[dict(zip(x, r, strict=True))[s] for s in steps] for x, r in c.curves.values()])
+            band = [bootstrap_mean(col) for col in y.T]
+            label = f"{LABELS.get(c.method, c.method)}" + ("" if c.method == "ground-truth" else f"-{c.size}")
+            col = colors[(c.method, c.size)]
+            ax.plot(steps, y.mean(0), color=col, label=f"{label} (n={len(y)})",
+                    ls="--" if c.method == "ground-truth" else "-")
+            ax.fill_between(steps, [b.low for b in band], [b.high for b in band], color=col, alpha=0.15, lw=0)
+        ax.set_title(f"SAC on {e}: success rate of the deterministic policy")
+        ax.set_xlabel("env steps")
+        ax.grid(alpha=0.3)
+        ax.set_ylim(-0.02, 1.02)
+    axes[0][0].set_ylabel("success rate (50 episodes)")
+    axes[0][-1].legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
+    """The ``transfer`` entry a card gets from one configuration's runs."""
+    import numpy as np
+
+    vals = [cell.finals[s] for s in sorted(cell.finals)]
+    ci = bootstrap_mean(vals)
+    return {"sac": {
+        "experiment": cell.experiment, "success_rate": float(np.mean(vals)),
+        "success_rate_std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
+        "success_rate_ci95": [ci.low, ci.high], "per_seed": dict(zip(map(str, sorted(cell.finals)), vals,
+                                                                     strict=True)),
+        "seeds": sorted(cell.finals), "timesteps": cell.timesteps, "eval_episodes": 50, "budget": budget,
+        "command": command,
+    }}
+
+
+def update_cards(cells: list[Cell], budget: str, command: str, registries: list[Path]) -> list[str]:
+    """Write each configuration's transfer result onto the cards of the very encoder its runs used (same
+    sha256) in ``registries``; returns the names updated."""
+    from srlfd.registry import list_encoders, update_card
+
+    updated = []
+    for folder in registries:
+        if not folder.is_dir():
+            continue
+        by_sha = {c.get("sha256"): c["name"] for c in list_encoders(registry=folder)}
+        for cell in cells:
+            for sha in cell.encoder_sha256:
+                if sha in by_sha and len(cell.encoder_sha256) == 1:
+                    update_card(by_sha[sha], {"transfer": transfer_fields(cell, budget, command)}, registry=folder)
+                    updated.append(by_sha[sha])
+    return updated
+
+
+def report(results: Path, out: Path, budget: str, last: int = 1, timesteps: int | None = None,
+           cards: list[Path] | None = None) -> str:
+    """Table 1, the comparisons and the curves from the committed results; returns the Markdown written."""
+    cells = load_results(results, last, timesteps)
+    if not cells:
+        raise SrlfdError(f"no finished SAC results under {results}; run `srlfd reproduce reacher --budget "
+                         f"{budget}` first (it copies each run's summary there)")
+    steps = sorted({c.timesteps for c in cells})
+    header = (f"Reacher transfer (Table 1 form): final success rate of the deterministic policy over 50 episodes "
+              f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean] (seeds) "
+              f"(budget {budget}; last {last} evaluation(s); from {results})\n\n")
+    text = header + table1(cells)
+    comp = comparisons(cells)
+    if comp:
+        text += "\nSRLfD minus each baseline of the same state size (difference of mean final success rates, 95 % " \
+                "bootstrap interval; holds = interval above 0):\n\n" + comp
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "table1.md").write_text(text)
+    plot_curves(cells, out / "curves.png")
+    if cards:
+        names = update_cards(cells, budget, f"srlfd reproduce reacher --budget {budget}", cards)
+        if names:
+            text += f"\ntransfer results written on {len(names)} cards: {', '.join(sorted(set(names)))}\n"
+    return text
+
+
+# ----------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--budget", choices=("quick", "paper", "smoke"), default="quick",
-                        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps (~1 h here); "
-                             "paper: everything (days on 2 cores); smoke: tiny, tests the plumbing")
+    parser.add_argument("--budget", choices=("quick", "zoo", "paper", "smoke"), default="quick",
+                        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
+                             "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
+                             "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing")
     parser.add_argument("--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)")
     parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)),
-                        help="SAC runs (and demo workers) side by side, one thread each")
+                        help="fits and SAC runs (and demo workers) side by side, one thread each")
     parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
+    parser.add_argument("--results", default=None,
+                        help="where each finished run's summary is copied, to commit; runs found there are skipped "
+                             "(default: results/reacher-{budget})")
     parser.add_argument("--registry", default=None,
-                        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry; "
-                             "point it at a zoo folder to transfer existing encoders instead of training them)")
+                        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry)")
+    parser.add_argument("--report-only", action="store_true",
+                        help="run nothing: rebuild Table 1, the curves and the cards' transfer fields from --results")
+    parser.add_argument("--cards", nargs="*", default=None,
+                        help="registry folders whose cards get the transfer results (matched by sha256; default: "
+                             "the reproduction's registry, and the shipped zoo for --budget zoo)")
     parser.add_argument("--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)")
     parser.add_argument("--methods", nargs="+", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
@@ -299,7 +597,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     budget = BUDGETS[args.budget]
     if args.methods:
-        budget = replace(budget, methods=tuple(args.methods))
+        budget = replace(budget, sac=tuple(c for c in budget.sac if c[0] in args.methods),
+                         fit_only=tuple(c for c in budget.fit_only if c[0] in args.methods))
     if args.timesteps:
         budget = replace(budget, timesteps=args.timesteps, eval_every=min(budget.eval_every, args.timesteps))
     if args.no_ground_truth:
@@ -308,59 +607,42 @@ def run(args: argparse.Namespace) -> int:
     if seeds < 1 or args.jobs < 1:
         raise SrlfdError("--seeds and --jobs must be at least 1")
     runs = Path(args.runs or f"runs/reproduce-reacher-{args.budget}")
+    results = Path(args.results or f"results/reacher-{args.budget}")
     registry = Path(args.registry) if args.registry else runs / "registry"
-    p = plan(budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry)
-    logs = runs / "logs"
-    stages = [("oracles", p.oracle), ("demos", p.demos), ("methods", p.fits)]
+    if args.cards is not None:
+        cards = [Path(c) for c in args.cards]
+    else:
+        from srlfd.registry import shipped_zoo
+
+        cards = [registry] + ([shipped_zoo()] if args.budget == "zoo" else [])
     t_start = time.perf_counter()
-    for title, items in stages:
-        print(f"[{title}]", flush=True)
-        for label, argv, skip in items:
-            if args.dry_run or skip:
-                print(f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}", flush=True)
-                continue
-            log = logs / ("oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log")
-            _run(label, argv, log, registry)
-    todo = [j for j, skip in p.sac if not skip]
-    print(f"[sac] {len(p.sac)} runs, {len(p.sac) - len(todo)} done already, {len(todo)} to run, {args.jobs} at a time",
-          flush=True)
-    if args.dry_run:
-        for j, skip in p.sac:
-            print(f"  {j.run_dir}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(j.args)}")
-        return 0
-    with ThreadPoolExecutor(max_workers=args.jobs) as pool:
-        futures = [pool.submit(_run, f"sac {j.encoder} {j.experiment} seed{j.seed}", j.args,
-                               logs / f"sac-{j.experiment}-{j.run_dir.parent.name}-seed{j.seed}.log", registry)
-                   for j in todo]
-        errors = [f.exception() for f in futures if f.exception() is not None]
-    if errors:
-        raise SrlfdError(f"{len(errors)} SAC runs failed; first: {errors[0]}")
-    jobs = [j for j, _ in p.sac]
-    table = table1(jobs, args.last)
-    header = (f"Reacher transfer (Table 1 form): final success rate of the deterministic policy over "
-              f"{budget.eval_episodes} episodes after {budget.timesteps} SAC steps, mean ± std over {seeds} seeds "
-              f"(budget {args.budget}; last {args.last} evaluation(s))\n\n")
-    out = runs / "report"
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "table1.md").write_text(header + table)
-    print("\n" + header + table, flush=True)
-    _curves(budget, runs, args.last)
-    print(f"wrote {out}/table1.md and per-experiment tables/curves under {out}/ "
-          f"({time.perf_counter() - t_start:.0f} s)")
+    if not args.report_only:
+        p = plan(budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry, results=results)
+        logs = runs / "logs"
+        for title, items in (("oracles", p.oracle), ("demos", p.demos)):
+            print(f"[{title}]", flush=True)
+            for label, argv, skip in items:
+                if args.dry_run or skip:
+                    print(f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}", flush=True)
+                    continue
+                log = logs / ("oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log")
+                _run(label, argv, log, registry)
+        todo = [j for j in p.jobs if not j.skip]
+        n_fit = sum(j.kind == "fit" for j in todo)
+        print(f"[methods + sac] {len(p.fits)} fits ({n_fit} to run), {len(p.sac)} SAC runs "
+              f"({len(p.sac) - len(todo) + n_fit} done already, {len(todo) - n_fit} to run), {args.jobs} at a time",
+              flush=True)
+        if args.dry_run:
+            for j in p.jobs:
+                print(f"  {j.label}: {'skip, ' + j.skip if j.skip else 'would run'}: {shlex.join(j.argv)}")
+            return 0
+        for j in p.fits:
+            if j.skip:
+                print(f"  {j.label}: skip, {j.skip}", flush=True)
+        errors = _execute(p.jobs, args.jobs, registry, runs)
+        if errors:
+            raise SrlfdError(f"{len(errors)} jobs failed; first: {errors[0]}")
+    text = report(results, runs / "report", args.budget, args.last, budget.timesteps, cards)
+    print("\n" + text, flush=True)
+    print(f"wrote {runs / 'report'}/table1.md and curves.png ({time.perf_counter() - t_start:.0f} s)")
     return 0
-
-
-def _curves(budget: Budget, runs: Path, last: int) -> None:
-    """Per-experiment table, learning curves (mean, shaded std) and box plots with ``srlfd compare``."""
-    from srlfd.compare import report
-
-    for e in budget.experiments:
-        paper: dict[str, Any] = {}
-        for (m, s), row in PAPER_TABLE1.items():
-            group = "ground-truth" if m == "ground-truth" else (f"raw-pixels-s{s}" if m == "raw-pixels" else f"{m}-{e}-s{s}")
-            if (runs / "transfer" / e / group).is_dir():
-                paper[group] = list(row[e])
-        rundir = runs / "transfer" / e
-        if rundir.is_dir():
-            report(rundir, runs / "report" / e, metric="eval/success_rate", last=last, paper=paper,
-                   title=f"SAC on {e}: eval/success_rate", xlabel="env steps", logy="off")

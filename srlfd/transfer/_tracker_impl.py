@@ -12,8 +12,9 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from srlfd.models.recurrent import LR_SCHEDULES, adam_with_schedule, log_this_step
+from srlfd.models.recurrent import log_this_step
 from srlfd.nn import mlp
+from srlfd.optim import LR_SCHEDULES, adam_with_schedule
 
 __all__ = ["EncoderStates", "GroundTruthStates", "PositionStates", "TrackerModule"]
 

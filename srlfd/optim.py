@@ -1,0 +1,54 @@
+"""Optimiser helpers shared by every method and transfer learner (no method-specific code here)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+
+__all__ = ["LR_SCHEDULES", "adam_with_schedule"]
+
+LR_SCHEDULES = ("constant", "cosine")
+"""Learning-rate schedules: ``constant`` (the paper) or ``cosine`` (decay to 0 over the run, per step)."""
+
+
+def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> Any:
+    """Adam on ``params`` (a parameter list or parameter groups with their own ``lr``) at ``lr``, with ``schedule``.
+
+    ``cosine`` anneals every group's rate from its peak to 0 over the trainer's total optimizer steps
+    (``trainer.estimated_stepping_batches``, i.e. ``max_epochs x steps_per_epoch`` or ``max_steps``), stepping
+    every iteration: the standard fix for a short budget, where a constant large rate leaves the last iterations
+    bouncing around the optimum instead of settling into it. Returns what ``configure_optimizers`` returns.
+    """
+    if schedule not in LR_SCHEDULES:
+        raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
+    opt = torch.optim.Adam(params, lr=lr)
+    if schedule == "constant":
+        return opt
+    total = module.trainer.estimated_stepping_batches
+    if not (0 < total < float("inf")):
+        raise ValueError("lr_schedule='cosine' needs a finite run: set trainer max_epochs or max_steps")
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(total), eta_min=0.0)
+    return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step", "frequency": 1}}
+
+
+def native_bf16(accelerator: str = "auto") -> bool:
+    """Whether ``accelerator`` runs bf16 natively: a CUDA GPU with bf16, or a CPU with AMX-BF16 / AVX512-BF16.
+
+    Elsewhere bf16 autocast is emulated and slower than fp32, so callers fall back to ``32-true``.
+    """
+    if accelerator in ("auto", "gpu", "cuda") and torch.cuda.is_available():
+        return bool(torch.cuda.is_bf16_supported())
+    if accelerator not in ("auto", "cpu"):
+        return False
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((line.split(":", 1)[1].split() for line in f if line.startswith("flags")), [])
+    except OSError:  # not Linux: no cheap, reliable check, so stay in fp32
+        return False
+    return "amx_bf16" in flags or "avx512_bf16" in flags
+
+
+def auto_precision(accelerator: str = "auto") -> str:
+    """``bf16-mixed`` where :func:`native_bf16`, else ``32-true`` (Lightning precision names)."""
+    return "bf16-mixed" if native_bf16(accelerator) else "32-true"

@@ -1,0 +1,25 @@
+"""Bootstrap intervals of few-seed results."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from srlfd.stats import bootstrap_diff, bootstrap_mean, verdict
+
+
+def test_bootstrap_mean_brackets_the_mean_and_is_reproducible():
+    values = [0.2, 0.4, 0.5, 0.9, 1.0]
+    ci = bootstrap_mean(values)
+    assert ci.low < np.mean(values) < ci.high
+    assert min(values) <= ci.low and ci.high <= max(values)
+    assert bootstrap_mean(values) == ci  # seeded
+    assert bootstrap_mean([0.7] * 5) .low == pytest.approx(0.7)  # no spread, no interval
+
+
+def test_difference_verdicts():
+    assert verdict(bootstrap_diff([0.9, 0.95, 1.0], [0.1, 0.2, 0.15])) == "holds"
+    assert verdict(bootstrap_diff([0.1, 0.2, 0.15], [0.9, 0.95, 1.0])) == "reversed"
+    assert verdict(bootstrap_diff([0.2, 0.9, 0.5], [0.3, 0.8, 0.6])) == "tie"
+    with pytest.raises(ValueError, match="at least one value"):
+        bootstrap_mean([])
