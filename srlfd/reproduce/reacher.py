@@ -506,6 +506,45 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
     plt.close(fig)
 
 
+def plot_pretraining(results: Path, path: Path) -> bool:
+    """Pretraining curves from ``{results}/pretrain/*.csv`` against wall time: validation loss, and the
+    nearest-neighbour read-out R² of the joint angle θ1 (cos) and of the joint velocities. False if none."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = sorted((results / "pretrain").glob("*.csv"))
+    curves = []
+    for f in files:
+        with f.open() as fh:
+            rows = list(csv.DictReader(fh))
+        if rows and "time/wall_s" in rows[0] and any(r.get("time/wall_s") for r in rows):
+            curves.append((f.stem, [r for r in rows if r.get("time/wall_s") and r.get("val/loss")]))
+    if not curves:
+        return False
+    panels = (("val/loss", "validation loss (log)"), ("quality/knn_probe_r2_cos_theta1", "KNN read-out R², cos θ1"),
+              ("quality/knn_probe_r2_dtheta1", "KNN read-out R², θ̇1"),
+              ("quality/knn_probe_r2_dtheta2", "KNN read-out R², θ̇2"))
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6))
+    for name, rows in curves:
+        for ax, (key, _) in zip(axes, panels, strict=True):
+            pts = [(float(r["time/wall_s"]) / 60, float(r[key])) for r in rows if r.get(key)]
+            if pts:
+                ax.plot(*zip(*pts, strict=True), marker=".", label=name)
+    for ax, (_, title) in zip(axes, panels, strict=True):
+        ax.set_title(title, fontsize=10)
+        ax.set_xlabel("wall time (min, one thread)")
+        ax.grid(alpha=0.3)
+    axes[0].set_yscale("log")
+    axes[-1].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
 def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
     """The ``transfer`` entry a card gets from one configuration's runs."""
     import numpy as np
@@ -559,11 +598,32 @@ def report(results: Path, out: Path, budget: str, last: int = 1, timesteps: int 
     out.mkdir(parents=True, exist_ok=True)
     (out / "table1.md").write_text(text)
     plot_curves(cells, out / "curves.png")
+    plot_pretraining(results, out / "pretraining.png")
     if cards:
         names = update_cards(cells, budget, f"srlfd reproduce reacher --budget {budget}", cards)
         if names:
             text += f"\ntransfer results written on {len(names)} cards: {', '.join(sorted(set(names)))}\n"
     return text
+
+
+def ship(registry: Path) -> list[str]:
+    """Copy every Reacher entry of ``registry`` into the shipped zoo (``srlfd.checkpoints``), weights first and the
+    card last, each by an atomic rename; returns the names. Entries are checked (sha256) before they are copied."""
+    from srlfd.registry import list_encoders, load_encoder, shipped_zoo
+
+    zoo = shipped_zoo()
+    names = []
+    for card in list_encoders(registry=registry):
+        if card.get("experiment") not in EXPERIMENTS:
+            continue
+        name = card["name"]
+        load_encoder(name, registry=registry)  # refuses a torn or tampered entry
+        for suffix in (".safetensors", ".json"):
+            tmp = zoo / f".{name}{suffix}.tmp"
+            shutil.copyfile(registry / f"{name}{suffix}", tmp)
+            os.replace(tmp, zoo / f"{name}{suffix}")
+        names.append(name)
+    return names
 
 
 # ----------------------------------------------------------------------------------------------- CLI
@@ -586,6 +646,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--cards", nargs="*", default=None,
                         help="registry folders whose cards get the transfer results (matched by sha256; default: "
                              "the reproduction's registry, and the shipped zoo for --budget zoo)")
+    parser.add_argument("--ship", action="store_true",
+                        help="maintainers: copy the reproduction's Reacher encoders into the shipped zoo folder "
+                             "(replacing entries of the same name), then write their transfer results")
     parser.add_argument("--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)")
     parser.add_argument("--methods", nargs="+", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
@@ -642,6 +705,9 @@ def run(args: argparse.Namespace) -> int:
         errors = _execute(p.jobs, args.jobs, registry, runs)
         if errors:
             raise SrlfdError(f"{len(errors)} jobs failed; first: {errors[0]}")
+    if args.ship:
+        shipped = ship(registry)
+        print(f"shipped {len(shipped)} encoders into the zoo: {', '.join(shipped)}", flush=True)
     text = report(results, runs / "report", args.budget, args.last, budget.timesteps, cards)
     print("\n" + text, flush=True)
     print(f"wrote {runs / 'report'}/table1.md and curves.png ({time.perf_counter() - t_start:.0f} s)")
