@@ -17,12 +17,12 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-import numpy as np
 import torch
 from torch import Tensor, nn
 
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
-from srlfd.nn import FrameEncoder
+from srlfd.nn import PCAEncoder  # defined in srlfd.nn (no Lightning needed to load it); re-exported here
 
 __all__ = ["PCAEncoder", "PCA", "StreamingPCA"]
 
@@ -50,7 +50,9 @@ class StreamingPCA:
         x = x.double()
         n_b, n_old = x.shape[0], self.n_samples_seen_
         n_tot = n_old + n_b
-        assert n_tot >= self.n_components, f"need at least {self.n_components} samples, got {n_tot}"
+        if n_tot < self.n_components:
+            raise ConfigError(f"PCA needs at least {self.n_components} frames to fit {self.n_components} "
+                              f"components, got {n_tot}; use more demonstrations or a smaller state_dim")
         batch_mean = x.mean(0)
         xc = x - batch_mean
         if self.mean_ is None:
@@ -78,38 +80,6 @@ class StreamingPCA:
         return self
 
 
-class PCAEncoder(FrameEncoder):
-    """Linear projection of a flattened uint8 frame onto principal axes.
-
-    Args:
-        latent_dim: number of components kept per frame (S/2).
-        obs_shape: ``(H, W, C)`` of the uint8 frames.
-
-    Buffers: ``mean`` ``(H·W·C,)`` and ``components`` ``(latent_dim, H·W·C)``, in [0, 1] intensity units.
-    """
-
-    mean: Tensor
-    components: Tensor
-
-    def __init__(self, latent_dim: int, obs_shape: Sequence[int] = (64, 64, 3)) -> None:
-        obs_shape = tuple(int(s) for s in obs_shape)
-        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
-        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape))
-        self.obs_shape = obs_shape
-        self.obs_dtype = "uint8"
-        self.latent_dim = int(latent_dim)
-        d = int(np.prod(obs_shape))
-        assert latent_dim <= d, f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame"
-        self.register_buffer("mean", torch.zeros(d))
-        self.register_buffer("components", torch.zeros(self.latent_dim, d))
-
-    def forward(self, obs: Tensor) -> Tensor:
-        assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}")
-        x = obs.reshape(obs.shape[0], -1).float() / 255.0
-        return (x - self.mean) @ self.components.T
-
-
 class PCA(RepresentationModule):
     """Fits a :class:`PCAEncoder` with ``IncrementalPCA`` (no gradient steps; ``automatic_optimization=False``).
 
@@ -128,7 +98,8 @@ class PCA(RepresentationModule):
     def __init__(self, experiment: str = "reacher", state_dim: int = 16, obs_shape: Sequence[int] = (64, 64, 3)
                  ) -> None:
         super().__init__(experiment=experiment, lr=0.0)
-        assert state_dim % 2 == 0 and state_dim > 0, f"state_dim must be even and positive, got {state_dim}"
+        if state_dim % 2 != 0 or state_dim <= 0:
+            raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
         self.save_hyperparameters()
         self.automatic_optimization = False
         self.phi = PCAEncoder(state_dim // 2, tuple(obs_shape))

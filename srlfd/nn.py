@@ -10,7 +10,12 @@ Encoder contract (see the README's "Contracts"): an ``nn.Module`` with
   the policy state is ``s_t`` itself.
 
 Encoders take raw observations (uint8 images, metres) and normalise inside, so a runner never needs to know how
-they were trained.
+they were trained. Calling an encoder (``encoder(obs)``, not ``encoder.forward(obs)``) also accepts numpy arrays
+and lists (moved to the encoder's device) and a single observation without the batch axis:
+
+>>> phi = srlfd.load_encoder("srlfd-reacher-s16")
+>>> phi(frames)           # numpy uint8 (B, 64, 64, 3) -> tensor (B, 8)
+>>> phi(frame)            # numpy uint8 (64, 64, 3)    -> tensor (8,)
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -28,6 +34,7 @@ __all__ = [
     "RecurrentEncoder",
     "ConvEncoder",
     "LinearRecurrentEncoder",
+    "PCAEncoder",
     "HeadBank",
     "mlp",
     "state_dim_of",
@@ -35,7 +42,14 @@ __all__ = [
 
 
 class Encoder(nn.Module):
-    """Base class of every exportable encoder. Subclasses call ``super().__init__(**init_args)``."""
+    """Base class of every exportable encoder. Subclasses call ``super().__init__(**init_args)``.
+
+    ``encoder(obs, *rest)`` runs ``forward`` after :meth:`as_batch`: ``obs`` may be a tensor, a numpy array or a
+    list, batched ``(B, *obs_shape)`` or a single observation ``obs_shape`` (then the output has no batch axis
+    either, and a recurrent encoder's ``state`` may be ``(S,)`` too). Frame encoders take uint8 HWC images as the
+    env emits them (``(H, W, C)`` or ``(B, H, W, C)``, values 0–255); the result is always a tensor on the
+    encoder's device (``.cpu().numpy()`` for numpy).
+    """
 
     recurrent: bool = False
     obs_shape: tuple[int, ...]
@@ -54,6 +68,38 @@ class Encoder(nn.Module):
         """Size of the state a downstream learner sees."""
         return state_dim_of(self)
 
+    def _weights_device(self) -> torch.device:
+        """Where the encoder's weights (or buffers) live; numpy inputs are moved there."""
+        for t in (*self.parameters(), *self.buffers()):
+            return t.device
+        return torch.device("cpu")
+
+    def as_batch(self, obs: Any) -> tuple[Tensor, bool]:
+        """``obs`` as a tensor with a batch axis, and whether it was a single observation.
+
+        Numpy arrays and lists become tensors on the weights' device (uint8 images stay uint8: ``forward`` normalises;
+        float observations take the weights' float dtype). Tensors keep their device and dtype. A shape that is
+        neither ``obs_shape`` nor ``(B, *obs_shape)`` is passed on unchanged, for ``forward`` to refuse.
+        """
+        if not isinstance(obs, Tensor):
+            arr = np.ascontiguousarray(obs)
+            if not arr.flags.writeable:  # e.g. a gymnasium observation: torch refuses to share read-only memory
+                arr = arr.copy()
+            obs = torch.from_numpy(arr).to(self._weights_device())
+            if obs.is_floating_point():
+                dtype = next((p.dtype for p in self.parameters() if p.is_floating_point()), torch.float32)
+                obs = obs.to(dtype)
+        if tuple(obs.shape) == tuple(self.obs_shape):
+            return obs.unsqueeze(0), True
+        return obs, False
+
+    def __call__(self, obs: Any, *rest: Any, **kwargs: Any) -> Any:
+        batch, single = self.as_batch(obs)
+        if single:
+            rest = tuple(r.unsqueeze(0) if isinstance(r, Tensor) and r.dim() == 1 else r for r in rest)
+        out = super().__call__(batch, *rest, **kwargs)
+        return out[0] if single else out
+
 
 def state_dim_of(encoder: nn.Module) -> int:
     """``2 * latent_dim`` for frame encoders (two stacked frames), ``latent_dim`` for recurrent ones."""
@@ -64,14 +110,24 @@ def state_dim_of(encoder: nn.Module) -> int:
 class FrameEncoder(Encoder):
     """Maps one observation to a latent vector: ``forward(obs: (B, *obs_shape)) -> (B, latent_dim)``."""
 
-    def encode_pair(self, prev_obs: Tensor, obs: Tensor) -> Tensor:
-        """The paper's state ``[phi(o_{t-1}), phi(o_t)]``, shape ``(B, 2 * latent_dim)``, in one forward pass."""
-        both = self(torch.cat([prev_obs, obs], dim=0))
-        return torch.cat(both.chunk(2, dim=0), dim=1)
+    def encode_pair(self, prev_obs: Any, obs: Any) -> Tensor:
+        """The paper's state ``[phi(o_{t-1}), phi(o_t)]``, shape ``(B, 2 * latent_dim)``, in one forward pass.
+
+        ``prev_obs`` and ``obs``: ``(B, *obs_shape)`` tensors or numpy arrays (e.g. uint8 HWC frames), or single
+        observations (then the state is ``(2 * latent_dim,)``).
+        """
+        (prev, single), (cur, _) = self.as_batch(prev_obs), self.as_batch(obs)
+        both = self(torch.cat([prev, cur], dim=0))
+        state = torch.cat(both.chunk(2, dim=0), dim=1)
+        return state[0] if single else state
 
 
 class RecurrentEncoder(Encoder):
-    """``s_t = phi([o_t, s_{t-1}])``: ``forward(obs: (B, obs_dim), state: (B, S)) -> (B, S)``."""
+    """``s_t = phi([o_t, s_{t-1}])``: ``forward(obs: (B, obs_dim), state: (B, S)) -> (B, S)``.
+
+    Called as ``encoder(obs, state)``, ``obs`` may also be numpy and a single ``(obs_dim,)`` observation with a
+    ``(S,)`` state.
+    """
 
     recurrent = True
 
@@ -91,6 +147,9 @@ class RecurrentEncoder(Encoder):
 
 class ConvEncoder(FrameEncoder):
     """The paper's image encoder phi (§4): conv 32@8x8/4 → conv 64@4x4/2 → conv 32@3x3/1 → FC to ``latent_dim``.
+
+    ``encoder(obs)``: uint8 HWC images ``(B, H, W, C)`` or one ``(H, W, C)`` image, tensor or numpy, values
+    0–255 (floats in 0–255 work too) -> ``(B, latent_dim)`` or ``(latent_dim,)``.
 
     Args:
         latent_dim: output size per frame (S/2 for a state of size S).
@@ -142,6 +201,9 @@ class ConvEncoder(FrameEncoder):
 class LinearRecurrentEncoder(RecurrentEncoder):
     """The ballistic phi (§5): one linear layer ``(obs_dim + state_dim) → state_dim``.
 
+    ``encoder(obs, state)``: positions ``(B, obs_dim)`` in m and states ``(B, state_dim)`` -> ``(B, state_dim)``
+    (numpy, or one ``(obs_dim,)`` position with a ``(state_dim,)`` state, accepted too).
+
     Args:
         state_dim: S_d, the size of the state (and of ``latent_dim``).
         obs_dim: size of one measurement (2: the projectile's x, y in metres).
@@ -176,6 +238,40 @@ class LinearRecurrentEncoder(RecurrentEncoder):
 
     def forward(self, obs: Tensor, state: Tensor) -> Tensor:
         return self.linear(torch.cat([obs, state], dim=-1))
+
+
+class PCAEncoder(FrameEncoder):
+    """Linear projection of a flattened uint8 frame onto principal axes (fitted by :class:`srlfd.models.pca.PCA`).
+
+    Args:
+        latent_dim: number of components kept per frame (S/2).
+        obs_shape: ``(H, W, C)`` of the uint8 frames.
+
+    Buffers: ``mean`` ``(H·W·C,)`` and ``components`` ``(latent_dim, H·W·C)``, in [0, 1] intensity units;
+    ``φ(o) = (o/255 - mean) @ componentsᵀ``. ``encoder(obs)`` takes ``(B, H, W, C)`` or ``(H, W, C)`` uint8
+    images, tensor or numpy. Defined here, with no Lightning import, so the core install loads PCA entries.
+    """
+
+    mean: Tensor
+    components: Tensor
+
+    def __init__(self, latent_dim: int, obs_shape: Sequence[int] = (64, 64, 3)) -> None:
+        obs_shape = tuple(int(s) for s in obs_shape)
+        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
+        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape))
+        self.obs_shape = obs_shape
+        self.obs_dtype = "uint8"
+        self.latent_dim = int(latent_dim)
+        d = int(np.prod(obs_shape))
+        assert latent_dim <= d, f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame"
+        self.register_buffer("mean", torch.zeros(d))
+        self.register_buffer("components", torch.zeros(self.latent_dim, d))
+
+    def forward(self, obs: Tensor) -> Tensor:
+        assert obs.shape[1:] == self.obs_shape, (
+            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}")
+        x = obs.reshape(obs.shape[0], -1).float() / 255.0
+        return (x - self.mean) @ self.components.T
 
 
 def gaussian_init_(module: nn.Module, std: float, seed: int | None = None) -> None:
