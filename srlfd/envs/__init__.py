@@ -1,7 +1,9 @@
 """Environments: the PyBullet Reacher (``srlfd/Reacher-v0``, ``srlfd/ReacherNoisy-v0``).
 
-Importing this package registers both ids with gymnasium (the env module itself, and pybullet, load only when an
-env is made). :func:`make_env` is the one constructor every stage uses, keyed by the experiment name:
+Importing this package registers both ids with gymnasium; so does ``import srlfd`` (:mod:`srlfd` imports this
+module as soon as gymnasium is imported). Registration imports gymnasium only: the env module itself, and pybullet
+(the ``envs`` extra), load only when an env is made. :func:`make_env` is the one constructor every stage uses,
+keyed by the experiment name:
 
 >>> from srlfd.envs import make_env
 >>> env = make_env("reacher-noisy", obs_mode="pixels")          # σ = 10 pixel noise + moving ball distractor
