@@ -107,6 +107,11 @@ def _find_user_error(e: BaseException | None) -> SrlfdError | None:
     while e is not None and id(e) not in seen:
         if isinstance(e, SrlfdError):
             return e
+        if isinstance(e, ModuleNotFoundError):  # an optional package: name the extra that installs it
+            from srlfd.extras import missing_extra
+
+            if (missing := missing_extra(e)) is not None:
+                return missing
         seen.add(id(e))
         e = e.__cause__ or e.__context__
     return None

@@ -34,6 +34,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from srlfd.extras import require
+
 __all__ = [
     "ReacherEnv",
     "LINK_LENGTHS",
@@ -234,7 +236,7 @@ class ReacherEnv(gym.Env):
     # ------------------------------------------------------------------ pybullet world
     def _connect(self) -> None:
         with _quiet_c_stdout():  # pybullet prints its build time and "argv[0]=" from C, polluting CLI output
-            import pybullet as p
+            p = require("pybullet", "the Reacher env")  # the `envs` extra; a one-line error without it
             import pybullet_data
             from pybullet_utils import bullet_client
 
