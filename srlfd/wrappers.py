@@ -1,135 +1,287 @@
-"""Vectorised-env wrappers for the transfer phase: a frozen encoder's state, frame pairs, a shaped training reward.
+"""Frozen-encoder wrappers for any RL library: the env emits a zoo encoder's state instead of raw observations.
 
-* :class:`EncoderStateVecEnv` runs a frozen registry encoder on every env's frames and emits the paper's state
-  ``[phi(o_{t-1}), phi(o_t)]`` (float32, ``2 * latent_dim``), batched over envs in one forward pass under
-  ``torch.no_grad()`` (each frame is encoded once: ``phi(o_{t-1})`` is kept from the previous step), so the replay
-  buffer holds small vectors instead of images.
-* :class:`FramePairVecEnv` emits the raw pair ``(o_{t-1}, o_t)`` as uint8 ``(2, H, W, C)`` for the raw-pixels
-  baseline, whose SAC trains the same phi end to end.
-* :class:`ShapedReward` (a gymnasium wrapper) replaces the sparse training reward by ``-distance`` plus a bonus
-  on success; evaluation always runs on the unwrapped sparse env.
+The state is the paper's: ``[phi(o_{t-1}), phi(o_t)]`` (float32, ``2 * latent_dim``) for a frame encoder, where
+an episode's first step pairs ``o_0`` with itself; ``s_t = phi(o_t, s_{t-1})`` (float32, ``latent_dim``) for a
+recurrent encoder, from a fresh ``s_{-1} ~ initial_state`` at every reset. Every frame is encoded once, under
+``torch.no_grad()``, so a replay buffer holds small vectors instead of images.
 
-Both vec wrappers share the frame-pair bookkeeping of :class:`_PairVecEnv`: on an episode's first step the
-previous frame is ``o_0`` itself, and SB3's auto-reset is respected — when ``done[i]`` the returned observation is
-the *new* episode's ``o_0`` (so its pair is ``(o_0, o_0)``) while ``info[i]["terminal_observation"]`` (the last
-frame of the finished episode, which SB3 bootstraps from on truncation) is paired with that episode's previous
-frame.
+* :class:`FrozenEncoder` — a gymnasium ``ObservationWrapper`` around one env (CleanRL, SB3, torchrl's
+  ``GymWrapper``, RLlib…)::
+
+      env = FrozenEncoder(gym.make("srlfd/Reacher-v0", goal=(0.1, 0.08)), "srlfd-reacher-s16")   # obs (16,)
+
+* :class:`FrozenEncoderVector` — the same state for a gymnasium vector env, **batched**: one encoder forward
+  pass per step over all sub-envs (and their final observations), honouring the vector env's autoreset mode
+  (next-step, same-step, or disabled with ``reset(options={"reset_mask": …})``)::
+
+      envs = FrozenEncoderVector(gym.make_vec("srlfd/Reacher-v0", num_envs=8, goal=(0.1, 0.08)), "srlfd-reacher-s16")
+
+  (``gym.make_vec(..., wrappers=[lambda e: FrozenEncoder(e, name)])`` also works, one forward per sub-env.)
+* :class:`ShapedReward` — the dense training reward of ``srlfd transfer sac``.
+* Stable-Baselines3 (the ``rl`` extra; loaded from :mod:`srlfd.sb3` on first use): :class:`EncoderStateVecEnv`
+  (batched state for an SB3 ``VecEnv``), :class:`FramePairVecEnv` (raw frame pairs) and
+  :class:`FrozenEncoderExtractor` (a features extractor applying the frozen encoder inside the policy).
+
+This module needs only the core install (torch, numpy, gymnasium, safetensors).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
+from gymnasium.vector.utils import batch_space
+from torch import Tensor
 
-from srlfd.nn import Encoder
+from srlfd.errors import SrlfdError
+from srlfd.extras import require
+from srlfd.nn import Encoder, RecurrentEncoder
+from srlfd.registry import load_encoder
 
-__all__ = ["EncoderStateVecEnv", "FramePairVecEnv", "ShapedReward"]
+if TYPE_CHECKING:  # loaded on first use by __getattr__ (they need SB3, the `rl` extra)
+    from srlfd.sb3 import EncoderStateVecEnv, FramePairVecEnv, FrozenEncoderExtractor
 
+__all__ = [
+    "FrozenEncoder",
+    "FrozenEncoderVector",
+    "ShapedReward",
+    "EncoderStateVecEnv",
+    "FramePairVecEnv",
+    "FrozenEncoderExtractor",
+    "resolve_encoder",
+]
 
-class _PairVecEnv(VecEnvWrapper):
-    """Pairs each env's previous and current frame, through a per-frame embedding that is computed once per frame.
-
-    Subclasses define ``_embed(frames: (M, H, W, C) uint8) -> (M, ...)`` and ``_pair(prev, cur) -> observations``;
-    the previous step's embeddings are cached, so every frame is embedded (encoded) exactly once.
-    """
-
-    def __init__(self, venv: VecEnv, observation_space: spaces.Space) -> None:
-        frame_space = venv.observation_space
-        assert isinstance(frame_space, spaces.Box) and frame_space.dtype == np.uint8 and len(frame_space.shape) == 3, (
-            f"expected uint8 (H, W, C) image observations, got {frame_space}; make the env with obs_mode='pixels'"
-        )
-        super().__init__(venv, observation_space=observation_space)
-        self._prev: np.ndarray | None = None  # embeddings of each env's previous frame, (N, ...)
-
-    def _embed(self, frames: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
-        raise NotImplementedError
-
-    def reset(self) -> np.ndarray:
-        z = self._embed(np.asarray(self.venv.reset()))
-        self._prev = z  # first step of an episode: o_{t-1} := o_0
-        return self._pair(z, z)
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        assert self._prev is not None, "call reset() before step()"
-        # Terminal frames belong to the finished episodes: embed them in the same batch as the new frames.
-        term = [i for i, d in enumerate(dones) if d and infos[i].get("terminal_observation") is not None]
-        frames = np.asarray(obs)
-        if term:
-            frames = np.concatenate([frames, np.stack([infos[i]["terminal_observation"] for i in term])])
-        z_all = self._embed(frames)
-        z = z_all[: self.num_envs]
-        if term:
-            terminal = self._pair(self._prev[term], z_all[self.num_envs:])
-            for j, i in enumerate(term):
-                infos[i] = dict(infos[i], terminal_observation=terminal[j])
-        # After a done, `obs` is the next episode's o_0 (SB3 auto-reset): its previous frame is itself.
-        prev = np.where(dones.reshape(-1, *([1] * (z.ndim - 1))), z, self._prev)
-        self._prev = z
-        return self._pair(prev, z), rewards, dones, infos
+_SB3_NAMES = ("EncoderStateVecEnv", "FramePairVecEnv", "FrozenEncoderExtractor")
 
 
-class EncoderStateVecEnv(_PairVecEnv):
-    """Observations ``[phi(o_{t-1}), phi(o_t)]``: float32 ``(N, 2 * latent_dim)`` from a frozen frame encoder.
+def __getattr__(name: str) -> Any:  # the SB3 classes, without importing SB3 for the gymnasium wrappers
+    if name in _SB3_NAMES:
+        require("stable_baselines3", f"srlfd.wrappers.{name}")
+        from srlfd import sb3
 
-    Each frame is encoded once (the previous step's latents are kept), batched over envs under ``no_grad``.
+        return getattr(sb3, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-    Args:
-        venv: vectorised env emitting uint8 ``(H, W, C)`` frames matching ``encoder.obs_shape``.
-        encoder: a frame encoder (:class:`srlfd.nn.FrameEncoder` contract), e.g. from :func:`srlfd.load_encoder`;
-            it is put in eval mode and never receives gradients.
-        device: where the encoder runs (the frames are moved there).
-    """
 
-    def __init__(self, venv: VecEnv, encoder: Encoder, device: str | torch.device = "cpu") -> None:
-        assert not getattr(encoder, "recurrent", False), (
-            "EncoderStateVecEnv takes frame encoders; a recurrent encoder's state is s_t itself, not a frame pair"
-        )
-        assert tuple(venv.observation_space.shape or ()) == tuple(encoder.obs_shape), (
-            f"the env emits frames of shape {venv.observation_space.shape}, the encoder expects "
-            f"{tuple(encoder.obs_shape)}; make the env with image_size={encoder.obs_shape[0]}"
-        )
-        self.encoder = encoder.eval().to(device)
-        self.device = torch.device(device)
-        dim = 2 * int(encoder.latent_dim)
-        space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
-        super().__init__(venv, space)
+def resolve_encoder(encoder: str | Encoder, registry: str | Path | None = None, device: str | torch.device | None = None,
+                    trust_class_path: bool = False) -> Encoder:
+    """A registry name loaded frozen (:func:`srlfd.registry.load_encoder`, on ``device`` or the CPU), or a loaded
+    encoder module put in eval mode (and moved to ``device`` if given)."""
+    if isinstance(encoder, str):
+        return load_encoder(encoder, registry=registry, trust_class_path=trust_class_path, device=device or "cpu")
+    if not all(hasattr(encoder, a) for a in ("obs_shape", "latent_dim")):
+        raise SrlfdError(f"{type(encoder).__name__} is not an srlfd encoder (no obs_shape / latent_dim); pass a "
+                         "registry name such as 'srlfd-reacher-s16' or a module from srlfd.load_encoder")
+    encoder = encoder.eval()
+    return encoder.to(device) if device is not None else encoder
+
+
+def _encoder_name(encoder: Encoder) -> str:
+    return str((getattr(encoder, "card", None) or {}).get("name", type(encoder).__name__))
+
+
+def _check_space(space: gym.Space, encoder: Encoder) -> None:
+    """Refuse observations the encoder cannot read, saying how to make the env emit the right ones."""
+    name, want = _encoder_name(encoder), tuple(int(s) for s in encoder.obs_shape)
+    images = str(getattr(encoder, "obs_dtype", "")) == "uint8"
+    fix = (f"make the env emit uint8 ({', '.join(map(str, want))}) frames (the Reacher: obs_mode='pixels', "
+           f"image_size={want[0]})") if images else f"make the env emit observations of shape {want}"
+    if not isinstance(space, spaces.Box):
+        raise SrlfdError(f"{name} reads one array per step, the env's observation space is {space}; {fix}")
+    if tuple(space.shape) != want:
+        raise SrlfdError(f"the env emits observations of shape {tuple(space.shape)}, {name} expects {want}; {fix}")
+    if images and space.dtype != np.uint8:
+        raise SrlfdError(f"the env emits {space.dtype} observations, {name} reads uint8 images (0–255); {fix}")
+
+
+def _state_space(encoder: Encoder) -> spaces.Box:
+    dim = int(encoder.latent_dim) * (1 if getattr(encoder, "recurrent", False) else 2)
+    return spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+
+
+class _EncoderState:
+    """The per-env memory behind both gymnasium wrappers: ``phi(o_{t-1})`` (frame encoders) or ``s_{t-1}``
+    (recurrent ones), shape ``(N, latent_dim)`` on the encoder's device, and the last state emitted per env."""
+
+    def __init__(self, encoder: Encoder, num_envs: int) -> None:
+        self.encoder = encoder
+        self.recurrent = bool(getattr(encoder, "recurrent", False))
+        self.num_envs = num_envs
+        self.memory: Tensor | None = None
+        self.last: np.ndarray | None = None  # (N, state_dim) float32
+        self.generator = torch.Generator()  # initial states of recurrent encoders; seeded by reset(seed=…)
+
+    def seed(self, seed: int) -> None:
+        self.generator.manual_seed(int(seed))
 
     @torch.no_grad()
-    def _embed(self, frames: np.ndarray) -> np.ndarray:
-        return self.encoder(torch.from_numpy(frames).to(self.device)).float().cpu().numpy()
+    def advance(self, obs: np.ndarray, starts: np.ndarray, rows: np.ndarray | None = None,
+                finals: np.ndarray | None = None, final_rows: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Encode one step of every env in one forward pass; returns ``(states (N, D), final_states (M, D))``.
 
-    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
-        return np.concatenate([prev, cur], axis=1)
+        Args:
+            obs: ``(N, *obs_shape)`` observations of all envs.
+            starts: ``(N,)`` bool: the observation is an episode's first (``o_0``).
+            rows: encode only these envs (a partial reset); the others keep their last state and memory.
+            finals: ``(M, *obs_shape)`` last observations of episodes that ended this step (same-step autoreset),
+                of the envs ``final_rows``; their states use each env's memory from before this step.
+        """
+        n = self.num_envs
+        rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
+        final_rows = np.zeros(0, dtype=np.int64) if final_rows is None else np.asarray(final_rows, dtype=np.int64)
+        rows_t, final_t = torch.from_numpy(rows), torch.from_numpy(final_rows)
+        starts = np.asarray(starts, dtype=bool)
+        if self.memory is None and not (starts[rows].all() and len(rows) == n):
+            raise SrlfdError("call reset() on the wrapper before step()")
+        memory = self.memory
+        x = np.asarray(obs)[rows]
+        if len(final_rows):
+            assert finals is not None and memory is not None
+            x = np.concatenate([x, np.asarray(finals)])
+        start_t = torch.as_tensor(starts[rows])
+        if self.recurrent:
+            m = torch.zeros(len(rows), int(self.encoder.latent_dim)) if memory is None else memory[rows_t].clone()
+            if start_t.any():
+                recurrent = cast(RecurrentEncoder, self.encoder)
+                s0 = recurrent.initial_state(int(start_t.sum()), generator=self.generator)
+                m = m.to(s0)
+                m[start_t.to(m.device)] = s0
+            if len(final_rows):
+                assert memory is not None
+                m = torch.cat([m, memory[final_t].to(m)])
+            s_all = self.encoder(x, m)
+            states, final_states, new_memory = s_all[: len(rows)], s_all[len(rows):], s_all[: len(rows)]
+        else:
+            z_all = self.encoder(x)
+            z = z_all[: len(rows)]
+            prev = z if memory is None else torch.where(start_t.to(z.device)[:, None], z, memory[rows_t].to(z))
+            states, new_memory, final_states = torch.cat([prev, z], dim=1), z, z_all[:0]
+            if len(final_rows):
+                assert memory is not None
+                final_states = torch.cat([memory[final_t].to(z), z_all[len(rows):]], dim=1)
+        if self.memory is None:
+            self.memory = new_memory.clone()
+        else:
+            self.memory[rows_t] = new_memory.to(self.memory)
+        out = states.float().cpu().numpy()
+        if self.last is None:
+            self.last = out.copy()
+        else:
+            self.last[rows] = out
+        finals_out = final_states.float().cpu().numpy() if len(final_rows) else None
+        return self.last.copy(), finals_out
 
 
-class FramePairVecEnv(_PairVecEnv):
-    """Observations ``(o_{t-1}, o_t)``: uint8 ``(N, 2, H, W, C)``, for SAC trained end to end on pixels.
+class FrozenEncoder(gym.ObservationWrapper):
+    """Gymnasium wrapper: observations become a frozen encoder's state, float32 ``(state_dim,)``.
 
-    The 4-D space is deliberately not an SB3 "image space", so SB3 neither transposes it nor divides it by 255:
-    the features extractor (:class:`srlfd.transfer.sac_parts.PairConvExtractor`) normalises, like every srlfd
-    encoder.
+    Frame encoders: ``[phi(o_{t-1}), phi(o_t)]`` (``2 * latent_dim``), ``(phi(o_0), phi(o_0))`` after every
+    ``reset``; recurrent encoders: ``s_t = phi(o_t, s_{t-1})`` (``latent_dim``), ``s_{-1}`` drawn from
+    ``initial_state`` at every reset (reproducibly: ``reset(seed=…)`` also seeds that draw). Episodes end
+    exactly as the env's do; an agent must call ``reset`` after ``terminated`` or ``truncated`` as usual (SB3's
+    and gymnasium's vector envs do).
+
+    Args:
+        env: emits what the encoder reads: uint8 ``(H, W, C)`` frames for image encoders (the Reacher with
+            ``obs_mode="pixels"``), ``obs_shape`` float vectors for recurrent ones.
+        encoder: a registry name (``"srlfd-reacher-s16"``, :func:`srlfd.list_encoders`) or a loaded encoder
+            module (:func:`srlfd.load_encoder`, or any :mod:`srlfd.nn` encoder); it runs in eval mode and never
+            receives gradients.
+        registry: look the name up only in this folder.
+        device: where the encoder runs (default: CPU for a name, the module's own device for a module).
+        trust_class_path: passed to :func:`srlfd.load_encoder`.
     """
 
-    def __init__(self, venv: VecEnv) -> None:
-        h, w, c = venv.observation_space.shape  # type: ignore[misc]
-        space = spaces.Box(0, 255, shape=(2, h, w, c), dtype=np.uint8)
-        super().__init__(venv, space)
+    def __init__(self, env: gym.Env, encoder: str | Encoder, *, registry: str | Path | None = None,
+                 device: str | torch.device | None = None, trust_class_path: bool = False) -> None:
+        super().__init__(env)
+        self.encoder = resolve_encoder(encoder, registry, device, trust_class_path)
+        _check_space(env.observation_space, self.encoder)
+        self.observation_space = _state_space(self.encoder)
+        self._state = _EncoderState(self.encoder, num_envs=1)
+        self._starting = True
 
-    def _embed(self, frames: np.ndarray) -> np.ndarray:
-        return frames.copy()  # DummyVecEnv reuses its buffer: keep our own copy of the previous frames
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        if seed is not None:
+            self._state.seed(seed)
+        self._starting = True
+        return super().reset(seed=seed, options=options)
 
-    def _pair(self, prev: np.ndarray, cur: np.ndarray) -> np.ndarray:
-        return np.stack([prev, cur], axis=1)
+    def observation(self, observation: np.ndarray) -> np.ndarray:
+        starts = np.array([self._starting])
+        self._starting = False
+        return self._state.advance(np.asarray(observation)[None], starts)[0][0]
+
+
+class FrozenEncoderVector(VectorWrapper):
+    """Gymnasium vector wrapper: the :class:`FrozenEncoder` state for every sub-env, batched.
+
+    Each step runs the encoder once over the ``num_envs`` new observations (plus, under same-step autoreset,
+    the final observations of the episodes that just ended). Observations: float32 ``(num_envs, state_dim)``.
+    Resets follow the vector env's ``metadata["autoreset_mode"]``:
+
+    * ``NextStep`` (gymnasium's default): the step after a done returns the new episode's ``o_0``, paired with
+      itself;
+    * ``SameStep``: the done step returns the new ``o_0`` (paired with itself) and ``info["final_obs"][i]``
+      becomes the final state of the finished episode (its previous frame with its last frame);
+    * ``Disabled``: ``reset(options={"reset_mask": done})`` restarts the masked envs, the others keep their state.
+
+    Args: as :class:`FrozenEncoder`, with ``env`` a ``gymnasium.vector.VectorEnv`` (``gym.make_vec``,
+    ``SyncVectorEnv``, ``AsyncVectorEnv``).
+    """
+
+    def __init__(self, env: VectorEnv, encoder: str | Encoder, *, registry: str | Path | None = None,
+                 device: str | torch.device | None = None, trust_class_path: bool = False) -> None:
+        super().__init__(env)
+        self.encoder = resolve_encoder(encoder, registry, device, trust_class_path)
+        _check_space(env.single_observation_space, self.encoder)
+        self.autoreset_mode = AutoresetMode(env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP))
+        self.single_observation_space = _state_space(self.encoder)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._state = _EncoderState(self.encoder, num_envs=self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        mask = (options or {}).get("reset_mask")  # read first: SyncVectorEnv pops it from options
+        obs, info = self.env.reset(seed=seed, options=options)
+        if seed is not None:
+            self._state.seed(seed if isinstance(seed, int) else int(seed[0]))  # a list of seeds: the first
+        rows = None if mask is None or self._state.memory is None else np.flatnonzero(mask)
+        states, _ = self._state.advance(obs, np.ones(self.num_envs, dtype=bool), rows=rows)
+        if rows is None:
+            self._autoreset[:] = False
+        else:
+            self._autoreset[rows] = False
+        return states, info
+
+    def step(self, actions: Any) -> tuple[np.ndarray, Any, Any, Any, dict[str, Any]]:
+        obs, rewards, terminations, truncations, info = self.env.step(actions)
+        done = np.logical_or(terminations, truncations)
+        finals = final_rows = None
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            starts = self._autoreset.copy()
+        elif self.autoreset_mode == AutoresetMode.SAME_STEP:
+            starts = done
+            final_rows = np.flatnonzero(done)
+            if len(final_rows):
+                finals = np.stack([np.asarray(info["final_obs"][i]) for i in final_rows])
+        else:
+            starts = np.zeros(self.num_envs, dtype=bool)
+        states, final_states = self._state.advance(obs, starts, finals=finals, final_rows=final_rows)
+        if final_states is not None and final_rows is not None:
+            final_obs = np.empty(self.num_envs, dtype=object)
+            for j, i in enumerate(final_rows):
+                final_obs[i] = final_states[j]
+            info = {**info, "final_obs": final_obs}
+        self._autoreset = done
+        return states, rewards, terminations, truncations, info
 
 
 class ShapedReward(gym.Wrapper):
