@@ -7,3 +7,10 @@ class SrlfdError(Exception):
 
 class RegistryError(SrlfdError):
     """A registry entry is unknown, unreadable, tampered with or inconsistent with its card."""
+
+
+class ConfigError(SrlfdError, ValueError):
+    """A value the user gave (a config key, a flag, a batch that does not fit the model) is invalid.
+
+    Also a ``ValueError``, so code that caught the ``ValueError`` / ``assert`` these checks used to raise still works.
+    """
