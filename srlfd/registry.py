@@ -5,25 +5,39 @@ packages unless ``trust_class_path=True``) and its keyword arguments, the weight
 is checked against the card, the state dict is loaded strictly and the module comes back frozen (``eval()``,
 ``requires_grad_(False)``) with the card in ``module.card``.
 
-Search path: ``$SRLFD_REGISTRY`` (colon-separated folders), then ``./checkpoints``, then the zoo shipped inside
-the package. The first folder holding a name wins. Writes go to ``registry`` if given, else the first folder of
-``$SRLFD_REGISTRY``, else ``./checkpoints``; they are atomic (temp file + rename), weights first, card last, so a
-crash leaves either the old entry or the new one (a card is what makes an entry visible).
+Search path: the user registry — ``$SRLFD_REGISTRY`` (``os.pathsep``-separated folders) if set, else the per-user
+folder :func:`user_registry` — then ``./checkpoints``, then the zoo shipped inside the package. The first folder
+holding a name wins. Writes go to ``registry`` if given, else the first folder of the user registry: never into
+``./checkpoints`` or the shipped zoo unless a caller names that folder.
+
+Writes are safe against crashes, full disks and concurrent writers:
+
+* every file is written to a temp file, fsynced and renamed into place, with the umask's permissions;
+* a new entry writes its weights, then its card (the card is what makes an entry visible);
+* an overwrite writes the new weights under a versioned hidden name, then switches the card to them (one
+  rename), then moves them to ``<name>.safetensors`` with a hard link and switches the card back: every state on
+  disk is the old entry or the new one, never the old card with the new weights;
+* writers hold an exclusive ``flock`` on the registry folder around check-and-write and read-modify-write
+  (``update_card``); ``load_encoder`` reads a card and its weights under a shared lock (POSIX; elsewhere no lock).
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import difflib
+import errno
 import fnmatch
 import hashlib
 import importlib
 import json
 import os
 import re
+import stat
 import subprocess
+import sys
 import tempfile
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +47,11 @@ from torch import nn
 from srlfd.errors import RegistryError
 from srlfd.nn import Encoder
 
+try:
+    import fcntl
+except ImportError:  # Windows: no flock; writes stay atomic, concurrent writers are not serialised
+    fcntl = None  # type: ignore[assignment]
+
 __all__ = [
     "SCHEMA_VERSION",
     "REQUIRED_CARD_FIELDS",
@@ -41,6 +60,9 @@ __all__ = [
     "save_encoder",
     "read_card",
     "registry_paths",
+    "user_registry",
+    "default_write_path",
+    "scan_cards",
     "find_entry",
     "git_commit",
     "update_card",
@@ -70,12 +92,40 @@ REQUIRED_CARD_FIELDS = (
 )
 #: Module prefixes a card's ``class_path`` may name without ``trust_class_path=True``.
 ALLOWED_CLASS_PREFIXES = ("srlfd.",)
-_NAME_RE = re.compile(r"^[a-z0-9][a-z0-9._-]*$")
+_NAME_RE = re.compile(r"[a-z0-9][a-z0-9._-]*")
+#: longest entry name: the hidden versioned weights file ``.<name>.<sha16>.safetensors.<random>.tmp`` must stay
+#: under the 255-byte file-name limit of common file systems
+MAX_NAME_LEN = 128
+#: largest card read, bytes (shipped cards are a few KiB; a bigger file is refused, not read into memory)
+MAX_CARD_BYTES = 4 << 20
+
+
+def user_registry() -> Path:
+    """The per-user registry folder, used when ``$SRLFD_REGISTRY`` is unset.
+
+    ``$XDG_DATA_HOME/srlfd/registry`` (default ``~/.local/share/srlfd/registry``) on Linux and other POSIX systems,
+    ``~/Library/Application Support/srlfd/registry`` on macOS, ``%LOCALAPPDATA%\\srlfd\\registry`` on Windows. A
+    data folder, not a cache: trained encoders are not re-creatable on demand.
+    """
+    if sys.platform == "win32":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    elif sys.platform == "darwin":
+        base = Path.home() / "Library" / "Application Support"
+    else:
+        base = Path(os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share")
+    return base / "srlfd" / "registry"
+
+
+def _user_folders() -> list[Path]:
+    """``$SRLFD_REGISTRY``'s folders if it is set, else ``[user_registry()]``."""
+    env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
+    return env or [user_registry()]
 
 
 def registry_paths() -> list[Path]:
-    """The folders searched, in order: ``$SRLFD_REGISTRY``, ``./checkpoints``, the shipped zoo (deduplicated)."""
-    paths: list[Path] = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
+    """The folders searched, in order: the user registry (``$SRLFD_REGISTRY``, else :func:`user_registry`),
+    ``./checkpoints``, the shipped zoo (deduplicated)."""
+    paths: list[Path] = _user_folders()
     paths.append(Path.cwd() / "checkpoints")
     paths.append(shipped_zoo())
     seen: set[Path] = set()
@@ -96,22 +146,92 @@ def shipped_zoo() -> Path:
 
 
 def default_write_path() -> Path:
-    env = [p for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
-    return Path(env[0]) if env else Path.cwd() / "checkpoints"
+    """Where exports go without an explicit ``registry``: the first ``$SRLFD_REGISTRY`` folder, else
+    :func:`user_registry`. Never ``./checkpoints`` (in a checkout that folder *is* the shipped zoo)."""
+    return _user_folders()[0]
+
+
+def is_shipped_zoo(folder: str | Path) -> bool:
+    """Whether ``folder`` is the zoo installed with the package (in a checkout: the repo's ``checkpoints/``)."""
+    try:
+        return Path(folder).resolve() == shipped_zoo().resolve()
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path, exclusive: bool) -> Iterator[None]:
+    """Hold ``flock`` on ``folder`` (exclusive for writers, shared for readers) for the ``with`` block.
+
+    The lock is on the folder itself, so no lock file is left in the registry. Without ``fcntl`` (Windows), or
+    when the folder cannot be opened, the block runs unlocked.
+    """
+    if fcntl is None:
+        yield
+        return
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH)
+        yield
+    finally:
+        os.close(fd)  # closing the descriptor releases the lock
 
 
 def _search(registry: str | Path | None) -> list[Path]:
     return [Path(registry)] if registry is not None else registry_paths()
 
 
-def read_card(path: Path) -> dict[str, Any]:
-    """Parse and validate one card file; raises :class:`RegistryError` with the file named."""
+def _read_regular_file(path: Path, limit: int, what: str = "card") -> bytes:
+    """The bytes of ``path`` if it is a regular file of at most ``limit`` bytes (FIFOs, devices are refused
+    without blocking: opened with ``O_NONBLOCK``, checked with ``fstat`` before any read)."""
     try:
-        card = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as e:
-        raise RegistryError(f"cannot read card {path}: {e}") from None
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    except OSError as e:
+        raise RegistryError(f"cannot read {what} {path}: {e.strerror}") from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise RegistryError(f"{what} {path} is not a regular file; remove it")
+        if st.st_size > limit:
+            raise RegistryError(f"{what} {path} is {st.st_size} bytes, more than the {limit} allowed; remove it")
+        with os.fdopen(fd, "rb", closefd=False) as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise RegistryError(f"cannot read {what} {path}: {e.strerror}") from None
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise RegistryError(f"{what} {path} is larger than the {limit} bytes allowed; remove it")
+    return data
+
+
+#: card fields and the JSON types they must have (``read_card`` refuses anything else)
+_CARD_TYPES: dict[str, type | tuple[type, ...]] = {
+    "name": str, "method": str, "experiment": str, "class_path": str, "init_args": dict, "obs_shape": list,
+    "obs_dtype": str, "latent_dim": int, "state_dim": int, "recurrent": bool, "sha256": str, "metrics": dict,
+    "quality": dict,
+}
+
+
+def read_card(path: Path) -> dict[str, Any]:
+    """Parse and validate one card file; raises :class:`RegistryError` with the file named.
+
+    Only a regular file of at most :data:`MAX_CARD_BYTES` is read; its ``name`` must be the file's stem and the
+    fields the loader and ``srlfd zoo`` use must have their JSON types.
+    """
+    data = _read_regular_file(path, MAX_CARD_BYTES)
+    try:
+        card = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise RegistryError(f"cannot read card {path}: not UTF-8 ({e.reason})") from None
     except json.JSONDecodeError as e:
         raise RegistryError(f"card {path} is not valid JSON ({e.msg} at line {e.lineno}); re-export the entry") from None
+    except RecursionError:
+        raise RegistryError(f"card {path} nests too deeply to be a card; remove it") from None
     if not isinstance(card, dict):
         raise RegistryError(f"card {path} must hold a JSON object, found {type(card).__name__}")
     version = card.get("schema_version")
@@ -123,6 +243,14 @@ def read_card(path: Path) -> dict[str, Any]:
     missing = [f for f in REQUIRED_CARD_FIELDS if f not in card]
     if missing:
         raise RegistryError(f"card {path} lacks the fields {missing}; re-export the entry")
+    for key, kind in _CARD_TYPES.items():
+        value = card[key]
+        if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
+            raise RegistryError(f"card {path}: field {key!r} must be a JSON {getattr(kind, '__name__', kind)}, "
+                                f"found {type(value).__name__}; re-export the entry")
+    if card["name"] != path.stem:
+        raise RegistryError(f"card {path} names itself {card['name']!r}, not {path.stem!r}; rename the file or "
+                            "re-export the entry")
     return card
 
 
@@ -148,22 +276,33 @@ def find_entry(name: str, registry: str | Path | None = None) -> Path:
     )
 
 
-def list_encoders(pattern: str | None = None, registry: str | Path | None = None) -> list[dict[str, Any]]:
-    """Cards of every entry whose name matches the glob ``pattern`` (all if None), sorted by name.
-
-    Unreadable cards are skipped here (``srlfd zoo show NAME`` reports why); loading one raises.
+def scan_cards(pattern: str | None = None, registry: str | Path | None = None
+               ) -> tuple[list[dict[str, Any]], list[tuple[Path, str]]]:
+    """``(cards, skipped)``: the readable cards whose name matches the glob ``pattern`` (all if None), sorted by
+    name, and ``(path, reason)`` for each matching card that could not be read (one bad card never hides the rest).
     """
-    out = []
+    out: list[dict[str, Any]] = []
+    skipped: list[tuple[Path, str]] = []
     for name, path in sorted(_all_card_files(registry).items()):
         if pattern and not fnmatch.fnmatch(name, pattern) and pattern not in name:
             continue
         try:
             card = read_card(path)
-        except RegistryError:
+        except RegistryError as e:
+            skipped.append((path, str(e)))
             continue
         card["path"] = str(path)
         out.append(card)
-    return out
+    return out, skipped
+
+
+def list_encoders(pattern: str | None = None, registry: str | Path | None = None) -> list[dict[str, Any]]:
+    """Cards of every entry whose name matches the glob ``pattern`` (all if None), sorted by name.
+
+    Unreadable cards are skipped here (:func:`scan_cards` says why; ``srlfd zoo list`` prints it); loading one
+    raises.
+    """
+    return scan_cards(pattern, registry)[0]
 
 
 def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module] = nn.Module) -> Any:
@@ -185,12 +324,25 @@ def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module]
     return cls
 
 
-def _sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+#: largest weights file read, bytes
+MAX_WEIGHTS_BYTES = 4 << 30
+
+
+def _versioned_weights_name(name: str, sha256: str) -> str:
+    """Hidden file an overwrite writes its weights to before the card switches to them."""
+    return f".{name}.{sha256[:16]}.safetensors"
+
+
+def weights_file(card_path: Path, card: Mapping[str, Any]) -> Path:
+    """The weights file of a card: ``<name>.safetensors``, or the versioned file its ``weights`` field names
+    (only while an overwrite is being committed, or when one was cut short after its switch)."""
+    ref = card.get("weights")
+    if ref is None:
+        return card_path.with_suffix(".safetensors")
+    if not isinstance(ref, str) or ref != _versioned_weights_name(card_path.stem, str(card.get("sha256", ""))):
+        raise RegistryError(f"card {card_path}: field 'weights' = {ref!r} is not this entry's versioned weights file; "
+                            "re-export the entry")
+    return card_path.parent / ref
 
 
 def load_encoder(
@@ -212,11 +364,13 @@ def load_encoder(
     from safetensors.torch import load as st_load
 
     card_path = find_entry(name, registry)
-    card = read_card(card_path)
-    weights_path = card_path.with_suffix(".safetensors")
-    if not weights_path.is_file():
-        raise RegistryError(f"entry {name!r}: weights file {weights_path} is missing; re-export the entry")
-    digest = _sha256(weights_path)
+    with _folder_lock(card_path.parent, exclusive=False):  # a card and its weights from one writer
+        card = read_card(card_path)
+        weights_path = weights_file(card_path, card)
+        if not weights_path.is_file():
+            raise RegistryError(f"entry {name!r}: weights file {weights_path} is missing; re-export the entry")
+        blob = _read_regular_file(weights_path, MAX_WEIGHTS_BYTES, what="weights file")
+    digest = hashlib.sha256(blob).hexdigest()
     if digest != card["sha256"]:
         raise RegistryError(
             f"entry {name!r}: sha256 of {weights_path.name} is {digest[:12]}…, the card says {str(card['sha256'])[:12]}…; "
@@ -228,7 +382,7 @@ def load_encoder(
     except TypeError as e:
         raise RegistryError(f"entry {name!r}: cannot build {card['class_path']} from the card's init_args ({e})") from None
     try:
-        state = st_load(weights_path.read_bytes())
+        state = st_load(blob)
     except (SafetensorError, ValueError, OSError) as e:
         raise RegistryError(f"entry {name!r}: weights file {weights_path} is unreadable ({e})") from None
     expected = module.state_dict()
@@ -273,10 +427,26 @@ def git_commit() -> str:
         return "unknown"
 
 
+def _umask() -> int:
+    """The process umask (read from ``/proc`` where it can be, so it is never changed, even briefly)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` by temp file + fsync + rename, with mode ``0o666 & ~umask`` (like ``open``)."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
+            if hasattr(os, "fchmod"):  # mkstemp creates 0o600: a shared registry must be readable as umask allows
+                os.fchmod(f.fileno(), 0o666 & ~_umask())
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
@@ -284,6 +454,16 @@ def _atomic_write(path: Path, data: bytes) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the renames in ``folder`` durable (best effort: not every platform can open a folder)."""
+    with contextlib.suppress(OSError):
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 def _jsonable(value: Any) -> Any:
@@ -320,22 +500,11 @@ def save_encoder(
     """
     from safetensors.torch import save as st_save
 
-    if not _NAME_RE.match(name):
-        raise RegistryError(f"invalid encoder name {name!r}: use lowercase letters, digits, '-', '_' and '.'")
+    check_name(name)
     for attr in ("init_args", "latent_dim", "obs_shape", "obs_dtype"):
         if not hasattr(module, attr):
             raise RegistryError(f"{type(module).__name__} lacks {attr!r}; encoders must follow the srlfd.nn contract")
-    folder = Path(registry) if registry is not None else default_write_path()
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise RegistryError(f"cannot create registry folder {folder}: {e}") from None
-    if not os.access(folder, os.W_OK):
-        raise RegistryError(f"registry folder {folder} is not writable; pass registry=… or set $SRLFD_REGISTRY")
-    card_path = folder / f"{name}.json"
-    weights_path = folder / f"{name}.safetensors"
-    if card_path.exists() and not overwrite:
-        raise RegistryError(f"encoder {name!r} already exists in {folder}; pass overwrite=True (CLI: --overwrite)")
+    folder = writable_folder(registry)
     state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
     blob = st_save(state, metadata={"name": name})
     fields = dict(card_fields or {})
@@ -361,18 +530,113 @@ def save_encoder(
         "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         **fields,
     }
-    text = json.dumps(_jsonable(card), indent=2, sort_keys=False) + "\n"
-    is_new = not card_path.exists()
+    card.pop("weights", None)  # the writer decides where the weights go
+    card = _jsonable(card)
+    card_path = folder / f"{name}.json"
+    try:
+        with _folder_lock(folder, exclusive=True):  # the existence check and the write are one step
+            if card_path.exists() and not overwrite:
+                raise RegistryError(f"encoder {name!r} already exists in {folder}; pass overwrite=True "
+                                    "(srlfd export: --overwrite; srlfd fit: --export.overwrite=true)")
+            if card_path.exists():
+                _commit_overwrite(card_path, blob, card)
+            else:
+                _commit_new(card_path, blob, card)
+    except OSError as e:
+        raise RegistryError(f"cannot write entry {name!r} to {folder}: {_os_reason(e)}") from None
+    return card_path
+
+
+def check_name(name: str) -> None:
+    """Refuse a registry name that is not ``[a-z0-9][a-z0-9._-]*`` (whole string) or longer than
+    :data:`MAX_NAME_LEN`."""
+    if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
+        raise RegistryError(f"invalid encoder name {name!r}: use lowercase letters, digits, '-', '_' and '.', "
+                            "starting with a letter or digit")
+    if len(name) > MAX_NAME_LEN:
+        raise RegistryError(f"encoder name of {len(name)} characters is too long: at most {MAX_NAME_LEN}")
+
+
+def writable_folder(registry: str | Path | None) -> Path:
+    """The folder a write goes to (``registry``, else :func:`default_write_path`), created and checked writable."""
+    folder = Path(registry) if registry is not None else default_write_path()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise RegistryError(f"cannot create registry folder {folder}: {_os_reason(e)}") from None
+    if not os.access(folder, os.W_OK):
+        raise RegistryError(f"registry folder {folder} is not writable; pass registry=… or set $SRLFD_REGISTRY")
+    return folder
+
+
+def _os_reason(e: OSError) -> str:
+    if e.errno == errno.ENOSPC:
+        return "no space left on the device (the previous entry, if any, is unchanged); free space and retry"
+    return str(e)
+
+
+def _card_bytes(card: Mapping[str, Any]) -> bytes:
+    return (json.dumps(card, indent=2, sort_keys=False) + "\n").encode()
+
+
+def _commit_new(card_path: Path, blob: bytes, card: dict[str, Any]) -> None:
+    """A new entry: weights, then the card that makes it visible; on failure no weights are left behind."""
+    weights_path = card_path.with_suffix(".safetensors")
     try:
         _atomic_write(weights_path, blob)
-        _atomic_write(card_path, text.encode())  # the card makes the entry visible: written last
-    except BaseException as e:
-        if is_new and not card_path.exists():
+        _atomic_write(card_path, _card_bytes(card))
+    except BaseException:
+        if not card_path.exists():
             weights_path.unlink(missing_ok=True)  # no half entry: weights without a card are removed
-        if isinstance(e, OSError):
-            raise RegistryError(f"cannot write entry {name!r} to {folder}: {e}") from None
         raise
-    return card_path
+    _fsync_folder(card_path.parent)
+
+
+def _commit_overwrite(card_path: Path, blob: bytes, card: dict[str, Any]) -> None:
+    """Replace an entry so that every state on disk is the old entry or the new one (caller holds the lock).
+
+    1. the new weights go to a hidden versioned file (a full disk here leaves the old entry untouched);
+    2. the card is switched to them in one rename (the new entry is now complete);
+    3. the versioned file is hard-linked to ``<name>.safetensors`` and the card switched back to the plain name,
+       then the versioned file and any stale one are removed. If step 3 fails (a full disk, no hard links), the
+       entry stays valid on its versioned file and the next write tidies up.
+    """
+    folder, name = card_path.parent, card_path.stem
+    try:
+        old_ref: str | None = read_card(card_path).get("weights")
+    except RegistryError:
+        old_ref = None
+    versioned = folder / _versioned_weights_name(name, card["sha256"])
+    try:
+        _atomic_write(versioned, blob)
+        _atomic_write(card_path, _card_bytes({**card, "weights": versioned.name}))
+    except BaseException:
+        if read_card_weights_ref(card_path) != versioned.name:
+            versioned.unlink(missing_ok=True)
+        raise
+    _fsync_folder(folder)
+    with contextlib.suppress(OSError):
+        link = folder / f".{name}.safetensors.{os.getpid()}.link.tmp"
+        link.unlink(missing_ok=True)
+        try:
+            os.link(versioned, link)
+            os.replace(link, card_path.with_suffix(".safetensors"))
+        finally:
+            link.unlink(missing_ok=True)
+        _atomic_write(card_path, _card_bytes(card))
+        versioned.unlink(missing_ok=True)
+    if isinstance(old_ref, str) and old_ref != versioned.name and "/" not in old_ref and old_ref.startswith("."):
+        with contextlib.suppress(OSError):
+            (folder / old_ref).unlink(missing_ok=True)  # a versioned file an earlier overwrite left
+    _fsync_folder(folder)
+
+
+def read_card_weights_ref(card_path: Path) -> str | None:
+    """The ``weights`` field of the card on disk (``None`` if absent or unreadable)."""
+    try:
+        return read_card(card_path).get("weights")
+    except RegistryError:
+        return None
 
 
 def _state_dim(module: nn.Module) -> int:
@@ -383,7 +647,7 @@ def _state_dim(module: nn.Module) -> int:
 
 #: card fields ``update_card`` may not change: they define the module and vouch for the weights
 _FROZEN_FIELDS = ("schema_version", "name", "class_path", "init_args", "obs_shape", "obs_dtype", "latent_dim",
-                  "state_dim", "recurrent", "sha256")
+                  "state_dim", "recurrent", "sha256", "weights")
 
 
 def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | None = None) -> Path:
@@ -392,15 +656,19 @@ def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | Non
     Nested dicts are merged one level deep (``{"transfer": {"tracker": …}}`` keeps other transfer results). The
     fields that define the module or vouch for the weights (class, shapes, sha256…) cannot be changed here.
     """
-    card_path = find_entry(name, registry)
-    card = read_card(card_path)
     frozen = sorted(set(fields) & set(_FROZEN_FIELDS))
     if frozen:
         raise RegistryError(f"update_card cannot change {frozen} of {name!r}; re-export the encoder instead")
-    for key, value in _jsonable(dict(fields)).items():
-        if isinstance(value, dict) and isinstance(card.get(key), dict):
-            card[key] = {**card[key], **value}
-        else:
-            card[key] = value
-    _atomic_write(card_path, (json.dumps(card, indent=2) + "\n").encode())
+    card_path = find_entry(name, registry)
+    try:
+        with _folder_lock(card_path.parent, exclusive=True):  # read-modify-write: no concurrent update is lost
+            card = read_card(card_path)
+            for key, value in _jsonable(dict(fields)).items():
+                if isinstance(value, dict) and isinstance(card.get(key), dict):
+                    card[key] = {**card[key], **value}
+                else:
+                    card[key] = value
+            _atomic_write(card_path, _card_bytes(card))
+    except OSError as e:
+        raise RegistryError(f"cannot update the card of {name!r} in {card_path.parent}: {_os_reason(e)}") from None
     return card_path

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
-from srlfd.registry import find_entry, list_encoders, read_card
+from srlfd.registry import find_entry, read_card, scan_cards
 
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
-TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "gt_correlation", "probe_r2_dx",
+TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "knn_probe_r2", "probe_r2_dx",
                  "transfer")
 #: the headline figure of each transfer result on a card, in order of preference
 TRANSFER_KEYS = (("tracking_error_x1e3", "e-3"), ("success_rate", ""), ("tracking_error", ""))
@@ -48,7 +49,9 @@ def _fmt_transfer(transfer: Any) -> str:
             if key in result:
                 seeds = result.get("seeds")
                 n = f" ({len(seeds)} seeds)" if isinstance(seeds, list) else ""
-                parts.append(f"{runner} {_fmt(result[key])}{suffix}{n}")
+                ci = result.get(f"{key}_ci95")
+                band = f" [{_fmt(ci[0])}, {_fmt(ci[1])}]" if isinstance(ci, list) and len(ci) == 2 else ""
+                parts.append(f"{runner} {_fmt(result[key])}{suffix}{band}{n}")
                 break
     return "; ".join(parts) or "—"
 
@@ -63,7 +66,9 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "show":
         print(json.dumps(read_card(find_entry(args.name, args.registry)), indent=2))
         return 0
-    cards = list_encoders(args.pattern, registry=args.registry)
+    cards, skipped = scan_cards(args.pattern, registry=args.registry)
+    for path, reason in skipped:  # one bad card never hides the others
+        print(f"srlfd zoo: skipped {path}: {reason}", file=sys.stderr)
     header = ["name", "method", "experiment", "state", *TABLE_METRICS]
     rows = [_row(c) for c in cards]
     if args.markdown:

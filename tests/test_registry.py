@@ -224,3 +224,267 @@ def test_update_card_merges_and_protects_identity(tmp_path):
     assert card["transfer"] == {"tracker": {"tracking_error": 0.01, "seeds": [0]}, "sac": {"success_rate": 0.5}}
     with pytest.raises(RegistryError, match="cannot change"):
         update_card("srlfd-test-s8", {"sha256": "0" * 64})
+
+
+# --- issue 16 §12: names and file modes ----------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["abc\n", "srlfd-test-s8\n", "a" * 300])
+def test_bad_names_are_refused_in_one_line(tmp_path, name):
+    # `abc\n` passed the old `^…$` regex (`$` matches before a trailing newline); 300 characters gave an OSError.
+    with pytest.raises(RegistryError, match="invalid encoder name|too long"):
+        save_encoder(LinearRecurrentEncoder(2), name, {})
+    assert not (tmp_path / "registry").exists() or list((tmp_path / "registry").iterdir()) == []
+
+
+def test_exported_files_follow_the_umask(tmp_path):
+    import os
+    import stat
+
+    old = os.umask(0o022)
+    try:
+        _, path = _save(tmp_path)
+        _save(tmp_path, overwrite=True)  # the overwrite path writes other files: same modes
+    finally:
+        os.umask(old)
+    for f in (path, path.with_suffix(".safetensors")):
+        assert stat.S_IMODE(f.stat().st_mode) == 0o644, f"{f.name} is {oct(f.stat().st_mode)}, not 0o644"
+
+
+# --- issue 16 §8: an overwrite leaves the old entry or the new one ---------------------------------------------
+def _enc(value: float) -> LinearRecurrentEncoder:
+    enc = LinearRecurrentEncoder(2)
+    with torch.no_grad():
+        for p in enc.parameters():
+            p.fill_(value)
+    return enc
+
+
+def test_full_disk_during_overwrite_keeps_the_old_entry(tmp_path, monkeypatch):
+    """ENOSPC on the card write (after the new weights are written) leaves the old entry loading, unchanged."""
+    import errno
+
+    import srlfd.registry as reg
+
+    save_encoder(_enc(1.0), "srlfd-test-s2", {"method": "old", "git_commit": "x"})
+    real = reg._atomic_write
+
+    def full_on_card(path, data):
+        if path.suffix == ".json":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(path, data)
+
+    monkeypatch.setattr(reg, "_atomic_write", full_on_card)
+    with pytest.raises(RegistryError, match="no space left"):
+        save_encoder(_enc(2.0), "srlfd-test-s2", {"method": "new", "git_commit": "x"}, overwrite=True)
+    monkeypatch.setattr(reg, "_atomic_write", real)
+    loaded = load_encoder("srlfd-test-s2")  # the old code left the old card with the new weights: sha256 mismatch
+    assert loaded.card["method"] == "old"
+    assert all(float(p.flatten()[0]) == 1.0 for p in loaded.parameters())
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
+                                                                         "srlfd-test-s2.safetensors"]
+
+
+def test_overwrite_cut_short_after_the_switch_is_the_new_entry(tmp_path, monkeypatch):
+    """A failure after the card switched to the new weights (hard link impossible) leaves a valid new entry."""
+    import srlfd.registry as reg
+
+    save_encoder(_enc(1.0), "srlfd-test-s2", {"method": "old", "git_commit": "x"})
+
+    real_link = reg.os.link
+
+    def no_link(src, dst):
+        raise OSError(1, "hard links not supported")
+
+    monkeypatch.setattr(reg.os, "link", no_link)
+    save_encoder(_enc(2.0), "srlfd-test-s2", {"method": "new", "git_commit": "x"}, overwrite=True)
+    monkeypatch.setattr(reg.os, "link", real_link)
+    assert any(p.name.startswith(".srlfd-test-s2.") for p in (tmp_path / "registry").iterdir())  # on its versioned file
+    loaded = load_encoder("srlfd-test-s2")
+    assert loaded.card["method"] == "new" and all(float(p.flatten()[0]) == 2.0 for p in loaded.parameters())
+    save_encoder(_enc(3.0), "srlfd-test-s2", {"method": "newer", "git_commit": "x"}, overwrite=True)
+    assert load_encoder("srlfd-test-s2").card["method"] == "newer"
+    # the next write tidied up: back to the plain two files
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
+                                                                         "srlfd-test-s2.safetensors"]
+
+
+FULL_DISK_SCRIPT = r'''
+import json, os, sys, torch
+from srlfd.nn import LinearRecurrentEncoder
+from srlfd.registry import load_encoder, save_encoder
+from srlfd.errors import RegistryError
+reg = sys.argv[1]
+def enc(v):
+    e = LinearRecurrentEncoder(2)
+    with torch.no_grad():
+        for p in e.parameters():
+            p.fill_(v)
+    return e
+big = {"method": "old", "git_commit": "x", "config": "x" * 20000}  # a card of 5 pages, weights of 1 page
+save_encoder(enc(1.0), "srlfd-test-s2", big, registry=reg)
+reserve = os.path.join(reg, "..", "reserve")
+with open(reserve, "wb") as f:
+    f.write(b"r" * 8192)  # two pages kept free for the overwrite
+try:
+    with open(os.path.join(reg, "..", "filler"), "wb") as f:
+        while True:
+            f.write(b"f" * 4096)
+            f.flush()
+except OSError:
+    pass
+os.unlink(reserve)
+try:
+    save_encoder(enc(2.0), "srlfd-test-s2", {**big, "method": "new"}, registry=reg, overwrite=True)
+    outcome = "written"
+except RegistryError as e:
+    outcome = str(e)
+try:
+    loaded = load_encoder("srlfd-test-s2", registry=reg)
+    state = [loaded.card["method"], float(next(loaded.parameters()).flatten()[0])]
+except RegistryError as e:
+    state = ["broken", str(e)]
+print(json.dumps({"outcome": outcome, "state": state, "files": sorted(os.listdir(reg))}))
+'''
+
+
+def test_overwrite_on_a_real_full_tmpfs(tmp_path):
+    """The same on a real full file system: a 512 KiB tmpfs in a private mount namespace (skipped where the
+    system does not allow unprivileged mounts)."""
+    import json
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    if shutil.which("unshare") is None:
+        pytest.skip("no unshare(1)")
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    script = tmp_path / "full.py"
+    script.write_text(FULL_DISK_SCRIPT)
+    probe = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
+                            f"mount -t tmpfs -o size=512k tmpfs {mnt}"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {probe.stderr.decode()[:200]}")
+    cmd = (f"mount -t tmpfs -o size=512k tmpfs {mnt} && mkdir {mnt}/reg && "
+           f"{sys.executable} {script} {mnt}/reg")
+    proc = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", cmd], capture_output=True,
+                          text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    result = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert "no space left" in result["outcome"].lower(), result
+    assert result["state"] == ["old", 1.0], result  # the old code: "broken" (old card, new weights)
+    assert result["files"] == ["srlfd-test-s2.json", "srlfd-test-s2.safetensors"], result
+
+
+# --- issue 16 §7: concurrent writers, real processes ------------------------------------------------------------
+WRITER_SCRIPT = r"""
+import json, pathlib, sys, time, torch
+from srlfd.errors import RegistryError
+from srlfd.nn import LinearRecurrentEncoder
+from srlfd.registry import load_encoder, save_encoder, update_card
+reg, writer, rounds, mode, n = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
+gate = pathlib.Path(reg).parent / "gate"
+gate.mkdir(exist_ok=True)
+(gate / str(writer)).touch()
+while len(list(gate.iterdir())) < n:  # start together, so the rounds overlap
+    time.sleep(0.001)
+enc = LinearRecurrentEncoder(2)
+with torch.no_grad():
+    for p in enc.parameters():
+        p.fill_(float(writer))  # the weights say which writer wrote them
+fields = {"method": "srlfd", "experiment": "test", "writer": writer, "git_commit": "test"}
+out = {"torn": 0, "errors": [], "won": []}
+for r in range(rounds):
+    if mode == "overwrite":
+        save_encoder(enc, "srlfd-test-s2", fields, registry=reg, overwrite=True)
+        try:
+            e = load_encoder("srlfd-test-s2", registry=reg)
+            out["torn"] += int(float(next(e.parameters()).flatten()[0]) != e.card["writer"])
+        except RegistryError as err:
+            out["errors"].append(str(err)[:200])
+    elif mode == "create":
+        try:
+            save_encoder(enc, f"srlfd-test-r{r}", fields, registry=reg)
+            out["won"].append(r)
+        except RegistryError as err:
+            if "already exists" not in str(err):
+                out["errors"].append(str(err)[:200])
+    else:
+        update_card("srlfd-test-s2", {"transfer": {f"w{writer}-{r}": r}}, registry=reg)
+print(json.dumps(out))
+"""
+
+
+def _writers(tmp_path, mode: str, n: int = 2, rounds: int = 60) -> list[dict]:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    script = tmp_path / "writer.py"
+    script.write_text(WRITER_SCRIPT)
+    reg = tmp_path / "registry"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    procs = [subprocess.Popen([sys.executable, str(script), str(reg), str(w + 1), str(rounds), mode, str(n)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for w in range(n)]
+    outs = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-3000:]
+    return [json.loads(o.strip().splitlines()[-1]) for o, _ in outs]
+
+
+def test_concurrent_overwrites_never_tear_an_entry(tmp_path):
+    # The old code: ~7 % of rounds loaded a card of one writer with the weights of the other, or a hash mismatch.
+    results = _writers(tmp_path, "overwrite")
+    assert [r["errors"] for r in results] == [[], []]
+    assert [r["torn"] for r in results] == [0, 0]
+    final = load_encoder("srlfd-test-s2", registry=tmp_path / "registry")
+    assert float(next(final.parameters()).flatten()[0]) == final.card["writer"]
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
+                                                                         "srlfd-test-s2.safetensors"]
+
+
+def test_concurrent_creates_of_one_name_have_one_winner(tmp_path):
+    # The old code let both writers "create" the same new name (check, then write, unlocked).
+    rounds = 100
+    results = _writers(tmp_path, "create", rounds=rounds)
+    assert [r["errors"] for r in results] == [[], []]
+    won = sorted(r for res in results for r in res["won"])
+    assert won == list(range(rounds)), "a name was created twice, or not at all"
+    for r in range(rounds):
+        e = load_encoder(f"srlfd-test-r{r}", registry=tmp_path / "registry")
+        assert float(next(e.parameters()).flatten()[0]) == e.card["writer"]
+
+
+def test_concurrent_update_card_loses_nothing(tmp_path):
+    # The old code lost about half of the updates (read-modify-write without a lock).
+    save_encoder(_enc(0.0), "srlfd-test-s2", {"git_commit": "x"}, registry=tmp_path / "registry")
+    rounds = 60
+    _writers(tmp_path, "update", rounds=rounds)
+    card = load_encoder("srlfd-test-s2", registry=tmp_path / "registry").card
+    assert len(card["transfer"]) == 2 * rounds
+
+
+# --- issue 16 §9: one bad card never breaks `srlfd zoo list` ------------------------------------------------------
+def test_zoo_list_skips_and_reports_bad_cards(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    reg = tmp_path / "registry"
+    _, good = _save(tmp_path, "srlfd-good-s8")
+    card = json.loads(good.read_text())
+    (reg / "deep.json").write_text("[" * 100_000 + "]" * 100_000)  # RecursionError in the old reader
+    (reg / "listy.json").write_text(json.dumps({**card, "name": "listy", "metrics": [1, 2]}))  # TypeError in zoo list
+    (reg / "numbered.json").write_text(json.dumps({**card, "name": 12345}))
+    (reg / "twin.json").write_text(json.dumps(card))  # repeats srlfd-good-s8's name: was listed twice
+    (reg / "zero.json").symlink_to("/dev/zero")  # MemoryError in the old reader
+    os.mkfifo(reg / "fifo.json")  # hung the old reader
+    proc = subprocess.run([sys.executable, "-m", "srlfd.cli", "zoo", "list", "--registry", str(reg)],
+                          capture_output=True, text=True, timeout=120, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [line.split()[0] for line in proc.stdout.splitlines()[1:]]
+    assert rows == ["srlfd-good-s8"]
+    for bad in ("deep", "listy", "numbered", "twin", "zero", "fifo"):
+        assert f"{bad}.json" in proc.stderr, f"{bad}.json was not reported as skipped"
+    assert "Traceback" not in proc.stderr
