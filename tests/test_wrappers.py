@@ -304,3 +304,25 @@ def test_vector_wrapper_on_the_reacher_with_a_zoo_encoder():
         obs, *_ = envs.step(np.full((2, 2), 0.5, np.float32))
         want, *_ = single.step(np.full(2, 0.5, np.float32))
     np.testing.assert_allclose(obs[0], want, rtol=1e-4, atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------------- SacConfig
+def test_sac_config_takes_a_loaded_encoder_module(tmp_path, monkeypatch):
+    import srlfd.registry
+    from srlfd.transfer import sac
+
+    torch.manual_seed(0)
+    save_encoder(ConvEncoder(8), "srlfd-reacher-s16", {"method": "srlfd", "experiment": "reacher"}, registry=tmp_path)
+    phi = load_encoder("srlfd-reacher-s16", registry=tmp_path)
+    before = {k: v.clone() for k, v in phi.state_dict().items()}
+    cfg = sac.SacConfig(encoder=phi, timesteps=60, learning_starts=30, batch_size=16, buffer_size=200, eval_every=60,
+                        eval_episodes=1, out=str(tmp_path / "runs"), net_arch=[16], seed=3)
+    assert cfg.encoder == "srlfd-reacher-s16"
+    assert sac.run_dir_for(cfg) == tmp_path / "runs" / "transfer" / "reacher" / "srlfd-reacher-s16" / "seed3"
+    monkeypatch.setattr(srlfd.registry, "load_encoder", lambda *a, **k: pytest.fail("looked the name up"))
+    summary = sac.train(cfg)  # the module itself is used
+    assert summary["status"] == "done" and summary["state_dim"] == 16
+    assert summary["config"]["encoder"] == "srlfd-reacher-s16"
+    assert all(torch.equal(before[k], v) for k, v in phi.state_dict().items())
+    with pytest.raises(SrlfdError, match="no registry card"):
+        sac.SacConfig(encoder=ConvEncoder(8))

@@ -49,8 +49,9 @@ class SacConfig:
     """One SAC transfer run. Defaults: the paper's SAC (256-256 policy and critics, lr 1e-3) and SB3's defaults
     elsewhere, except where a comment says why."""
 
-    encoder: str = "ground-truth"
-    """Registry name of a frozen frame encoder, or ``ground-truth`` / ``raw-pixels``."""
+    encoder: str | Encoder = "ground-truth"
+    """Registry name of a frozen frame encoder, or ``ground-truth`` / ``raw-pixels``. In Python, also a loaded
+    encoder module (e.g. ``srlfd.load_encoder(name)``): its card names the run, and ``encoder`` becomes that name."""
     experiment: str = "reacher"
     """``reacher`` (clean) or ``reacher-noisy`` (σ = 10 pixel noise + moving distractor)."""
     timesteps: int = 20_000
@@ -105,6 +106,15 @@ class SacConfig:
     """Replace a finished run of the same folder (an unfinished one is always replaced)."""
 
     def __post_init__(self) -> None:
+        self._encoder_module: Encoder | None = None  # not a field: asdict() and the summary keep the name only
+        if not isinstance(self.encoder, str):
+            name = (getattr(self.encoder, "card", None) or {}).get("name")
+            if not isinstance(name, str):
+                raise SrlfdError(
+                    f"SacConfig(encoder=<{type(self.encoder).__name__}>): the module has no registry card naming it; "
+                    "pass a module from srlfd.load_encoder, or save yours with srlfd.registry.save_encoder and pass its name"
+                )
+            self._encoder_module, self.encoder = self.encoder, name
         if self.experiment not in EXPERIMENTS:
             raise SrlfdError(f"unknown experiment {self.experiment!r}: use one of {', '.join(EXPERIMENTS)}")
         if self.reward not in ("sparse", "dense"):
@@ -124,7 +134,8 @@ def run_dir_for(cfg: SacConfig) -> Path:
 
 
 def _group(cfg: SacConfig) -> tuple[str, int | None]:
-    return (cfg.encoder, 2 * cfg.latent_dim) if cfg.encoder == "raw-pixels" else (cfg.encoder, None)
+    name = str(cfg.encoder)  # a module passed as encoder was replaced by its card's name in __post_init__
+    return (name, 2 * cfg.latent_dim) if name == "raw-pixels" else (name, None)
 
 
 def task_goal(seed: int) -> np.ndarray:
@@ -213,8 +224,11 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
     if cfg.encoder not in SPECIAL_ENCODERS:
         from srlfd.registry import load_encoder
 
-        encoder = load_encoder(cfg.encoder, registry=cfg.registry, device=cfg.device)
-        check_encoder(encoder, cfg.encoder, cfg.experiment, cfg.registry)
+        if cfg._encoder_module is not None:
+            encoder = cfg._encoder_module.eval().to(cfg.device)
+        else:
+            encoder = load_encoder(str(cfg.encoder), registry=cfg.registry, device=cfg.device)
+        check_encoder(encoder, str(cfg.encoder), cfg.experiment, cfg.registry)
     torch.manual_seed(cfg.seed)
     goal = task_goal(cfg.seed)
     train_env = make_vec_env(cfg, goal, cfg.n_envs, cfg.seed, train=True, encoder=encoder)
