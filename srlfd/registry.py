@@ -296,13 +296,21 @@ def scan_cards(pattern: str | None = None, registry: str | Path | None = None
     return out, skipped
 
 
-def list_encoders(pattern: str | None = None, registry: str | Path | None = None) -> list[dict[str, Any]]:
-    """Cards of every entry whose name matches the glob ``pattern`` (all if None), sorted by name.
+def list_encoders(pattern: str | None = None, registry: str | Path | None = None, *, method: str | None = None,
+                  experiment: str | None = None, state_dim: int | None = None) -> list[dict[str, Any]]:
+    """Cards of every entry whose name matches the glob ``pattern`` (all if None), sorted by name, keeping only
+    the cards whose ``method`` (``"srlfd"``, ``"pca"``…), ``experiment`` (``"reacher"``, ``"ballistic"``…) and
+    ``state_dim`` (the size of the state a learner sees, e.g. 16) equal the ones given.
+
+    >>> [c["name"] for c in list_encoders(method="srlfd", experiment="reacher")]
+    ['srlfd-reacher-s16', 'srlfd-reacher-s48']
 
     Unreadable cards are skipped here (:func:`scan_cards` says why; ``srlfd zoo list`` prints it); loading one
     raises.
     """
-    return scan_cards(pattern, registry)[0]
+    wanted = {k: v for k, v in (("method", method), ("experiment", experiment), ("state_dim", state_dim))
+              if v is not None}
+    return [c for c in scan_cards(pattern, registry)[0] if all(c.get(k) == v for k, v in wanted.items())]
 
 
 def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module] = nn.Module) -> Any:

@@ -14,6 +14,7 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 from gymnasium.wrappers import FrameStackObservation
 
+import srlfd
 from srlfd.errors import SrlfdError
 from srlfd.nn import ConvEncoder, LinearRecurrentEncoder, PCAEncoder
 from srlfd.registry import load_encoder, save_encoder
@@ -326,3 +327,22 @@ def test_sac_config_takes_a_loaded_encoder_module(tmp_path, monkeypatch):
     assert all(torch.equal(before[k], v) for k, v in phi.state_dict().items())
     with pytest.raises(SrlfdError, match="no registry card"):
         sac.SacConfig(encoder=ConvEncoder(8))
+
+
+# ------------------------------------------------------------------------------------------- picking an encoder
+def test_list_encoders_filters_by_method_experiment_and_state_dim(tmp_path):
+    for name, method, experiment, latent in [("srlfd-reacher-s8", "srlfd", "reacher", 4),
+                                             ("srlfd-reacher-noisy-s8", "srlfd", "reacher-noisy", 4),
+                                             ("pca-reacher-s16", "pca", "reacher", 8)]:
+        save_encoder(_conv(latent), name, {"method": method, "experiment": experiment}, registry=tmp_path)
+
+    def names(**kw):
+        return [c["name"] for c in srlfd.list_encoders(registry=tmp_path, **kw)]
+
+    assert names(method="srlfd") == ["srlfd-reacher-noisy-s8", "srlfd-reacher-s8"]
+    assert names(experiment="reacher") == ["pca-reacher-s16", "srlfd-reacher-s8"]
+    assert names(method="srlfd", experiment="reacher", state_dim=8) == ["srlfd-reacher-s8"]
+    assert names(state_dim=16) == ["pca-reacher-s16"] and names(method="vae") == []
+    assert names(pattern="*-noisy-*", method="srlfd") == ["srlfd-reacher-noisy-s8"]
+    shipped = srlfd.list_encoders(method="srlfd", experiment="reacher", state_dim=16)
+    assert [c["name"] for c in shipped] == ["srlfd-reacher-s16"]
