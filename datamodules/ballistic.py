@@ -39,6 +39,7 @@ from srlfd.envs.ballistic import (
     draw_oracles,
     trajectories,
 )
+from srlfd.errors import ConfigError
 
 __all__ = ["BallisticDataModule", "BallisticTrackerDataModule", "tracker_validation_set", "random_paths"]
 
@@ -52,6 +53,10 @@ TRACKER_V0_RANGE = (TRACKER_VAL_V0, TRACKER_VAL_V0)
 """The tracker's narrow ``validation`` training law: v0 = 20 m/s (the validation speed) ..."""
 TRACKER_ALPHA_DEG_RANGE = (25.0, 55.0)
 """... and alpha0 ~ U[25°, 55°], the span of the validation angles."""
+TEST_STREAM = -2
+"""Generator key of every test split (training uses epochs ≥ 0, the tracker's standardiser −1): held-out paths."""
+TEST_PATHS = 16
+"""Test paths per oracle (pretraining) / per tracker test set, drawn once from the test stream."""
 TRACKER_TRAIN_LAWS: dict[str, tuple[tuple[float, float], tuple[float, float]]] = {
     "validation": (TRACKER_V0_RANGE, TRACKER_ALPHA_DEG_RANGE),
     "oracles": (ORACLE_V0_RANGE, ORACLE_ALPHA_DEG_RANGE),
@@ -136,9 +141,9 @@ class _BaseBallistic(L.LightningDataModule):
     def __init__(self, seed: int, iterations_per_epoch: int, n_positions: int) -> None:
         super().__init__()
         if iterations_per_epoch <= 0:
-            raise ValueError(f"iterations_per_epoch must be positive, got {iterations_per_epoch}")
+            raise ConfigError(f"iterations_per_epoch must be positive, got {iterations_per_epoch}")
         if n_positions < 3:
-            raise ValueError(f"n_positions must be at least 3 (2 initialise, 1 to predict), got {n_positions}")
+            raise ConfigError(f"n_positions must be at least 3 (2 initialise, 1 to predict), got {n_positions}")
         self.seed = int(seed)
         self.iterations_per_epoch = int(iterations_per_epoch)
         self.n_positions = int(n_positions)
@@ -163,8 +168,17 @@ class _BaseBallistic(L.LightningDataModule):
     def val_dataloader(self) -> DataLoader:
         return DataLoader(_Fixed(self._val_batch()), batch_size=None)
 
+    def _test_batch(self) -> dict[str, Tensor]:
+        raise NotImplementedError
+
     def test_dataloader(self) -> DataLoader:
-        return self.val_dataloader()
+        """Held-out paths: drawn from the training law with their own generator stream (:data:`TEST_STREAM`), so
+        they are neither the validation grid nor any training iteration."""
+        return DataLoader(_Fixed(self._test_batch()), batch_size=None)
+
+    def predict_dataloader(self) -> DataLoader:
+        """The test paths (``srlfd predict`` emits the encoder's states on them)."""
+        return self.test_dataloader()
 
 
 class BallisticDataModule(_BaseBallistic):
@@ -192,13 +206,13 @@ class BallisticDataModule(_BaseBallistic):
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
         if n_oracles <= 0 or max_tasks_per_batch <= 0:
-            raise ValueError(f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, "
+            raise ConfigError(f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, "
                              f"{max_tasks_per_batch}")
         self.n_oracles = int(n_oracles)
         self.tasks_per_batch = min(self.n_oracles, int(max_tasks_per_batch))
         self.paths_per_task = int(batch_size) // self.tasks_per_batch
         if self.paths_per_task < 1:
-            raise ValueError(f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size")
+            raise ConfigError(f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size")
         self.oracle_seed = int(oracle_seed)
         self.v0, self.alpha0 = draw_oracles(self.n_oracles, self.oracle_seed)
         # "generated:": no stored dataset; the demonstrations are drawn on the fly (see dataset_description).
@@ -219,6 +233,13 @@ class BallisticDataModule(_BaseBallistic):
 
     def _val_batch(self) -> dict[str, Tensor]:
         y0 = torch.tensor(VAL_Y0).expand(self.n_oracles, len(VAL_Y0))
+        tr = trajectories(self.v0[:, None], self.alpha0[:, None], y0, self.n_positions)
+        return {"obs": tr.pos, "heads": torch.arange(self.n_oracles)}
+
+    def _test_batch(self) -> dict[str, Tensor]:
+        """Every oracle on :data:`TEST_PATHS` launch heights y0 ~ U[0, 30] m from the test stream:
+        ``obs (K, TEST_PATHS, T, 2)``, ``heads (K,)``."""
+        y0 = _uniform((self.n_oracles, TEST_PATHS), *Y0_RANGE, _generator(self.seed, TEST_STREAM, 0))
         tr = trajectories(self.v0[:, None], self.alpha0[:, None], y0, self.n_positions)
         return {"obs": tr.pos, "heads": torch.arange(self.n_oracles)}
 
@@ -247,9 +268,9 @@ class BallisticTrackerDataModule(_BaseBallistic):
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
         if batch_size <= 0:
-            raise ValueError(f"batch_size must be positive, got {batch_size}")
+            raise ConfigError(f"batch_size must be positive, got {batch_size}")
         if train_law not in TRACKER_TRAIN_LAWS:
-            raise ValueError(f"train_law must be one of {sorted(TRACKER_TRAIN_LAWS)}, got {train_law!r}")
+            raise ConfigError(f"train_law must be one of {sorted(TRACKER_TRAIN_LAWS)}, got {train_law!r}")
         self.batch_size = int(batch_size)
         self.train_law = train_law
         self.dataset_id = f"generated:ballistic-tracker-{train_law}"
@@ -264,3 +285,8 @@ class BallisticTrackerDataModule(_BaseBallistic):
 
     def _val_batch(self) -> dict[str, Tensor]:
         return tracker_validation_set(self.n_positions)
+
+    def _test_batch(self) -> dict[str, Tensor]:
+        """:data:`TEST_PATHS` × 16 paths of the training law from the test stream (not the validation grid)."""
+        return random_paths(TEST_PATHS * 16, _generator(self.seed, TEST_STREAM, 0), self.n_positions,
+                            *TRACKER_TRAIN_LAWS[self.train_law])

@@ -198,6 +198,11 @@ class _FixedBatches(IterableDataset):
                 yield {"obs": s.pixels[a:b]}
 
 
+NO_TEST_SPLIT = ("the Reacher demonstrations have no test split (`srlfd demos` writes train and val datasets "
+                 "only), and testing on the validation set would report validation numbers as test results; run "
+                 "`srlfd validate` with the same arguments for those")
+
+
 class ReacherDemoDataModule(L.LightningDataModule):
     """Reacher demonstrations (``srlfd demos reacher``) loaded once into memory as uint8 tensors.
 
@@ -287,6 +292,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
                              "set data.tasks and model.tasks to match")
 
     def setup(self, stage: str | None = None) -> None:
+        if stage == "test":
+            raise SrlfdError(NO_TEST_SPLIT)
         if self.train_split is not None:
             return  # loaded once, kept for every later fit/validate/test call
         ids = {"train": self.dataset_id, "val": self.val_dataset_id}
@@ -310,7 +317,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
 
     def train_steps(self) -> int:
         """Batches in one training epoch."""
-        assert self.train_split is not None, "call setup() first"
+        if self.train_split is None:
+            raise SrlfdError("ReacherDemoDataModule: call setup() before asking for batches")
         if self.steps_per_epoch is not None:
             return int(self.steps_per_epoch)
         if self.mode == "pairs":
@@ -318,7 +326,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
         return max(1, self.train_split.pixels.shape[0] // self.image_batch_size)
 
     def train_dataloader(self) -> DataLoader:
-        assert self.train_split is not None, "call setup() first"
+        if self.train_split is None:
+            raise SrlfdError("ReacherDemoDataModule: call setup() before asking for batches")
         seed = self.seed + self._rank
         if self.mode == "pairs":
             ds: IterableDataset = _PairBatches(self.train_split, self.batch_per_task, self.train_steps(), seed, self._rank)
@@ -328,10 +337,15 @@ class ReacherDemoDataModule(L.LightningDataModule):
         return self._loader(ds)
 
     def val_dataloader(self) -> DataLoader:
-        assert self.val_split is not None, "call setup() first"
+        if self.val_split is None:
+            raise SrlfdError("ReacherDemoDataModule: call setup() before asking for batches")
         return self._loader(_FixedBatches(self.val_split, self.mode, self.val_batch_size))
 
     def test_dataloader(self) -> DataLoader:
+        raise SrlfdError(NO_TEST_SPLIT)
+
+    def predict_dataloader(self) -> DataLoader:
+        """The validation demonstrations, in this datamodule's mode (``srlfd predict`` emits their states)."""
         return self.val_dataloader()
 
     # --- ground truth for representation quality ---------------------------------------------------------------------
@@ -341,7 +355,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
         With ``max_samples``, a seeded uniform subset (sorted) of that size, so memory stays bounded.
         """
         s = self.train_split if split == "train" else self.val_split
-        assert s is not None, "call setup() first"
+        if s is None:
+            raise SrlfdError("ReacherDemoDataModule: call setup() before asking for batches")
         idx = torch.arange(s.pixels.shape[0])
         if max_samples is not None and idx.numel() > max_samples:
             gen = torch.Generator().manual_seed(seed)

@@ -16,6 +16,7 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import ConvEncoder
 
@@ -78,7 +79,8 @@ class AutoEncoder(RepresentationModule):
                  obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
                  lr_schedule: str = "constant") -> None:
         super().__init__(experiment=experiment, lr=lr)
-        assert state_dim % 2 == 0 and state_dim > 0, f"state_dim must be even and positive, got {state_dim}"
+        if state_dim % 2 != 0 or state_dim <= 0:
+            raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
         self.save_hyperparameters()
         with torch.random.fork_rng(enabled=init_seed is not None):
             if init_seed is not None:
@@ -145,7 +147,8 @@ class VAE(AutoEncoder):
     def __init__(self, experiment: str = "reacher", state_dim: int = 16, lr: float = 1e-4, beta: float = 1.0,
                  obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
                  lr_schedule: str = "constant") -> None:
-        assert beta >= 0, f"beta must be non-negative, got {beta}"
+        if not beta >= 0:
+            raise ConfigError(f"beta must be non-negative, got {beta}")
         super().__init__(experiment=experiment, state_dim=state_dim, lr=lr, obs_shape=obs_shape,
                          n_logged_images=n_logged_images, init_seed=init_seed, lr_schedule=lr_schedule)
         self.save_hyperparameters()

@@ -86,6 +86,22 @@ class RepresentationModule(L.LightningModule):
         out = self._shared_step(batch, "test")
         self.log_dict({f"test/{k}": v for k, v in out.items()}, sync_dist=True, batch_size=self._batch_size(batch))
 
+    @torch.no_grad()
+    def predict_step(self, batch: Any, batch_idx: int) -> dict[str, Tensor]:
+        """Encoder outputs of a batch (``srlfd predict``).
+
+        A pairs batch (``prev``, ``obs``: ``(..., H, W, 3)`` uint8) gives ``{"state": (N, S)}``, the paper's state
+        ``[φ(o_{t-1}), φ(o_t)]``; a frames batch (``obs`` alone) gives ``{"latent": (N, S/2)}`` = ``φ(o_t)``. ``N``
+        is the product of the leading axes.
+        """
+        obs = batch["obs"] if isinstance(batch, dict) else batch[0]
+        phi = self.encoder()
+        frames = obs.flatten(0, -4) if obs.dim() > 4 else obs
+        if isinstance(batch, dict) and "prev" in batch and hasattr(phi, "encode_pair"):
+            prev = batch["prev"]
+            return {"state": phi.encode_pair(prev.flatten(0, -4) if prev.dim() > 4 else prev, frames)}
+        return {"latent": phi(frames)}
+
     @staticmethod
     def _batch_size(batch: Any) -> int | None:
         first = batch[0] if isinstance(batch, (list, tuple)) else batch

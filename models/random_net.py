@@ -12,6 +12,7 @@ from typing import Any
 
 from torch import Tensor, nn
 
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import ConvEncoder
 
@@ -35,7 +36,8 @@ class RandomNetwork(RepresentationModule):
     def __init__(self, experiment: str = "reacher", state_dim: int = 16, init_std: float = 0.02, init_seed: int = 0,
                  obs_shape: Sequence[int] = (64, 64, 3)) -> None:
         super().__init__(experiment=experiment, lr=0.0)
-        assert state_dim % 2 == 0 and state_dim > 0, f"state_dim must be even and positive, got {state_dim}"
+        if state_dim % 2 != 0 or state_dim <= 0:
+            raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
         self.save_hyperparameters()
         self.automatic_optimization = False
         self.phi = ConvEncoder(latent_dim=state_dim // 2, obs_shape=tuple(obs_shape), init_std=init_std, seed=init_seed)

@@ -14,6 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
 from srlfd.optim import LR_SCHEDULES, adam_with_schedule
@@ -71,7 +72,7 @@ class RecurrentSRLfD(RepresentationModule):
     ) -> None:
         super().__init__(experiment=experiment, lr=lr)
         if lr_schedule not in LR_SCHEDULES:
-            raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
+            raise ConfigError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
         self.lr_schedule = lr_schedule
         self.save_hyperparameters()
         self.phi = LinearRecurrentEncoder(state_dim=state_dim, obs_dim=2, s0_var=s0_var)
@@ -107,10 +108,11 @@ class RecurrentSRLfD(RepresentationModule):
     def predict_next(self, obs: Tensor, heads: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Head predictions ``(K', P, T - 2, 2)`` of o_{t+1}, t = 1..T-2, for ``obs (K', P, T, 2)``."""
         k, p, n_t, _ = obs.shape
-        assert heads.shape == (k,), f"heads must be (K',) = ({k},), got {tuple(heads.shape)}"
-        assert int(heads.max()) < self.n_heads, (
-            f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set model n_heads = data n_oracles"
-        )
+        if tuple(heads.shape) != (k,):
+            raise ConfigError(f"heads must be (K',) = ({k},), got {tuple(heads.shape)}")
+        if int(heads.max()) >= self.n_heads:
+            raise ConfigError(f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set "
+                              f"--model.init_args.n_heads to the data's n_oracles")
         states = self.phi.unroll(obs.reshape(k * p, n_t, 2), generator=generator)  # (K'P, T, S)
         x = supervised_states(states).reshape(k, p * (n_t - 2), -1)
         return self.heads(x, heads).reshape(k, p, n_t - 2, 2)
@@ -133,3 +135,13 @@ class RecurrentSRLfD(RepresentationModule):
         if stage == "train":
             return {"loss": loss}
         return {"loss": loss, "tracking_error": loss}
+
+    @torch.no_grad()
+    def predict_step(self, batch: dict[str, Tensor], batch_idx: int) -> dict[str, Tensor]:
+        """States of every path of a batch (``srlfd predict``): ``obs (K', P, T, 2)`` m → ``{"states": (K'·P, T,
+        S), "obs": (K'·P, T, 2), "heads": (K'·P,)}``, with s_0 drawn from the fixed validation generator."""
+        obs, heads = batch["obs"], batch["heads"]
+        k, p, n_t, _ = obs.shape
+        flat = obs.reshape(k * p, n_t, 2)
+        states = self.phi.unroll(flat, generator=torch.Generator().manual_seed(self.val_seed))
+        return {"states": states, "obs": flat, "heads": heads.repeat_interleave(p)}

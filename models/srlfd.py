@@ -14,6 +14,7 @@ import torch
 import torchmetrics
 from torch import Tensor, nn
 
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.nn import ConvEncoder, HeadBank
 
@@ -77,8 +78,9 @@ class MultiHeadSRLfD(RepresentationModule):
         init_seed: int | None = None,
     ) -> None:
         super().__init__(experiment=experiment, lr=lr_encoder)
-        assert state_dim % 2 == 0 and state_dim > 0, (
-            f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even, got {state_dim}")
+        if state_dim % 2 != 0 or state_dim <= 0:
+            raise ConfigError(f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even and positive, "
+                              f"got {state_dim}")
         self.save_hyperparameters()
         with torch.random.fork_rng(enabled=init_seed is not None):  # seed the init without touching the global RNG
             if init_seed is not None:
@@ -102,8 +104,9 @@ class MultiHeadSRLfD(RepresentationModule):
         """Actions of the heads ``batch["task"]`` for ``prev``, ``obs`` ``(K', B, H, W, 3)`` → ``(K', B, A)``."""
         prev, obs, task = batch["prev"], batch["obs"], batch["task"]
         k, b = obs.shape[:2]
-        assert int(task.max()) < self.tasks, (
-            f"batch has task id {int(task.max())} but the model has {self.tasks} heads; set model.tasks = data.tasks")
+        if int(task.max()) >= self.tasks:
+            raise ConfigError(f"batch has task id {int(task.max())} but the model has {self.tasks} heads; set "
+                              "--model.init_args.tasks to the data's tasks")
         state = self.phi.encode_pair(prev.flatten(0, 1), obs.flatten(0, 1))  # (K'·B, S)
         return self.heads(state.view(k, b, -1), task)
 

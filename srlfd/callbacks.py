@@ -11,9 +11,15 @@ from typing import Any
 import lightning as L
 import torch
 
-from srlfd.errors import SrlfdError
+from srlfd.errors import RegistryError, SrlfdError
+from srlfd.models.base import RepresentationModule
+from srlfd.registry import check_name, default_write_path, is_shipped_zoo, shipped_zoo
 
 __all__ = ["ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
+
+#: how ``srlfd fit`` users set the export options (``SrlfdCLI`` adds these flags); named in error messages
+CLI_FLAGS = {"overwrite": "--export.overwrite=true", "name": "--export.name=NAME",
+             "registry": "--export.registry=FOLDER", "fast_dev_run": "--export.fast_dev_run=true"}
 
 
 class ExportEncoder(L.Callback):
@@ -21,30 +27,63 @@ class ExportEncoder(L.Callback):
 
     Args:
         name: registry name; default: the module's ``export_name()`` (``<method>-<experiment>-s<S>[-k<K>]``).
-        registry: target folder (default: first of ``$SRLFD_REGISTRY``, else ``./checkpoints``).
-        overwrite: replace an entry of the same name.
+        registry: target folder (default: the first ``$SRLFD_REGISTRY`` folder, else the per-user registry
+            :func:`srlfd.registry.user_registry`; never ``./checkpoints`` or the shipped zoo unless named here).
+        overwrite: replace an entry of the same name in that folder.
         budget: the budget name recorded on the card (``quick``, ``paper``, …).
+        fast_dev_run: export also when the trainer runs ``fast_dev_run`` (by default such a smoke run exports
+            nothing).
 
-    The best checkpoint is the one the trainer's ``ModelCheckpoint`` selected; without one the final weights are
-    exported. Validation metrics on the card are re-measured on the exported weights. Only rank 0 writes.
+    Before the first training step (``on_fit_start``) the name is checked and an existing entry without
+    ``overwrite`` is refused, so a collision never costs a training run. The best checkpoint is the one the
+    trainer's ``ModelCheckpoint`` selected; without one the final weights are exported. Validation metrics on the
+    card are re-measured on the exported weights. Only rank 0 writes.
     """
 
     def __init__(
-        self, name: str | None = None, registry: str | None = None, overwrite: bool = False, budget: str | None = None
+        self, name: str | None = None, registry: str | None = None, overwrite: bool = False, budget: str | None = None,
+        fast_dev_run: bool = False,
     ) -> None:
         self.name = name
         self.registry = registry
         self.overwrite = overwrite
         self.budget = budget
+        self.fast_dev_run = fast_dev_run
         self.config_yaml: str | None = None  # set by the CLI: the exact config that produced the run
         self.exported_path: Path | None = None
         self._t0: float | None = None
 
+    def target(self, pl_module: Any) -> tuple[str, Path]:
+        """``(name, folder)`` this callback exports to."""
+        name = self.name or pl_module.export_name()
+        return name, Path(self.registry) if self.registry is not None else default_write_path()
+
+    def skips(self, trainer: L.Trainer) -> bool:
+        """Whether this run exports nothing: a ``fast_dev_run`` not asked to export."""
+        return bool(getattr(trainer, "fast_dev_run", False)) and not self.fast_dev_run
+
+    def check_target(self, pl_module: Any) -> None:
+        """Refuse, before any training, a bad name or an existing entry that ``overwrite`` does not allow."""
+        name, folder = self.target(pl_module)
+        try:
+            check_name(name)
+        except RegistryError as e:
+            raise SrlfdError(f"{e} (set it with {CLI_FLAGS['name']})") from None
+        if (folder / f"{name}.json").exists() and not self.overwrite:
+            raise SrlfdError(
+                f"encoder {name!r} already exists in {folder}; to replace it pass {CLI_FLAGS['overwrite']} "
+                f"(ExportEncoder(overwrite=True)), or keep both with {CLI_FLAGS['name']}")
+
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()
+        if not self.skips(trainer):
+            self.check_target(pl_module)
 
     def on_fit_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if not trainer.is_global_zero:
+            return
+        if self.skips(trainer):
+            print(f"fast_dev_run: no encoder exported (pass {CLI_FLAGS['fast_dev_run']} to export anyway)")
             return
         ckpt_cb = trainer.checkpoint_callback
         best = getattr(ckpt_cb, "best_model_path", "") if ckpt_cb is not None else ""
@@ -63,6 +102,17 @@ class ExportEncoder(L.Callback):
             budget=self.budget, config=self.config_yaml, extra=extra,
         )
         print(f"exported encoder to {self.exported_path}")
+        note = shadow_note(self.exported_path)
+        if note:
+            print(note)
+
+
+def shadow_note(card_path: Path) -> str | None:
+    """A note when an exported entry has the name of a shipped zoo entry (and so hides it on the search path)."""
+    if is_shipped_zoo(card_path.parent) or not (shipped_zoo() / card_path.name).is_file():
+        return None
+    return (f"note: {card_path.stem!r} is also the name of a shipped zoo entry; `load_encoder` and `--encoder` "
+            f"find the first one on the search path (yours in {card_path.parent} comes before the zoo's)")
 
 
 def export_module(
@@ -93,32 +143,62 @@ def load_checkpoint_module(path: str | Path, trust_class_path: bool = False) -> 
     """Rebuild a method from a Lightning checkpoint written by ``srlfd fit``, without unpickling code.
 
     The checkpoint is read with ``weights_only=True``; the class comes from ``srlfd_class_path`` (allow-listed to
-    the ``srlfd`` packages) and is built from the saved hyperparameters.
+    the ``srlfd`` packages, and a :class:`RepresentationModule`) and is built from the saved hyperparameters, less
+    the bookkeeping keys LightningCLI adds (``_class_path``, ``_instantiator``: every key starting with ``_``).
     """
-    from srlfd.registry import _import_class
+    return _module_from_checkpoint(Path(path), _read_checkpoint(path), trust_class_path)
 
+
+def _read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The checkpoint at ``path``, read with ``weights_only=True``; any damage is one :class:`SrlfdError`."""
     path = Path(path)
     if not path.is_file():
         raise SrlfdError(f"checkpoint {path} does not exist")
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises UnpicklingError, RuntimeError, EOFError… depending on the damage
-        raise SrlfdError(f"cannot read checkpoint {path} with weights_only=True: {str(e).splitlines()[0]}") from None
-    class_path = ckpt.get("srlfd_class_path") if isinstance(ckpt, dict) else None
+        lines = str(e).splitlines() or [type(e).__name__]
+        raise SrlfdError(f"cannot read checkpoint {path} with weights_only=True: {lines[0]}") from None
+    if not isinstance(ckpt, dict):
+        raise SrlfdError(f"checkpoint {path} was not written by `srlfd fit` (not a Lightning checkpoint)")
+    return ckpt
+
+
+def _module_from_checkpoint(path: Path, ckpt: dict[str, Any], trust_class_path: bool) -> Any:
+    from srlfd.registry import _import_class
+
+    class_path = ckpt.get("srlfd_class_path")
     if not class_path:
         raise SrlfdError(f"checkpoint {path} was not written by `srlfd fit` (no srlfd_class_path)")
-    cls = _import_class(class_path, trust_class_path)
-    module = cls(**ckpt.get("hyper_parameters", {}))
-    module.load_state_dict(ckpt["state_dict"])
+    cls = _import_class(class_path, trust_class_path, base=RepresentationModule)
+    hparams = ckpt.get("hyper_parameters", {})
+    state = ckpt.get("state_dict")
+    if not isinstance(hparams, dict) or not isinstance(state, dict):
+        raise SrlfdError(f"checkpoint {path} lacks a hyper_parameters / state_dict mapping; export another checkpoint")
+    init_args = {k: v for k, v in hparams.items() if not str(k).startswith("_")}
+    try:
+        module = cls(**init_args)
+    except (TypeError, ValueError) as e:
+        raise SrlfdError(f"checkpoint {path}: cannot build {class_path} from its hyperparameters ({e})") from None
+    try:
+        module.load_state_dict(state)
+    except RuntimeError as e:
+        first = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise SrlfdError(f"checkpoint {path}: its weights do not fit {class_path} ({first}); "
+                         "was it written by another version of the method?") from None
     return module
 
 
 def export_checkpoint(path: str | Path, name: str | None = None, registry: str | None = None,
                       overwrite: bool = False, trust_class_path: bool = False) -> Path:
     """``srlfd export CKPT``: export the encoder of a Lightning checkpoint to the registry."""
-    module = load_checkpoint_module(path, trust_class_path=trust_class_path)
-    return export_module(module, name=name, registry=registry, overwrite=overwrite,
-                         extra={"checkpoint": str(path)})
+    ckpt = _read_checkpoint(path)
+    module = _module_from_checkpoint(Path(path), ckpt, trust_class_path)
+    extra: dict[str, Any] = {"checkpoint": str(path)}
+    dm_hparams = ckpt.get("datamodule_hyper_parameters") or {}
+    if isinstance(dm_hparams, dict) and isinstance(dm_hparams.get("dataset"), str):
+        extra["dataset_id"] = dm_hparams["dataset"]  # the card of a fit-time export says the same
+    return export_module(module, name=name, registry=registry, overwrite=overwrite, extra=extra)
 
 
 class QualityCurve(L.Callback):

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -92,6 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"srlfd {command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `srlfd zoo show NAME | head`: the reader left; no traceback
+        _silence_stdout()
+        return 1
     except Exception as e:
         # Libraries wrap our errors (jsonargparse turns one raised while building a datamodule into a ValueError):
         # find the user error in the chain and print it alone.
@@ -100,6 +104,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         print(f"srlfd {command}: error: {user_error}", file=sys.stderr)
         return 2
+
+
+def _silence_stdout() -> None:
+    """Point stdout at /dev/null so the interpreter's final flush does not fail again on the closed pipe."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
 
 
 def _find_user_error(e: BaseException | None) -> SrlfdError | None:

@@ -1,12 +1,27 @@
-"""``srlfd fit | validate | test | predict``: LightningCLI in subclass mode, TensorBoard under ``runs/``."""
+"""``srlfd fit | validate | test | predict``: LightningCLI in subclass mode, TensorBoard under ``runs/``.
+
+On top of LightningCLI:
+
+* ``--export.overwrite / --export.name / --export.registry / --export.fast_dev_run`` set the options of the
+  config's :class:`~srlfd.callbacks.ExportEncoder` without knowing its position in ``trainer.callbacks``;
+* before any data is loaded, the model's heads are checked against the datamodule's tasks, and (``fit``) the
+  export target against the registry, so a mismatch or a name collision is one line, not a traceback after
+  training;
+* ``predict`` writes the encoder states it emits to ``<log_dir>/predictions.pt``.
+"""
 
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
-from lightning.pytorch.cli import LightningCLI
+import torch
+from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from srlfd.callbacks import ExportEncoder
+from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.optim import auto_precision
 
@@ -15,7 +30,28 @@ TRAINER_DEFAULTS = {
         "class_path": "lightning.pytorch.loggers.TensorBoardLogger",
         "init_args": {"save_dir": "runs", "name": "fit", "default_hp_metric": False},
     },
+    # Without a logger, checkpoints go to <default_root_dir>/checkpoints: keep them out of ./checkpoints (the zoo).
+    "default_root_dir": "runs",
 }
+PREDICTIONS_FILE = "predictions.pt"
+"""Where ``srlfd predict`` writes its outputs, under the run's log folder."""
+
+
+@dataclass
+class ExportOptions:
+    """Command-line overrides of the config's ``srlfd.callbacks.ExportEncoder`` (``None``: keep the config's).
+
+    Args:
+        overwrite: replace an existing registry entry of the export's name.
+        name: registry name to export under.
+        registry: registry folder to export to.
+        fast_dev_run: export also under ``--trainer.fast_dev_run`` (a smoke run exports nothing by default).
+    """
+
+    overwrite: bool | None = None
+    name: str | None = None
+    registry: str | None = None
+    fast_dev_run: bool | None = None
 
 
 class SrlfdCLI(LightningCLI):
@@ -32,9 +68,15 @@ class SrlfdCLI(LightningCLI):
             run=run,
         )
 
+    def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
+        parser.add_class_arguments(ExportOptions, "export", instantiate=False)
+
+    def _subcommand_config(self) -> Any:
+        return self.config.get(self.subcommand, self.config) if self.subcommand else self.config
+
     def before_instantiate_classes(self) -> None:
         # Conv methods train in bf16 where the hardware runs it natively, unless the user chose a precision.
-        cfg = self.config.get(self.subcommand, self.config) if self.subcommand else self.config
+        cfg = self._subcommand_config()
         trainer, model = cfg.get("trainer"), cfg.get("model")
         if trainer is None or model is None or trainer.get("precision") is not None:
             return
@@ -46,11 +88,80 @@ class SrlfdCLI(LightningCLI):
         if getattr(cls, "prefers_bf16", False):
             trainer.precision = auto_precision(str(trainer.get("accelerator") or "auto"))
 
+    def export_callbacks(self) -> list[ExportEncoder]:
+        return [cb for cb in self.trainer.callbacks if isinstance(cb, ExportEncoder)]  # type: ignore[attr-defined]
+
+    def apply_export_options(self) -> None:
+        """Apply ``--export.*`` to the config's ExportEncoder; refuse them when the config has none."""
+        options = self._subcommand_config().get("export")
+        given = {k: v for k, v in (dict(vars(options)) if options is not None else {}).items() if v is not None}
+        callbacks = self.export_callbacks()
+        if given and not callbacks:
+            flags = ", ".join(f"--export.{k}" for k in given)
+            raise ConfigError(f"{flags} given, but the config has no srlfd.callbacks.ExportEncoder; add one with "
+                              "--trainer.callbacks+=srlfd.callbacks.ExportEncoder")
+        for cb in callbacks:
+            for key, value in given.items():
+                setattr(cb, key, value)
+
     def before_fit(self) -> None:
+        check_heads_match(self.model, self.datamodule)
+        self.apply_export_options()
         # Put the exact resolved config on the card of whatever this run exports.
         # The subcommand's own parser: the top-level one rejects `trainer.*` keys before the subcommand.
-        config = self._parser(self.subcommand).dump(self.config.get(self.subcommand, self.config), skip_none=False)
-        for cb in self.trainer.callbacks:  # type: ignore[attr-defined]
-            if isinstance(cb, ExportEncoder):
-                cb.config_yaml = config
+        config = self._parser(self.subcommand).dump(self._subcommand_config(), skip_none=False)
+        for cb in self.export_callbacks():
+            cb.config_yaml = config
+            if not cb.skips(self.trainer):
+                cb.check_target(self.model)  # before the datamodule loads anything, let alone trains
 
+    def before_validate(self) -> None:
+        check_heads_match(self.model, self.datamodule)
+
+    def before_test(self) -> None:
+        check_heads_match(self.model, self.datamodule)
+
+    def before_predict(self) -> None:
+        check_heads_match(self.model, self.datamodule)
+
+    def predict(self, **kwargs: Any) -> None:
+        """``trainer.predict``, then the encoder states it returned saved to ``<log_dir>/predictions.pt``."""
+        predictions = self.trainer.predict(**kwargs)
+        if not predictions:
+            return
+        folder = Path(self.trainer.log_dir or self.trainer.default_root_dir)
+        path = save_predictions(predictions, folder / PREDICTIONS_FILE)  # type: ignore[arg-type]
+        print(f"wrote predictions to {path}")
+
+
+def _heads(obj: Any, names: tuple[str, ...]) -> tuple[str, int] | None:
+    for name in names:
+        value = getattr(obj, name, None)
+        if isinstance(value, int) and not isinstance(value, bool):
+            return name, value
+    return None
+
+
+def check_heads_match(model: Any, datamodule: Any) -> None:
+    """Refuse a model whose number of heads differs from the datamodule's number of tasks (oracles)."""
+    model_heads = _heads(model, ("tasks", "n_heads"))
+    data_tasks = _heads(datamodule, ("tasks", "n_oracles"))
+    if model_heads is None or data_tasks is None or model_heads[1] == data_tasks[1]:
+        return
+    (mk, mv), (dk, dv) = model_heads, data_tasks
+    raise ConfigError(f"the model has {mk}={mv} heads but the data has {dk}={dv} tasks; set both, e.g. "
+                      f"--model.init_args.{mk}={dv} --data.init_args.{dk}={dv}")
+
+
+def save_predictions(predictions: list[Any], path: Path) -> Path:
+    """Concatenate per-batch prediction dicts (``{key: (B, ...) tensor}``) along the batch axis and save them
+    with ``torch.save`` (tensors only: readable with ``weights_only=True``)."""
+    if isinstance(predictions[0], list):  # several predict dataloaders: keep the first one's
+        predictions = predictions[0]
+    if isinstance(predictions[0], dict):
+        out: Any = {k: torch.cat([p[k].detach().cpu() for p in predictions]) for k in predictions[0]}
+    else:
+        out = torch.cat([p.detach().cpu() for p in predictions])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(out, path)
+    return path

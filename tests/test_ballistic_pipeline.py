@@ -45,7 +45,8 @@ def test_config_parses(config: Path, registry: Path) -> None:
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.name)
 def test_config_fast_dev_run_exports(config: Path, registry: Path) -> None:
-    assert main(["fit", "--config", str(config), "--trainer.fast_dev_run", "true"]) == 0
+    # a fast_dev_run exports only when asked (issue 16)
+    assert main(["fit", "--config", str(config), "--trainer.fast_dev_run", "true", "--export.fast_dev_run=true"]) == 0
     encoder = load_encoder("srlfd-ballistic-s4-k6", registry=registry)
     assert encoder.card["method"] == "srlfd" and encoder.card["recurrent"] is True
     assert encoder.card["n_heads"] == 6 and len(encoder.card["oracles_v0_alpha_deg"]) == 6
