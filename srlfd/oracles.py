@@ -32,7 +32,7 @@ from srlfd.errors import SrlfdError
 from srlfd.nn import Encoder
 
 __all__ = ["Oracle", "AnalyticOracle", "SacOracle", "SacActor", "load", "evaluate", "train_sac", "featurize",
-           "add_arguments", "run"]
+           "save_frame_strip", "add_arguments", "run"]
 
 ORACLES = ("analytic", "reacher-sac")
 
@@ -365,3 +365,32 @@ def run(args: argparse.Namespace) -> int:
     metrics: dict[str, Any] = result["metrics"]  # type: ignore[assignment]
     print(json.dumps({"name": args.name, **metrics, "path": result["path"]}))
     return 0
+
+
+def save_frame_strip(path: str, seed: int = 0, n_frames: int = 8, scale: int = 4) -> np.ndarray:
+    """Save a PNG of one analytic-oracle episode as the agent sees it: clean frames (top row) and the noisy
+    variant (bottom row, σ = 10 noise + distractor) of the same episode, every few steps, upscaled ``scale``×
+    with nearest-neighbour so the 64×64 pixels stay visible. Returns the image array (uint8 H×W×3)."""
+    from PIL import Image
+
+    from srlfd.envs.reacher import ReacherEnv
+
+    oracle = AnalyticOracle()
+    rows = []
+    variants: tuple[dict[str, Any], ...] = ({}, {"noise_sigma": 10.0, "distractor": True})
+    for kwargs in variants:
+        env = ReacherEnv(**kwargs)
+        obs, info = env.reset(seed=seed)
+        frames = [obs]
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(oracle.act(info["state"], info["goal"]))
+            frames.append(obs)
+            done = term or trunc
+        env.close()
+        picks = np.linspace(0, len(frames) - 1, n_frames).round().astype(int)
+        pad = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # white gutter between frames
+        rows.append(np.concatenate([x for i in picks for x in (frames[i], pad)][:-1], axis=1))
+    strip = np.concatenate([rows[0], np.full((2, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
+    Image.fromarray(strip).resize((strip.shape[1] * scale, strip.shape[0] * scale), Image.Resampling.NEAREST).save(path)
+    return strip

@@ -31,7 +31,8 @@ if TYPE_CHECKING:  # heavy imports stay out of `srlfd --help`
     from stable_baselines3.common.logger import Logger
     from torch.utils.tensorboard import SummaryWriter
 
-__all__ = ["SEED_DIR", "group_name", "make_logger", "run_dir", "run_hparams", "sb3_logger", "summary_writer"]
+__all__ = ["SEED_DIR", "group_name", "make_logger", "quiet_lightning", "run_dir", "run_hparams", "sb3_logger",
+           "summary_writer"]
 
 #: the last folder of a run: ``seed{N}``; ``srlfd compare`` strips it to form the group key
 SEED_DIR = re.compile(r"^seed(\d+)$")
@@ -189,3 +190,18 @@ def sb3_logger(
         if isinstance(fmt, TensorBoardOutputFormat):
             _write_hparams(fmt.writer, params, path.parent.name)
     return logger
+
+
+def quiet_lightning() -> None:
+    """Drop Lightning's per-Trainer banners and the warnings that do not apply here (32 runs would bury the table)."""
+    import logging
+    import warnings
+
+    import lightning.pytorch  # noqa: F401  # first: importing it resets its logger to INFO
+
+    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
+    # Our IterableDataset yields whole batches in the main process: its __len__ is exact.
+    warnings.filterwarnings("ignore", message=".*IterableDataset.*__len__.*")
+    # The frozen encoder of a tracker is in eval mode on purpose.
+    warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode.*")
+    warnings.filterwarnings("ignore", message=".*LeafSpec.*")

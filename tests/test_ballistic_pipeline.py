@@ -256,7 +256,7 @@ def test_quiet_lightning_silences_trainer_banners_in_a_fresh_process() -> None:
     import subprocess
     import sys
 
-    code = ("from srlfd.reproduce.ballistic import quiet_lightning\nquiet_lightning()\n"
+    code = ("from srlfd.runs import quiet_lightning\nquiet_lightning()\n"
             "import lightning as L\nL.Trainer(accelerator='cpu', logger=False, enable_progress_bar=False)\n")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr

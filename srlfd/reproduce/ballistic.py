@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from srlfd.errors import SrlfdError
+from srlfd.runs import quiet_lightning
 from srlfd.transfer.tracker import BASELINES, TRACKER_BUDGETS, TrackerBudget
 
 K_SWEEP = (1, 2, 4, 6, 8)
@@ -219,21 +220,6 @@ def pretrain_srlfd(n_heads: int, state_dim: int, seed: int, budget_name: str, ou
     return {"phase": "pretrain", "name": model.export_name(), "seed": seed, "k": n_heads, "state_dim": state_dim,
             "val_tracking_error_best": float(best) if best is not None else None, "epochs": trainer.current_epoch,
             "duration_s": time.perf_counter() - t0, "run_dir": str(path), "card": str(export.exported_path)}
-
-
-def quiet_lightning() -> None:
-    """Drop Lightning's per-Trainer banners and the warnings that do not apply here (32 runs would bury the table)."""
-    import logging
-    import warnings
-
-    import lightning.pytorch  # noqa: F401  # first: importing it resets its logger to INFO
-
-    logging.getLogger("lightning.pytorch").setLevel(logging.WARNING)
-    # Our IterableDataset yields whole batches in the main process: its __len__ is exact.
-    warnings.filterwarnings("ignore", message=".*IterableDataset.*__len__.*")
-    # The frozen encoder of a tracker is in eval mode on purpose.
-    warnings.filterwarnings("ignore", message=".*module\\(s\\) in eval mode.*")
-    warnings.filterwarnings("ignore", message=".*LeafSpec.*")
 
 
 RANDOM_NAME = "random-ballistic-s{state_dim}"

@@ -106,7 +106,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from srlfd.reproduce.ballistic import quiet_lightning
+    from srlfd.runs import quiet_lightning
 
     quiet_lightning()
     summary = train_tracker(
