@@ -3,17 +3,12 @@
 The core install (``pip install srlfd``: torch, safetensors, numpy, gymnasium) loads every zoo encoder and runs
 the gymnasium wrappers of :mod:`srlfd.wrappers`. The rest comes with extras (``pyproject.toml``):
 
-========== ====================================================== ===========================================
-extra      packages                                               needed for
-========== ====================================================== ===========================================
-``envs``   pybullet                                               the Reacher (``srlfd/Reacher-v0``)
-``rl``     stable-baselines3, tensorboard                         SB3 wrappers, ``srlfd transfer sac``, oracles
-``data``   minari[hdf5], tqdm                                     ``srlfd demos``, the Reacher datamodule
-``train``  lightning, jsonargparse, torchmetrics, scikit-learn…   ``srlfd fit`` / ``export`` / ``reproduce``
-``reports`` matplotlib, scipy, tensorboard                        ``srlfd compare``, plots
-``all``    every extra above                                      the README's commands
-``dev``    ``all`` + pytest, ruff, mypy                           the test suite (CI)
-========== ====================================================== ===========================================
+* ``envs``: pybullet — the Reacher (``srlfd/Reacher-v0``);
+* ``rl``: stable-baselines3, tensorboard — the SB3 wrappers (:mod:`srlfd.sb3`), ``srlfd transfer sac``, oracles;
+* ``data``: minari[hdf5], tqdm — ``srlfd demos``, the Reacher datamodule;
+* ``train``: lightning, jsonargparse, torchmetrics, scikit-learn, tensorboard — ``srlfd fit | export | reproduce``;
+* ``reports``: matplotlib, scipy, tensorboard — ``srlfd compare``, plots;
+* ``all``: every extra above (the README's commands); ``dev``: ``all`` + pytest, ruff, mypy (the test suite, CI).
 
 :func:`require` imports an optional module or raises :class:`MissingExtraError` (an :class:`SrlfdError` and a
 ``ModuleNotFoundError``) whose message is one line naming the ``pip install`` command; :func:`missing_extra`
