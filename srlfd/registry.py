@@ -546,6 +546,7 @@ def save_encoder(
             if card_path.exists() and not overwrite:
                 raise RegistryError(f"encoder {name!r} already exists in {folder}; pass overwrite=True "
                                     "(srlfd export: --overwrite; srlfd fit: --export.overwrite=true)")
+            _remove_debris(card_path)
             if card_path.exists():
                 _commit_overwrite(card_path, blob, card)
             else:
@@ -637,6 +638,22 @@ def _commit_overwrite(card_path: Path, blob: bytes, card: dict[str, Any]) -> Non
         with contextlib.suppress(OSError):
             (folder / old_ref).unlink(missing_ok=True)  # a versioned file an earlier overwrite left
     _fsync_folder(folder)
+
+
+def _remove_debris(card_path: Path) -> None:
+    """Delete the temp and unreferenced versioned files of entry ``card_path`` that a killed writer left.
+
+    Called with the folder's exclusive lock held: every writer holds it while its files exist, so no live writer
+    owns these.
+    """
+    name = card_path.stem
+    pattern = re.compile(rf"\.\.?{re.escape(name)}\.(json|safetensors|[0-9a-f]{{16}}\.safetensors)(\..+\.tmp)?")
+    keep = read_card_weights_ref(card_path) if card_path.exists() else None
+    with contextlib.suppress(OSError):
+        for entry in os.listdir(card_path.parent):
+            if entry != keep and pattern.fullmatch(entry):
+                with contextlib.suppress(OSError):
+                    (card_path.parent / entry).unlink()
 
 
 def read_card_weights_ref(card_path: Path) -> str | None:

@@ -488,3 +488,16 @@ def test_zoo_list_skips_and_reports_bad_cards(tmp_path):
     for bad in ("deep", "listy", "numbered", "twin", "zero", "fifo"):
         assert f"{bad}.json" in proc.stderr, f"{bad}.json was not reported as skipped"
     assert "Traceback" not in proc.stderr
+
+
+def test_a_rerun_removes_what_a_killed_writer_left(tmp_path):
+    """Temp files of a SIGKILLed export of a name are removed by the next write of that name, and only those."""
+    reg = tmp_path / "registry"
+    reg.mkdir()
+    debris = [".srlfd-test-s8.json.k1l_d.tmp", ".srlfd-test-s8.safetensors.x9.tmp",
+              "..srlfd-test-s8.0123456789abcdef.safetensors.q.tmp", ".srlfd-test-s8.0123456789abcdef.safetensors"]
+    for name in [*debris, ".other-s8.json.abc.tmp"]:
+        (reg / name).write_bytes(b"partial")
+    _save(tmp_path)
+    assert sorted(p.name for p in reg.iterdir()) == [".other-s8.json.abc.tmp", "srlfd-test-s8.json",
+                                                      "srlfd-test-s8.safetensors"]

@@ -169,5 +169,21 @@ def test_killed_exports_never_leave_a_broken_entry(tmp_path):
     _kill_when(proc, lambda: len(list(reg.glob("*.json"))) >= 5)
     cards = list_encoders(registry=reg)
     assert len(cards) >= 5
-    for card in cards:
-        load_encoder(card["name"], registry=reg)  # hash, shapes and strict load all pass
+    # Every card file on disk loads (list_encoders would hide an unreadable one), not just the listed ones.
+    on_disk = sorted(p.stem for p in reg.glob("*.json"))
+    assert on_disk == sorted(c["name"] for c in cards)
+    for name in on_disk:
+        load_encoder(name, registry=reg)  # hash, shapes and strict load all pass
+    # Debris of the one write in flight (temp files, weights without a card) is only ever of the next name,
+    # and re-running that export removes it (issue 16).
+    from srlfd.nn import ConvEncoder
+    from srlfd.registry import save_encoder
+
+    in_flight = f"srlfd-test-s{len(on_disk)}"
+    debris = sorted(p.name for p in reg.iterdir() if p.stem not in on_disk and not p.name.endswith(".json"))
+    assert all(in_flight in d for d in debris), debris
+    save_encoder(ConvEncoder(24), in_flight, {"method": "srlfd", "experiment": "test"}, registry=reg)
+    leftovers = [p.name for p in reg.iterdir() if p.name.startswith(".")]
+    assert leftovers == [], leftovers
+    weights = {p.stem for p in reg.glob("*.safetensors")}
+    assert weights == {p.stem for p in reg.glob("*.json")}, "weights without a card"
