@@ -56,22 +56,42 @@ class TinyData(L.LightningDataModule):
         return _loader(seed=1)
 
 
-def _fit(tmp_path, max_epochs=3):
+class SpoilAfterFirstEpoch(L.Callback):
+    """Wrecks the weights at the start of every epoch after the first, so the best checkpoint is epoch 0 and the
+    final weights are not it (the export must pick the best one, not the last)."""
+
+    def on_train_epoch_start(self, trainer, pl_module):
+        if trainer.current_epoch > 0:
+            with torch.no_grad():
+                for p in pl_module.parameters():
+                    p.add_(torch.randn_like(p) * 10)
+
+    def on_train_end(self, trainer, pl_module):
+        self.final_phi = pl_module.phi.fc.weight.detach().clone()  # before ExportEncoder reloads the best
+
+
+def _fit(tmp_path, max_epochs=3, spoil=False):
     L.seed_everything(0)
     model = TinyMethod()
     ckpt = ModelCheckpoint(dirpath=tmp_path / "ckpt", monitor="val/loss", mode="min", save_last=True)
     export = ExportEncoder(registry=str(tmp_path / "zoo"), budget="test")
-    trainer = L.Trainer(max_epochs=max_epochs, callbacks=[ckpt, export], logger=False, enable_progress_bar=False,
+    callbacks = [ckpt, export, *([SpoilAfterFirstEpoch()] if spoil else [])]
+    trainer = L.Trainer(max_epochs=max_epochs, callbacks=callbacks, logger=False, enable_progress_bar=False,
                         enable_model_summary=False)
     trainer.fit(model, datamodule=TinyData())
+    model.spoiler = callbacks[-1] if spoil else None
     return model, ckpt, export
 
 
 def test_export_callback_exports_best_checkpoint(tmp_path):
-    model, ckpt, export = _fit(tmp_path)
+    model, ckpt, export = _fit(tmp_path, spoil=True)
     assert export.exported_path == tmp_path / "zoo" / "tiny-test-s8.json"
     loaded = load_encoder("tiny-test-s8", registry=tmp_path / "zoo")
-    best = torch.load(ckpt.best_model_path, weights_only=True)["state_dict"]
+    best_ckpt = torch.load(ckpt.best_model_path, weights_only=True)
+    best = best_ckpt["state_dict"]
+    # the premise: the best epoch is not the last, so exporting the final weights would fail here
+    assert best_ckpt["epoch"] == 0
+    assert not torch.equal(model.spoiler.final_phi, best["phi.fc.weight"])
     assert torch.equal(loaded.fc.weight, best["phi.fc.weight"])  # the best epoch, not the last one
     card = loaded.card
     assert card["method"] == "tiny" and card["dataset_id"] == "synthetic/tiny-v0" and card["budget"] == "test"
