@@ -134,7 +134,9 @@ def test_srlfd_param_groups_and_task_mismatch(demos):
     dm.setup()
     batch = next(iter(dm.train_dataloader()))
     small = MultiHeadSRLfD(state_dim=16, tasks=1)
-    with pytest.raises(AssertionError, match="model.tasks = data.tasks"):
+    from srlfd.errors import SrlfdError
+
+    with pytest.raises(SrlfdError, match="--model.init_args.tasks"):  # the project's error, not an assert
         small.predict_actions(batch)
 
 
