@@ -618,9 +618,15 @@ def ship(registry: Path) -> list[str]:
             continue
         name = card["name"]
         load_encoder(name, registry=registry)  # refuses a torn or tampered entry
-        for suffix in (".safetensors", ".json"):
+        # An entry caught mid-overwrite names its weights file on the card; the shipped copy is plain.
+        weights = registry / str(card.get("weights") or f"{name}.safetensors")
+        card = {k: v for k, v in card.items() if k != "weights"}
+        for src, suffix in ((weights, ".safetensors"), (None, ".json")):
             tmp = zoo / f".{name}{suffix}.tmp"
-            shutil.copyfile(registry / f"{name}{suffix}", tmp)
+            if src is None:
+                tmp.write_text(json.dumps(card, indent=2) + "\n")
+            else:
+                shutil.copyfile(src, tmp)
             os.replace(tmp, zoo / f"{name}{suffix}")
         names.append(name)
     return names
