@@ -52,10 +52,26 @@ def _lightning(model, loader, steps: int, warm: int, barebones: bool = False) ->
                 self.t0 = time.perf_counter()
 
     clock = Clock()
-    flags = {"barebones": True} if barebones else {
-        "logger": False, "enable_checkpointing": False, "enable_progress_bar": False, "enable_model_summary": False}
-    trainer = L.Trainer(max_steps=steps, max_epochs=1, accelerator="cpu", devices=1, limit_val_batches=0,
-                        num_sanity_val_steps=0, callbacks=[clock], **flags)
+    flags = (
+        {"barebones": True}
+        if barebones
+        else {
+            "logger": False,
+            "enable_checkpointing": False,
+            "enable_progress_bar": False,
+            "enable_model_summary": False,
+        }
+    )
+    trainer = L.Trainer(
+        max_steps=steps,
+        max_epochs=1,
+        accelerator="cpu",
+        devices=1,
+        limit_val_batches=0,
+        num_sanity_val_steps=0,
+        callbacks=[clock],
+        **flags,
+    )
     trainer.fit(model, train_dataloaders=loader)
     return (steps - warm) / (time.perf_counter() - clock.t0)
 
@@ -88,10 +104,27 @@ def run(quick: bool) -> list[dict]:
     p, lt, ld, lb = (statistics.median(x) for x in (plain, light, light_dm, bare))
     return [
         {"name": "plain PyTorch loop, iterations/s (B = 252 paths)", "value": p, "unit": "it/s"},
-        {"name": "Lightning Trainer.fit, same batches, iterations/s", "value": lt, "unit": "it/s", "ratio": lt / p},
-        {"name": "Lightning Trainer(barebones=True), same batches, iterations/s", "value": lb, "unit": "it/s",
-         "ratio": lb / p},
-        {"name": "Lightning fed by BallisticDataModule (on-the-fly paths), iterations/s", "value": ld,
-         "unit": "it/s", "ratio": ld / p},
-        {"name": "BallisticDataModule batch generation alone, batches/s", "value": gen_rate, "unit": "batches/s"},
+        {
+            "name": "Lightning Trainer.fit, same batches, iterations/s",
+            "value": lt,
+            "unit": "it/s",
+            "ratio": lt / p,
+        },
+        {
+            "name": "Lightning Trainer(barebones=True), same batches, iterations/s",
+            "value": lb,
+            "unit": "it/s",
+            "ratio": lb / p,
+        },
+        {
+            "name": "Lightning fed by BallisticDataModule (on-the-fly paths), iterations/s",
+            "value": ld,
+            "unit": "it/s",
+            "ratio": ld / p,
+        },
+        {
+            "name": "BallisticDataModule batch generation alone, batches/s",
+            "value": gen_rate,
+            "unit": "batches/s",
+        },
     ]

@@ -27,8 +27,13 @@ def _full_rows() -> list[dict]:
         did = demos.dataset_id("reacher", 16, split)
         path = demos._dataset_dir(did)
         if not (path / "data").is_dir():
-            rows.append({"name": f"{did} not generated (run: {demos.demo_command(workers=2)})", "value": 0.0,
-                         "unit": ""})
+            rows.append(
+                {
+                    "name": f"{did} not generated (run: {demos.demo_command(workers=2)})",
+                    "value": 0.0,
+                    "unit": "",
+                }
+            )
             continue
         t0 = time.perf_counter()
         arrays = demos.load_demos(did)
@@ -40,9 +45,16 @@ def _full_rows() -> list[dict]:
             {"name": f"{did}: disk size", "value": _dir_size(path) / 2**20, "unit": "MiB"},
             {"name": f"{did}: memory as DemoArrays", "value": arrays.nbytes / 2**20, "unit": "MiB"},
             {"name": f"{did}: load rate", "value": len(arrays) / load_s, "unit": "frames/s"},
-            {"name": f"{did}: generation time (recorded)", "value": float(meta["generation_seconds"]), "unit": "s"},
-            {"name": f"{did}: generation rate (recorded)", "value": float(meta["frames_per_second"]),
-             "unit": "frames/s"},
+            {
+                "name": f"{did}: generation time (recorded)",
+                "value": float(meta["generation_seconds"]),
+                "unit": "s",
+            },
+            {
+                "name": f"{did}: generation rate (recorded)",
+                "value": float(meta["frames_per_second"]),
+                "unit": "frames/s",
+            },
             {"name": f"{did}: oracle success rate", "value": float(meta["success_rate"]), "unit": ""},
         ]
         del arrays
@@ -70,13 +82,26 @@ def run(quick: bool = False) -> list[dict]:
                 arrays = demos.load_demos(did)
                 load_s = time.perf_counter() - t0
                 rates[workers] = len(arrays) / seconds
-                rows.append({"name": f"generation, {workers} worker(s), K={tasks} x {paths} paths "
-                                     f"({len(arrays)} frames, incl. process start-up)",
-                             "value": rates[workers], "unit": "frames/s", "ratio": rates[workers] / env_rate})
+                rows.append(
+                    {
+                        "name": f"generation, {workers} worker(s), K={tasks} x {paths} paths "
+                        f"({len(arrays)} frames, incl. process start-up)",
+                        "value": rates[workers],
+                        "unit": "frames/s",
+                        "ratio": rates[workers] / env_rate,
+                    }
+                )
                 if workers == 1:
-                    rows.append({"name": f"load_demos from disk ({len(arrays)} frames)",
-                                 "value": len(arrays) / load_s, "unit": "frames/s"})
-            rows.append({"name": "generation speed-up, 2 vs 1 workers", "value": rates[2] / rates[1], "unit": "x"})
+                    rows.append(
+                        {
+                            "name": f"load_demos from disk ({len(arrays)} frames)",
+                            "value": len(arrays) / load_s,
+                            "unit": "frames/s",
+                        }
+                    )
+            rows.append(
+                {"name": "generation speed-up, 2 vs 1 workers", "value": rates[2] / rates[1], "unit": "x"}
+            )
     finally:
         if old is None:
             os.environ.pop("MINARI_DATASETS_PATH", None)

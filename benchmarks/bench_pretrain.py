@@ -70,9 +70,19 @@ def _lightning(model, dm, steps: int, warm: int, device: torch.device, precision
             self.t.append(time.perf_counter())
 
     clock = Clock()
-    trainer = L.Trainer(max_steps=steps, limit_val_batches=0, num_sanity_val_steps=0, logger=False,
-                        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-                        accelerator=device.type, devices=1, callbacks=[clock], precision=precision)
+    trainer = L.Trainer(
+        max_steps=steps,
+        limit_val_batches=0,
+        num_sanity_val_steps=0,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator=device.type,
+        devices=1,
+        callbacks=[clock],
+        precision=precision,
+    )
     trainer.fit(model, dm)
     # t[warm - 1] is the end of the last warm-up step: the timed steps are warm … steps - 1, as in the plain loop
     return TASKS * dm.batch_per_task * (steps - warm) / (clock.t[-1] - clock.t[warm - 1])
@@ -95,7 +105,9 @@ def run(quick: bool = False) -> list[dict]:
     train, val, from_arrays = _data(quick)
     rows: list[dict] = []
     try:
-        dm = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+        dm = from_arrays(
+            train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
+        )
         dm.setup("fit")
         pin = device.type == "cuda"
         batches = [{k: v.pin_memory() if pin else v for k, v in b.items()} for b in dm.train_dataloader()]
@@ -104,18 +116,35 @@ def run(quick: bool = False) -> list[dict]:
         plain, light, fast = [], [], []
         for _ in range(repeats):  # alternate, so load changes on a shared machine hit every variant alike
             plain.append(_plain(copy.deepcopy(base), batches, warm, device))
-            fresh = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+            fresh = from_arrays(
+                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
+            )
             light.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device))
-            fresh = from_arrays(train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0)
+            fresh = from_arrays(
+                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
+            )
             fast.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
         p, q, r = statistics.median(plain), statistics.median(light), statistics.median(fast)
         tag = f"{device.type}, K={TASKS}x{batch_per_task}, S=16"
         rows.append({"name": f"plain PyTorch loop fp32 samples/s ({tag})", "value": p, "unit": "samples/s"})
-        rows.append({"name": f"Lightning MultiHeadSRLfD fp32 samples/s ({tag})", "value": q, "unit": "samples/s",
-                     "ratio": q / p})
+        rows.append(
+            {
+                "name": f"Lightning MultiHeadSRLfD fp32 samples/s ({tag})",
+                "value": q,
+                "unit": "samples/s",
+                "ratio": q / p,
+            }
+        )
         # The recipe `srlfd fit` uses (srlfd.optim.auto_precision): bf16 autocast where the hardware has it.
-        rows.append({"name": f"Lightning MultiHeadSRLfD {recipe} (the fit recipe) samples/s ({tag}), "
-                             "ratio vs the plain fp32 loop", "value": r, "unit": "samples/s", "ratio": r / p})
+        rows.append(
+            {
+                "name": f"Lightning MultiHeadSRLfD {recipe} (the fit recipe) samples/s ({tag}), "
+                "ratio vs the plain fp32 loop",
+                "value": r,
+                "unit": "samples/s",
+                "ratio": r / p,
+            }
+        )
 
         # Serving: the datamodule's loader vs gathering the same indices from the same tensors directly.
         s = dm.train_split
@@ -132,10 +161,21 @@ def run(quick: bool = False) -> list[dict]:
             idx = s.pair_idx[torch.randint(0, s.pair_idx.numel(), (TASKS, 64), generator=gen)]
             _ = (s.pixels[s.prev[idx]], s.pixels[idx], s.actions[idx])
         t_direct = time.perf_counter() - t0
-        rows.append({"name": "direct tensor indexing batches/s (K=16x64 pairs)", "value": n_batches / t_direct,
-                     "unit": "batches/s"})
-        rows.append({"name": "ReacherDemoDataModule batches/s (K=16x64 pairs)", "value": n_batches / t_dm,
-                     "unit": "batches/s", "ratio": t_direct / t_dm})
+        rows.append(
+            {
+                "name": "direct tensor indexing batches/s (K=16x64 pairs)",
+                "value": n_batches / t_direct,
+                "unit": "batches/s",
+            }
+        )
+        rows.append(
+            {
+                "name": "ReacherDemoDataModule batches/s (K=16x64 pairs)",
+                "value": n_batches / t_dm,
+                "unit": "batches/s",
+                "ratio": t_direct / t_dm,
+            }
+        )
     finally:
         torch.set_num_threads(threads)
     return rows

@@ -54,7 +54,9 @@ def _raw_rate(steps: int) -> float:
     for i, a in enumerate(acts):
         c.setJointMotorControlArray(6, [0, 2], p.TORQUE_CONTROL, forces=a.tolist())
         c.stepSimulation()
-        c.getCameraImage(64, 64, view, proj, renderer=p.ER_TINY_RENDERER, shadow=0, flags=p.ER_NO_SEGMENTATION_MASK)
+        c.getCameraImage(
+            64, 64, view, proj, renderer=p.ER_TINY_RENDERER, shadow=0, flags=p.ER_NO_SEGMENTATION_MASK
+        )
         if i % 50 == 49:  # same reset cadence as the env's 50-step episodes
             c.resetJointState(6, 0, 0.0, 0.0)
             c.resetJointState(6, 2, 0.0, 0.0)
@@ -103,7 +105,12 @@ def run(quick: bool = False) -> list[dict]:
     return [
         {"name": "raw pybullet step + 64x64 TinyRenderer", "value": raw, "unit": "steps/s"},
         {"name": "ReacherEnv pixels (clean)", "value": env, "unit": "steps/s", "ratio": env / raw},
-        {"name": "ReacherEnv pixels (noise + distractor)", "value": noisy, "unit": "steps/s", "ratio": noisy / raw},
+        {
+            "name": "ReacherEnv pixels (noise + distractor)",
+            "value": noisy,
+            "unit": "steps/s",
+            "ratio": noisy / raw,
+        },
         {"name": "ReacherEnv state obs (no rendering)", "value": state, "unit": "steps/s"},
         {"name": "SubprocVecEnv 1 env, pixels", "value": one, "unit": "steps/s"},
         {"name": "SubprocVecEnv 2 envs, pixels", "value": two, "unit": "steps/s", "ratio": two / one},

@@ -32,9 +32,15 @@ def _entries(folder: str) -> list[str]:
     from srlfd.registry import save_encoder
 
     torch.manual_seed(0)
-    save_encoder(ConvEncoder(24), "srlfd-reacher-s48", {"method": "srlfd", "experiment": "reacher"}, registry=folder)
-    save_encoder(LinearRecurrentEncoder(4), "srlfd-ballistic-s4-k6", {"method": "srlfd", "experiment": "ballistic"},
-                 registry=folder)
+    save_encoder(
+        ConvEncoder(24), "srlfd-reacher-s48", {"method": "srlfd", "experiment": "reacher"}, registry=folder
+    )
+    save_encoder(
+        LinearRecurrentEncoder(4),
+        "srlfd-ballistic-s4-k6",
+        {"method": "srlfd", "experiment": "ballistic"},
+        registry=folder,
+    )
     return ["srlfd-reacher-s48", "srlfd-ballistic-s4-k6"]
 
 
@@ -47,8 +53,15 @@ def run(quick: bool = False) -> list[dict]:
         env = {**os.environ, "SRLFD_REGISTRY": folder}
         for name in _entries(folder):
             cold = sorted(
-                float(subprocess.run([sys.executable, "-c", CHILD, name], env=env, capture_output=True, text=True,
-                                     check=True).stdout.strip())
+                float(
+                    subprocess.run(
+                        [sys.executable, "-c", CHILD, name],
+                        env=env,
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                    ).stdout.strip()
+                )
                 for _ in range(reps)
             )[reps // 2]
             load_encoder(name, registry=folder)  # warm the page cache and imports
@@ -57,6 +70,12 @@ def run(quick: bool = False) -> list[dict]:
                 load_encoder(name, registry=folder)
             warm = (time.perf_counter() - t0) / (reps * 10)
             rows.append({"name": f"load_encoder cold ({name})", "value": cold * 1e3, "unit": "ms"})
-            rows.append({"name": f"load_encoder warm ({name})", "value": warm * 1e3, "unit": "ms",
-                         "ratio": cold / warm})
+            rows.append(
+                {
+                    "name": f"load_encoder warm ({name})",
+                    "value": warm * 1e3,
+                    "unit": "ms",
+                    "ratio": cold / warm,
+                }
+            )
     return rows

@@ -30,7 +30,9 @@ def _encoder_name(folder: str) -> tuple[str, str | None]:
         return "srlfd-reacher-s16", None
     except RegistryError:
         torch.manual_seed(0)
-        save_encoder(ConvEncoder(8), "bench-reacher-s16", {"method": "bench", "experiment": "reacher"}, registry=folder)
+        save_encoder(
+            ConvEncoder(8), "bench-reacher-s16", {"method": "bench", "experiment": "reacher"}, registry=folder
+        )
         return "bench-reacher-s16", folder
 
 
@@ -38,8 +40,9 @@ def _build(encoder: str, registry: str | None, **kw: Any) -> Any:
     """A SAC agent past its warm-up (learning starts at 256, so every timed step also trains)."""
     from srlfd.transfer.sac import SacConfig, build
 
-    model, _, eval_env, _ = build(SacConfig(encoder=encoder, registry=registry, learning_starts=256, eval_episodes=1,
-                                            **kw))
+    model, _, eval_env, _ = build(
+        SacConfig(encoder=encoder, registry=registry, learning_starts=256, eval_episodes=1, **kw)
+    )
     eval_env.close()
     model.learn(total_timesteps=300)
     return model
@@ -87,10 +90,22 @@ def run(quick: bool) -> list[dict]:
             m.get_env().close()
     gt, enc = rates["gt"], rates["enc"]
     rows.append({"name": "SAC env steps/s, ground-truth state", "value": gt, "unit": "steps/s"})
-    rows.append({"name": f"SAC env steps/s, frozen encoder from pixels ({name})", "value": enc, "unit": "steps/s",
-                 "ratio": enc / gt})
-    rows.append({"name": "SAC env steps/s, raw pixels (phi trained in SAC)", "value": raw, "unit": "steps/s",
-                 "ratio": raw / gt})
+    rows.append(
+        {
+            "name": f"SAC env steps/s, frozen encoder from pixels ({name})",
+            "value": enc,
+            "unit": "steps/s",
+            "ratio": enc / gt,
+        }
+    )
+    rows.append(
+        {
+            "name": "SAC env steps/s, raw pixels (phi trained in SAC)",
+            "value": raw,
+            "unit": "steps/s",
+            "ratio": raw / gt,
+        }
+    )
     act = spaces.Box(-1, 1, (2,), np.float32)
     pair = spaces.Box(0, 255, (2, 64, 64, 3), np.uint8)
     per = {
@@ -101,9 +116,21 @@ def run(quick: bool) -> list[dict]:
     }
     for label, b in per.items():
         rows.append({"name": f"replay bytes/transition, {label}", "value": b, "unit": "B"})
-    rows.append({"name": "replay buffer at 1e6 transitions, frozen encoder", "value": per["frozen encoder (16 floats)"]
-                 * 1e6 / 2**20, "unit": "MiB", "ratio": per["frozen encoder (16 floats)"] / per["ground-truth (4 floats)"]})
+    rows.append(
+        {
+            "name": "replay buffer at 1e6 transitions, frozen encoder",
+            "value": per["frozen encoder (16 floats)"] * 1e6 / 2**20,
+            "unit": "MiB",
+            "ratio": per["frozen encoder (16 floats)"] / per["ground-truth (4 floats)"],
+        }
+    )
     ours, plain = per["raw pixels, PairFrameReplayBuffer"], per["raw pixels, SB3 ReplayBuffer"]
-    rows.append({"name": "replay buffer at 50k transitions, raw pixels (PairFrameReplayBuffer vs SB3)",
-                 "value": ours * 5e4 / 2**20, "unit": "MiB", "ratio": ours / plain})
+    rows.append(
+        {
+            "name": "replay buffer at 50k transitions, raw pixels (PairFrameReplayBuffer vs SB3)",
+            "value": ours * 5e4 / 2**20,
+            "unit": "MiB",
+            "ratio": ours / plain,
+        }
+    )
     return rows

@@ -95,7 +95,9 @@ def random_paths(
     return {"obs": tr.pos, "vel": tr.vel, "dt": tr.dt}
 
 
-def tracker_validation_set(n_positions: int = T_POSITIONS, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
+def tracker_validation_set(
+    n_positions: int = T_POSITIONS, dtype: torch.dtype = torch.float32
+) -> dict[str, Tensor]:
     """The paper's fixed tracker validation paths (28 = 7 angles × 4 heights), as one batch."""
     alpha = torch.tensor(TRACKER_VAL_ALPHA_DEG, dtype=dtype).repeat_interleave(len(VAL_Y0))
     y0 = torch.tensor(VAL_Y0, dtype=dtype).repeat(len(TRACKER_VAL_ALPHA_DEG))
@@ -107,7 +109,9 @@ def tracker_validation_set(n_positions: int = T_POSITIONS, dtype: torch.dtype = 
 class _Iterations(IterableDataset):
     """One item = one whole training batch; ``iterations`` items per epoch, regenerated from the seed."""
 
-    def __init__(self, make_batch: Callable[[torch.Generator], dict[str, Tensor]], iterations: int, seed: int) -> None:
+    def __init__(
+        self, make_batch: Callable[[torch.Generator], dict[str, Tensor]], iterations: int, seed: int
+    ) -> None:
         self.make_batch = make_batch
         self.iterations = iterations
         self.seed = seed
@@ -143,7 +147,9 @@ class _BaseBallistic(L.LightningDataModule):
         if iterations_per_epoch <= 0:
             raise ConfigError(f"iterations_per_epoch must be positive, got {iterations_per_epoch}")
         if n_positions < 3:
-            raise ConfigError(f"n_positions must be at least 3 (2 initialise, 1 to predict), got {n_positions}")
+            raise ConfigError(
+                f"n_positions must be at least 3 (2 initialise, 1 to predict), got {n_positions}"
+            )
         self.seed = int(seed)
         self.iterations_per_epoch = int(iterations_per_epoch)
         self.n_positions = int(n_positions)
@@ -158,7 +164,9 @@ class _BaseBallistic(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         if self._train is None:
-            self._train = _Iterations(self._make_train_batch, self.iterations_per_epoch, self.seed + self._rank())
+            self._train = _Iterations(
+                self._make_train_batch, self.iterations_per_epoch, self.seed + self._rank()
+            )
         # batch_size=None: the dataset already yields whole batches; generation is µs-cheap, so no workers.
         return DataLoader(self._train, batch_size=None)
 
@@ -206,13 +214,16 @@ class BallisticDataModule(_BaseBallistic):
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
         if n_oracles <= 0 or max_tasks_per_batch <= 0:
-            raise ConfigError(f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, "
-                             f"{max_tasks_per_batch}")
+            raise ConfigError(
+                f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, {max_tasks_per_batch}"
+            )
         self.n_oracles = int(n_oracles)
         self.tasks_per_batch = min(self.n_oracles, int(max_tasks_per_batch))
         self.paths_per_task = int(batch_size) // self.tasks_per_batch
         if self.paths_per_task < 1:
-            raise ConfigError(f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size")
+            raise ConfigError(
+                f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size"
+            )
         self.oracle_seed = int(oracle_seed)
         self.v0, self.alpha0 = draw_oracles(self.n_oracles, self.oracle_seed)
         # "generated:": no stored dataset; the demonstrations are drawn on the fly (see dataset_description).
@@ -220,10 +231,12 @@ class BallisticDataModule(_BaseBallistic):
 
     def dataset_description(self) -> str:
         """One line saying how the on-the-fly demonstrations are generated (recorded on registry cards)."""
-        return (f"generated on the fly by srlfd.datamodules.ballistic.BallisticDataModule: K = {self.n_oracles} "
-                f"ballistic oracles with v0 ~ U[10, 30] m/s, alpha0 ~ U[20, 70] deg drawn from oracle_seed = "
-                f"{self.oracle_seed}; per iteration K' = {self.tasks_per_batch} oracles x {self.paths_per_task} "
-                f"paths, y0 ~ U[0, 30] m, T = {self.n_positions} positions, path seed = {self.seed} (+ rank)")
+        return (
+            f"generated on the fly by srlfd.datamodules.ballistic.BallisticDataModule: K = {self.n_oracles} "
+            f"ballistic oracles with v0 ~ U[10, 30] m/s, alpha0 ~ U[20, 70] deg drawn from oracle_seed = "
+            f"{self.oracle_seed}; per iteration K' = {self.tasks_per_batch} oracles x {self.paths_per_task} "
+            f"paths, y0 ~ U[0, 30] m, T = {self.n_positions} positions, path seed = {self.seed} (+ rank)"
+        )
 
     def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
         heads = torch.randperm(self.n_oracles, generator=gen)[: self.tasks_per_batch]
@@ -263,7 +276,11 @@ class BallisticTrackerDataModule(_BaseBallistic):
     """
 
     def __init__(
-        self, batch_size: int = 256, iterations_per_epoch: int = 10_000, seed: int = 0, n_positions: int = T_POSITIONS,
+        self,
+        batch_size: int = 256,
+        iterations_per_epoch: int = 10_000,
+        seed: int = 0,
+        n_positions: int = T_POSITIONS,
         train_law: str = "oracles",
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
@@ -281,12 +298,18 @@ class BallisticTrackerDataModule(_BaseBallistic):
     def standardizer_batch(self, n_paths: int = 4096) -> dict[str, Tensor]:
         """``n_paths`` paths of the training law, from their own stream of the seed, for the tracker's state
         standardisation (:meth:`srlfd.transfer._tracker_impl.TrackerModule.fit_standardizer`)."""
-        return random_paths(n_paths, _generator(self.seed, -1, 0), self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law])
+        return random_paths(
+            n_paths, _generator(self.seed, -1, 0), self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law]
+        )
 
     def _val_batch(self) -> dict[str, Tensor]:
         return tracker_validation_set(self.n_positions)
 
     def _test_batch(self) -> dict[str, Tensor]:
         """:data:`TEST_PATHS` × 16 paths of the training law from the test stream (not the validation grid)."""
-        return random_paths(TEST_PATHS * 16, _generator(self.seed, TEST_STREAM, 0), self.n_positions,
-                            *TRACKER_TRAIN_LAWS[self.train_law])
+        return random_paths(
+            TEST_PATHS * 16,
+            _generator(self.seed, TEST_STREAM, 0),
+            self.n_positions,
+            *TRACKER_TRAIN_LAWS[self.train_law],
+        )

@@ -40,8 +40,10 @@ MODES = ("pairs", "images")
 def val_dataset_id(train_id: str) -> str:
     """``srlfd/reacher-k16-train-v0`` → ``srlfd/reacher-k16-val-v0``."""
     if "-train-" not in train_id:
-        raise SrlfdError(f"cannot derive the validation dataset from {train_id!r} (no '-train-' in it); "
-                         "pass val_dataset= explicitly")
+        raise SrlfdError(
+            f"cannot derive the validation dataset from {train_id!r} (no '-train-' in it); "
+            "pass val_dataset= explicitly"
+        )
     return train_id.replace("-train-", "-val-")
 
 
@@ -76,23 +78,37 @@ class _Split:
         pixels = torch.from_numpy(np.ascontiguousarray(arrays.pixels))
         n = pixels.shape[0]
         if pixels.dtype != torch.uint8 or pixels.dim() != 4:
-            raise SrlfdError(f"{name}: pixels must be (N, H, W, 3) uint8, got {tuple(pixels.shape)} {pixels.dtype}")
+            raise SrlfdError(
+                f"{name}: pixels must be (N, H, W, 3) uint8, got {tuple(pixels.shape)} {pixels.dtype}"
+            )
         task = torch.as_tensor(np.asarray(arrays.task), dtype=torch.long)
         has_action = torch.as_tensor(np.asarray(arrays.has_action), dtype=torch.bool)
         starts = torch.as_tensor(np.asarray(arrays.episode_start), dtype=torch.long)
         for field, t in (("task", task), ("has_action", has_action)):
             if t.shape != (n,):
                 raise SrlfdError(f"{name}: {field} has shape {tuple(t.shape)}, expected ({n},) like pixels")
-        if n == 0 or starts.numel() == 0 or int(starts[0]) != 0 or bool((starts.diff() <= 0).any()) or int(starts[-1]) >= n:
-            raise SrlfdError(f"{name}: episode_start must be increasing indices starting at 0 and below N={n}")
+        if (
+            n == 0
+            or starts.numel() == 0
+            or int(starts[0]) != 0
+            or bool((starts.diff() <= 0).any())
+            or int(starts[-1]) >= n
+        ):
+            raise SrlfdError(
+                f"{name}: episode_start must be increasing indices starting at 0 and below N={n}"
+            )
         if int(task.min()) < 0 or int(task.max()) >= tasks:
-            raise SrlfdError(f"{name}: task ids span [{int(task.min())}, {int(task.max())}] but the config says "
-                             f"tasks={tasks}; set tasks to the dataset's task count")
+            raise SrlfdError(
+                f"{name}: task ids span [{int(task.min())}, {int(task.max())}] but the config says "
+                f"tasks={tasks}; set tasks to the dataset's task count"
+            )
         present = torch.unique(task[has_action])
         if present.numel() != tasks:
             missing = sorted(set(range(tasks)) - set(present.tolist()))
-            raise SrlfdError(f"{name}: the config says tasks={tasks} but tasks {missing} have no demonstrations; "
-                             "set tasks to the dataset's task count or regenerate it with more tasks")
+            raise SrlfdError(
+                f"{name}: the config says tasks={tasks} but tasks {missing} have no demonstrations; "
+                "set tasks to the dataset's task count or regenerate it with more tasks"
+            )
         prev = torch.arange(n) - 1
         prev[starts] = starts  # the first step of a path uses o_0 as o_{t-1}
         pair_idx = torch.nonzero(has_action).squeeze(1)
@@ -103,7 +119,11 @@ class _Split:
             pixels=pixels,
             state=torch.as_tensor(np.asarray(arrays.state), dtype=torch.float32),
             actions=torch.as_tensor(np.asarray(arrays.actions), dtype=torch.float32),
-            task=task, prev=prev, pair_idx=pair_idx, task_start=task_start, task_count=task_count,
+            task=task,
+            prev=prev,
+            pair_idx=pair_idx,
+            task_start=task_start,
+            task_count=task_count,
         )
 
 
@@ -150,7 +170,12 @@ class _PairBatches(_SeededBatches):
             u = torch.rand(k, self.size, generator=gen)
             pos = s.task_start[:, None] + (u * s.task_count[:, None]).long()
             idx = s.pair_idx[pos]  # (K, B) indices into the split
-            yield {"prev": s.pixels[s.prev[idx]], "obs": s.pixels[idx], "action": s.actions[idx], "task": tasks}
+            yield {
+                "prev": s.pixels[s.prev[idx]],
+                "obs": s.pixels[idx],
+                "action": s.actions[idx],
+                "task": tasks,
+            }
 
 
 class _ImageBatches(_SeededBatches):
@@ -164,7 +189,7 @@ class _ImageBatches(_SeededBatches):
         for _ in range(_worker_share(self.steps)):
             if pos + self.size > n:  # a new permutation when one pass is used up (steps_per_epoch > 1 pass)
                 perm, pos = torch.randperm(n, generator=gen), 0
-            yield {"obs": self.split.pixels[perm[pos:pos + self.size]]}
+            yield {"obs": self.split.pixels[perm[pos : pos + self.size]]}
             pos += self.size
 
 
@@ -175,9 +200,11 @@ class _FixedBatches(IterableDataset):
         self.split, self.mode, self.batch_size = split, mode, batch_size
         s = split
         if mode == "pairs":
-            self.chunks = [(k, a, min(a + batch_size, int(s.task_start[k] + s.task_count[k])))
-                           for k in range(s.task_count.numel())
-                           for a in range(int(s.task_start[k]), int(s.task_start[k] + s.task_count[k]), batch_size)]
+            self.chunks = [
+                (k, a, min(a + batch_size, int(s.task_start[k] + s.task_count[k])))
+                for k in range(s.task_count.numel())
+                for a in range(int(s.task_start[k]), int(s.task_start[k] + s.task_count[k]), batch_size)
+            ]
         else:
             n = s.pixels.shape[0]
             self.chunks = [(-1, a, min(a + batch_size, n)) for a in range(0, n, batch_size)]
@@ -188,19 +215,25 @@ class _FixedBatches(IterableDataset):
     def __iter__(self) -> Iterator[dict[str, Tensor]]:
         s = self.split
         info = get_worker_info()
-        chunks = self.chunks if info is None else self.chunks[info.id::info.num_workers]
+        chunks = self.chunks if info is None else self.chunks[info.id :: info.num_workers]
         for k, a, b in chunks:
             if self.mode == "pairs":
                 idx = s.pair_idx[a:b]
-                yield {"prev": s.pixels[s.prev[idx]][None], "obs": s.pixels[idx][None],
-                       "action": s.actions[idx][None], "task": torch.tensor([k])}
+                yield {
+                    "prev": s.pixels[s.prev[idx]][None],
+                    "obs": s.pixels[idx][None],
+                    "action": s.actions[idx][None],
+                    "task": torch.tensor([k]),
+                }
             else:
                 yield {"obs": s.pixels[a:b]}
 
 
-NO_TEST_SPLIT = ("the Reacher demonstrations have no test split (`srlfd demos` writes train and val datasets "
-                 "only), and testing on the validation set would report validation numbers as test results; run "
-                 "`srlfd validate` with the same arguments for those")
+NO_TEST_SPLIT = (
+    "the Reacher demonstrations have no test split (`srlfd demos` writes train and val datasets "
+    "only), and testing on the validation set would report validation numbers as test results; run "
+    "`srlfd validate` with the same arguments for those"
+)
 
 
 class ReacherDemoDataModule(L.LightningDataModule):
@@ -238,8 +271,12 @@ class ReacherDemoDataModule(L.LightningDataModule):
         super().__init__()
         if mode not in MODES:
             raise SrlfdError(f"mode must be one of {MODES}, got {mode!r}")
-        for label, v in (("tasks", tasks), ("batch_per_task", batch_per_task), ("image_batch_size", image_batch_size),
-                         ("val_batch_size", val_batch_size)):
+        for label, v in (
+            ("tasks", tasks),
+            ("batch_per_task", batch_per_task),
+            ("image_batch_size", image_batch_size),
+            ("val_batch_size", val_batch_size),
+        ):
             if v <= 0:
                 raise SrlfdError(f"{label} must be positive, got {v}")
         self.save_hyperparameters()
@@ -259,8 +296,9 @@ class ReacherDemoDataModule(L.LightningDataModule):
         self.val_split: _Split | None = None
 
     @classmethod
-    def from_arrays(cls, train: Any, val: Any, dataset: str = "arrays/reacher-train", **kwargs: Any
-                    ) -> ReacherDemoDataModule:
+    def from_arrays(
+        cls, train: Any, val: Any, dataset: str = "arrays/reacher-train", **kwargs: Any
+    ) -> ReacherDemoDataModule:
         """Build from in-memory ``DemoArrays`` (tests, notebooks); ``dataset`` is only the id put on the card."""
         dm = cls(dataset=dataset, val_dataset=kwargs.pop("val_dataset", dataset + "-val"), **kwargs)
         dm._arrays = {"train": train, "val": val}
@@ -271,25 +309,33 @@ class ReacherDemoDataModule(L.LightningDataModule):
         try:
             from srlfd.demos import load_demos
         except ImportError as e:
-            raise SrlfdError(f"cannot load {dataset_id!r}: srlfd.demos is unavailable ({e}); "
-                             f"the dataset is created by `{demos_command(dataset_id)}`") from None
+            raise SrlfdError(
+                f"cannot load {dataset_id!r}: srlfd.demos is unavailable ({e}); "
+                f"the dataset is created by `{demos_command(dataset_id)}`"
+            ) from None
         try:
             return load_demos(dataset_id)
         except SrlfdError:
             raise
         except (FileNotFoundError, KeyError, ValueError) as e:  # minari raises these for unknown ids
-            raise SrlfdError(f"demonstration dataset {dataset_id!r} not found ({e}); create it with "
-                             f"`{demos_command(dataset_id)}`") from None
+            raise SrlfdError(
+                f"demonstration dataset {dataset_id!r} not found ({e}); create it with "
+                f"`{demos_command(dataset_id)}`"
+            ) from None
 
     def _check(self, arrays: Any, name: str) -> None:
         shape = tuple(np.asarray(arrays.pixels).shape[1:])
         if shape != self.image_shape:
-            raise SrlfdError(f"{name} holds images of shape {shape} but the config expects {self.image_shape}; "
-                             "set data.image_shape (and the model's obs_shape) to match, or regenerate the dataset")
+            raise SrlfdError(
+                f"{name} holds images of shape {shape} but the config expects {self.image_shape}; "
+                "set data.image_shape (and the model's obs_shape) to match, or regenerate the dataset"
+            )
         meta_tasks = (getattr(arrays, "metadata", None) or {}).get("tasks")
         if meta_tasks is not None and int(meta_tasks) != self.tasks:
-            raise SrlfdError(f"{name} was generated with {meta_tasks} tasks but the config says tasks={self.tasks}; "
-                             "set data.tasks and model.tasks to match")
+            raise SrlfdError(
+                f"{name} was generated with {meta_tasks} tasks but the config says tasks={self.tasks}; "
+                "set data.tasks and model.tasks to match"
+            )
 
     def setup(self, stage: str | None = None) -> None:
         if stage == "test":
@@ -312,8 +358,13 @@ class ReacherDemoDataModule(L.LightningDataModule):
 
     def _loader(self, dataset: IterableDataset) -> DataLoader:
         # batch_size=None: the dataset already yields whole batches (no per-sample collate).
-        return DataLoader(dataset, batch_size=None, num_workers=self.num_workers,
-                          persistent_workers=self.num_workers > 0, pin_memory=torch.cuda.is_available())
+        return DataLoader(
+            dataset,
+            batch_size=None,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=torch.cuda.is_available(),
+        )
 
     def train_steps(self) -> int:
         """Batches in one training epoch."""
@@ -330,7 +381,9 @@ class ReacherDemoDataModule(L.LightningDataModule):
             raise SrlfdError("ReacherDemoDataModule: call setup() before asking for batches")
         seed = self.seed + self._rank
         if self.mode == "pairs":
-            ds: IterableDataset = _PairBatches(self.train_split, self.batch_per_task, self.train_steps(), seed, self._rank)
+            ds: IterableDataset = _PairBatches(
+                self.train_split, self.batch_per_task, self.train_steps(), seed, self._rank
+            )
         else:
             batch = min(self.image_batch_size, self.train_split.pixels.shape[0])
             ds = _ImageBatches(self.train_split, batch, self.train_steps(), seed, self._rank)
@@ -374,7 +427,6 @@ class ReacherDemoDataModule(L.LightningDataModule):
         return out
 
 
-
 @dataclass
 class SyntheticDemos:
     """Same fields as ``srlfd.demos.DemoArrays`` (see there); built by :func:`synthetic_demos`."""
@@ -389,8 +441,9 @@ class SyntheticDemos:
     metadata: dict
 
 
-def synthetic_demos(tasks: int = 2, paths_per_task: int = 2, steps: int = 6, size: int = 64, seed: int = 0
-                    ) -> SyntheticDemos:
+def synthetic_demos(
+    tasks: int = 2, paths_per_task: int = 2, steps: int = 6, size: int = 64, seed: int = 0
+) -> SyntheticDemos:
     """Small demonstrations without pybullet, for tests and benchmarks (NOT the paper's data).
 
     A two-link arm (link lengths 0.1 m + 0.11 m, like Reacher) seen from above: the elbow and fingertip are drawn as
@@ -428,6 +481,13 @@ def synthetic_demos(tasks: int = 2, paths_per_task: int = 2, steps: int = 6, siz
                 actions[i], has_action[i] = a, True
                 vel = 0.8 * vel + 1.5 * a
                 th = th + 0.1 * vel
-    return SyntheticDemos(pixels=pixels, state=state, actions=actions, has_action=has_action, task=task,
-                          goal=goal[task], episode_start=np.arange(0, n, steps, dtype=np.int64),
-                          metadata={"tasks": tasks, "synthetic": True, "seed": seed})
+    return SyntheticDemos(
+        pixels=pixels,
+        state=state,
+        actions=actions,
+        has_action=has_action,
+        task=task,
+        goal=goal[task],
+        episode_start=np.arange(0, n, steps, dtype=np.int64),
+        metadata={"tasks": tasks, "synthetic": True, "seed": seed},
+    )

@@ -38,8 +38,9 @@ class ConvDecoder(nn.Module):
             sizes.append(((sizes[-1][0] - k) // s + 1, (sizes[-1][1] - k) // s + 1))
         self.start = sizes[-1]
 
-        def deconv(c_in: int, c_out: int, k: int, s: int, out_hw: tuple[int, int], in_hw: tuple[int, int]
-                   ) -> nn.ConvTranspose2d:
+        def deconv(
+            c_in: int, c_out: int, k: int, s: int, out_hw: tuple[int, int], in_hw: tuple[int, int]
+        ) -> nn.ConvTranspose2d:
             pad = (out_hw[0] - ((in_hw[0] - 1) * s + k), out_hw[1] - ((in_hw[1] - 1) * s + k))
             return nn.ConvTranspose2d(c_in, c_out, kernel_size=k, stride=s, output_padding=pad)
 
@@ -75,9 +76,16 @@ class AutoEncoder(RepresentationModule):
     monitor = "val/loss"
     prefers_bf16 = True
 
-    def __init__(self, experiment: str = "reacher", state_dim: int = 16, lr: float = 1e-4,
-                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
-                 lr_schedule: str = "constant") -> None:
+    def __init__(
+        self,
+        experiment: str = "reacher",
+        state_dim: int = 16,
+        lr: float = 1e-4,
+        obs_shape: Sequence[int] = (64, 64, 3),
+        n_logged_images: int = 8,
+        init_seed: int | None = None,
+        lr_schedule: str = "constant",
+    ) -> None:
         super().__init__(experiment=experiment, lr=lr)
         if state_dim % 2 != 0 or state_dim <= 0:
             raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
@@ -123,8 +131,12 @@ class AutoEncoder(RepresentationModule):
             return  # no TensorBoard logger (e.g. tests with logger=False)
         n = min(self.hparams.n_logged_images, obs.shape[0])
         top = obs[:n].float() / 255.0
-        grid = torch.cat([torch.cat(list(top), dim=1), torch.cat(list(recon[:n].detach().float()), dim=1)], dim=0)
-        experiment.add_image("val/reconstructions", grid.clamp(0, 1).cpu(), self.global_step, dataformats="HWC")
+        grid = torch.cat(
+            [torch.cat(list(top), dim=1), torch.cat(list(recon[:n].detach().float()), dim=1)], dim=0
+        )
+        experiment.add_image(
+            "val/reconstructions", grid.clamp(0, 1).cpu(), self.global_step, dataformats="HWC"
+        )
 
     def quality_metrics(self) -> dict[str, Any]:
         from srlfd.quality import quality_from_module
@@ -144,13 +156,28 @@ class VAE(AutoEncoder):
 
     method = "vae"
 
-    def __init__(self, experiment: str = "reacher", state_dim: int = 16, lr: float = 1e-4, beta: float = 1.0,
-                 obs_shape: Sequence[int] = (64, 64, 3), n_logged_images: int = 8, init_seed: int | None = None,
-                 lr_schedule: str = "constant") -> None:
+    def __init__(
+        self,
+        experiment: str = "reacher",
+        state_dim: int = 16,
+        lr: float = 1e-4,
+        beta: float = 1.0,
+        obs_shape: Sequence[int] = (64, 64, 3),
+        n_logged_images: int = 8,
+        init_seed: int | None = None,
+        lr_schedule: str = "constant",
+    ) -> None:
         if not beta >= 0:
             raise ConfigError(f"beta must be non-negative, got {beta}")
-        super().__init__(experiment=experiment, state_dim=state_dim, lr=lr, obs_shape=obs_shape,
-                         n_logged_images=n_logged_images, init_seed=init_seed, lr_schedule=lr_schedule)
+        super().__init__(
+            experiment=experiment,
+            state_dim=state_dim,
+            lr=lr,
+            obs_shape=obs_shape,
+            n_logged_images=n_logged_images,
+            init_seed=init_seed,
+            lr_schedule=lr_schedule,
+        )
         self.save_hyperparameters()
 
     def _build(self, latent: int, obs_shape: tuple[int, ...]) -> None:

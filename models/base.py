@@ -74,17 +74,25 @@ class RepresentationModule(L.LightningModule):
     # --- Lightning plumbing ---------------------------------------------------------------------------------
     def training_step(self, batch: Any, batch_idx: int) -> Tensor:
         out = self._shared_step(batch, "train")
-        self.log_dict({f"train/{k}": v for k, v in out.items()}, prog_bar=True, batch_size=self._batch_size(batch))
+        self.log_dict(
+            {f"train/{k}": v for k, v in out.items()}, prog_bar=True, batch_size=self._batch_size(batch)
+        )
         return out["loss"]
 
     def validation_step(self, batch: Any, batch_idx: int) -> None:
         out = self._shared_step(batch, "val")
-        self.log_dict({f"val/{k}": v for k, v in out.items()}, prog_bar=True, sync_dist=True,
-                      batch_size=self._batch_size(batch))
+        self.log_dict(
+            {f"val/{k}": v for k, v in out.items()},
+            prog_bar=True,
+            sync_dist=True,
+            batch_size=self._batch_size(batch),
+        )
 
     def test_step(self, batch: Any, batch_idx: int) -> None:
         out = self._shared_step(batch, "test")
-        self.log_dict({f"test/{k}": v for k, v in out.items()}, sync_dist=True, batch_size=self._batch_size(batch))
+        self.log_dict(
+            {f"test/{k}": v for k, v in out.items()}, sync_dist=True, batch_size=self._batch_size(batch)
+        )
 
     @torch.no_grad()
     def predict_step(self, batch: Any, batch_idx: int) -> dict[str, Tensor]:
@@ -115,7 +123,9 @@ class RepresentationModule(L.LightningModule):
 
     def configure_optimizers(self) -> Any:
         # A method with an ``lr_schedule`` hyperparameter gets it; every other method trains at constant rates.
-        return adam_with_schedule(self, self.param_groups(), self.lr, str(self.hparams.get("lr_schedule", "constant")))
+        return adam_with_schedule(
+            self, self.param_groups(), self.lr, str(self.hparams.get("lr_schedule", "constant"))
+        )
 
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         # `srlfd export CKPT` rebuilds the module from this, without unpickling any class.

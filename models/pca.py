@@ -51,15 +51,21 @@ class StreamingPCA:
         n_b, n_old = x.shape[0], self.n_samples_seen_
         n_tot = n_old + n_b
         if n_tot < self.n_components:
-            raise ConfigError(f"PCA needs at least {self.n_components} frames to fit {self.n_components} "
-                              f"components, got {n_tot}; use more demonstrations or a smaller state_dim")
+            raise ConfigError(
+                f"PCA needs at least {self.n_components} frames to fit {self.n_components} "
+                f"components, got {n_tot}; use more demonstrations or a smaller state_dim"
+            )
         batch_mean = x.mean(0)
         xc = x - batch_mean
         if self.mean_ is None:
             mean, rows = batch_mean, xc
             self._sq_sum = (x * x).sum(0)
         else:
-            assert self.components_ is not None and self.singular_values_ is not None and self._sq_sum is not None
+            assert (
+                self.components_ is not None
+                and self.singular_values_ is not None
+                and self._sq_sum is not None
+            )
             mean = (n_old * self.mean_ + n_b * batch_mean) / n_tot
             correction = ((n_old / n_tot) * n_b) ** 0.5 * (self.mean_ - batch_mean)
             rows = torch.cat([self.singular_values_[:, None] * self.components_, xc, correction[None]])
@@ -95,8 +101,9 @@ class PCA(RepresentationModule):
     method = "pca"
     monitor = "val/loss"
 
-    def __init__(self, experiment: str = "reacher", state_dim: int = 16, obs_shape: Sequence[int] = (64, 64, 3)
-                 ) -> None:
+    def __init__(
+        self, experiment: str = "reacher", state_dim: int = 16, obs_shape: Sequence[int] = (64, 64, 3)
+    ) -> None:
         super().__init__(experiment=experiment, lr=0.0)
         if state_dim % 2 != 0 or state_dim <= 0:
             raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
@@ -125,7 +132,12 @@ class PCA(RepresentationModule):
         assert self._ipca.mean_ is not None and self._ipca.components_ is not None
         self.phi.mean.copy_(self._ipca.mean_)
         self.phi.components.copy_(self._ipca.components_)
-        self.log("train/explained_variance", float(self._ipca.explained_variance_ratio_.sum()), prog_bar=True, batch_size=obs.shape[0])
+        self.log(
+            "train/explained_variance",
+            float(self._ipca.explained_variance_ratio_.sum()),
+            prog_bar=True,
+            batch_size=obs.shape[0],
+        )
         self.log("train/frames", float(self._ipca.n_samples_seen_), batch_size=obs.shape[0])
         return None
 

@@ -33,14 +33,22 @@ class RandomNetwork(RepresentationModule):
     method = "random"
     monitor = "val/loss"
 
-    def __init__(self, experiment: str = "reacher", state_dim: int = 16, init_std: float = 0.02, init_seed: int = 0,
-                 obs_shape: Sequence[int] = (64, 64, 3)) -> None:
+    def __init__(
+        self,
+        experiment: str = "reacher",
+        state_dim: int = 16,
+        init_std: float = 0.02,
+        init_seed: int = 0,
+        obs_shape: Sequence[int] = (64, 64, 3),
+    ) -> None:
         super().__init__(experiment=experiment, lr=0.0)
         if state_dim % 2 != 0 or state_dim <= 0:
             raise ConfigError(f"state_dim must be even and positive, got {state_dim}")
         self.save_hyperparameters()
         self.automatic_optimization = False
-        self.phi = ConvEncoder(latent_dim=state_dim // 2, obs_shape=tuple(obs_shape), init_std=init_std, seed=init_seed)
+        self.phi = ConvEncoder(
+            latent_dim=state_dim // 2, obs_shape=tuple(obs_shape), init_std=init_std, seed=init_seed
+        )
         self.phi.requires_grad_(False)
 
     def encoder(self) -> nn.Module:

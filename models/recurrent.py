@@ -19,8 +19,15 @@ from srlfd.models.base import RepresentationModule
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
 from srlfd.optim import LR_SCHEDULES, adam_with_schedule
 
-__all__ = ["LR_SCHEDULES", "RecurrentSRLfD", "adam_with_schedule", "log_this_step", "supervised_states",
-           "supervised_targets"]
+__all__ = [
+    "LR_SCHEDULES",
+    "RecurrentSRLfD",
+    "adam_with_schedule",
+    "log_this_step",
+    "supervised_states",
+    "supervised_targets",
+]
+
 
 def log_this_step(module: Any) -> bool:
     """Whether the trainer's logger writes train-step metrics at this step (``log_every_n_steps``)."""
@@ -111,8 +118,10 @@ class RecurrentSRLfD(RepresentationModule):
         if tuple(heads.shape) != (k,):
             raise ConfigError(f"heads must be (K',) = ({k},), got {tuple(heads.shape)}")
         if int(heads.max()) >= self.n_heads:
-            raise ConfigError(f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set "
-                              f"--model.init_args.n_heads to the data's n_oracles")
+            raise ConfigError(
+                f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set "
+                f"--model.init_args.n_heads to the data's n_oracles"
+            )
         states = self.phi.unroll(obs.reshape(k * p, n_t, 2), generator=generator)  # (K'P, T, S)
         x = supervised_states(states).reshape(k, p * (n_t - 2), -1)
         return self.heads(x, heads).reshape(k, p, n_t - 2, 2)
@@ -122,8 +131,14 @@ class RecurrentSRLfD(RepresentationModule):
         # Lightning's self.log costs ~1 ms per call on CPU, as much as this whole ~1.4 k-parameter step, so log only
         # on the steps the logger writes (the train-step metrics are flushed when (global_step + 1) is a multiple).
         if log_this_step(self):
-            self.log("train/loss", loss.detach(), on_step=True, on_epoch=False, prog_bar=True,
-                     batch_size=batch["obs"].shape[0] * batch["obs"].shape[1])
+            self.log(
+                "train/loss",
+                loss.detach(),
+                on_step=True,
+                on_epoch=False,
+                prog_bar=True,
+                batch_size=batch["obs"].shape[0] * batch["obs"].shape[1],
+            )
         return loss
 
     def _shared_step(self, batch: dict[str, Tensor], stage: str) -> dict[str, Tensor]:

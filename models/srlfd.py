@@ -79,10 +79,13 @@ class MultiHeadSRLfD(RepresentationModule):
     ) -> None:
         super().__init__(experiment=experiment, lr=lr_encoder)
         if state_dim % 2 != 0 or state_dim <= 0:
-            raise ConfigError(f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even and positive, "
-                              f"got {state_dim}")
+            raise ConfigError(
+                f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even and positive, got {state_dim}"
+            )
         self.save_hyperparameters()
-        with torch.random.fork_rng(enabled=init_seed is not None):  # seed the init without touching the global RNG
+        with torch.random.fork_rng(
+            enabled=init_seed is not None
+        ):  # seed the init without touching the global RNG
             if init_seed is not None:
                 torch.manual_seed(init_seed)
             self.phi = ConvEncoder(latent_dim=state_dim // 2, obs_shape=tuple(obs_shape))
@@ -97,16 +100,20 @@ class MultiHeadSRLfD(RepresentationModule):
         return f"srlfd-{self.experiment}-s{self.hparams.state_dim}"
 
     def param_groups(self) -> list[dict[str, Any]]:
-        return [{"params": list(self.phi.parameters()), "lr": self.hparams.lr_encoder},
-                {"params": list(self.heads.parameters()), "lr": self.hparams.lr_heads}]
+        return [
+            {"params": list(self.phi.parameters()), "lr": self.hparams.lr_encoder},
+            {"params": list(self.heads.parameters()), "lr": self.hparams.lr_heads},
+        ]
 
     def predict_actions(self, batch: dict[str, Tensor]) -> Tensor:
         """Actions of the heads ``batch["task"]`` for ``prev``, ``obs`` ``(K', B, H, W, 3)`` → ``(K', B, A)``."""
         prev, obs, task = batch["prev"], batch["obs"], batch["task"]
         k, b = obs.shape[:2]
         if int(task.max()) >= self.tasks:
-            raise ConfigError(f"batch has task id {int(task.max())} but the model has {self.tasks} heads; set "
-                              "--model.init_args.tasks to the data's tasks")
+            raise ConfigError(
+                f"batch has task id {int(task.max())} but the model has {self.tasks} heads; set "
+                "--model.init_args.tasks to the data's tasks"
+            )
         state = self.phi.encode_pair(prev.flatten(0, 1), obs.flatten(0, 1))  # (K'·B, S)
         return self.heads(state.view(k, b, -1), task)
 

@@ -65,8 +65,9 @@ class _RegisteringLoader:
 class _OnGymnasiumImport:
     """A one-shot ``sys.meta_path`` finder: wraps gymnasium's loader the first time ``gymnasium`` is imported."""
 
-    def find_spec(self, name: str, path: Sequence[str] | None = None, target: ModuleType | None = None
-                  ) -> ModuleSpec | None:
+    def find_spec(
+        self, name: str, path: Sequence[str] | None = None, target: ModuleType | None = None
+    ) -> ModuleSpec | None:
         if name != "gymnasium":
             return None
         if self in sys.meta_path:

@@ -17,8 +17,9 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
             if e.name != module_name:  # a real missing dependency: let it surface
                 raise
             continue  # not built in this checkout
-        p = sub.add_parser(name, help=help_, description=help_,
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        p = sub.add_parser(
+            name, help=help_, description=help_, formatter_class=argparse.ArgumentDefaultsHelpFormatter
+        )
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
 

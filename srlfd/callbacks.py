@@ -18,8 +18,12 @@ from srlfd.registry import check_name, default_write_path, is_shipped_zoo, shipp
 __all__ = ["ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
 
 #: how ``srlfd fit`` users set the export options (``SrlfdCLI`` adds these flags); named in error messages
-CLI_FLAGS = {"overwrite": "--export.overwrite=true", "name": "--export.name=NAME",
-             "registry": "--export.registry=FOLDER", "fast_dev_run": "--export.fast_dev_run=true"}
+CLI_FLAGS = {
+    "overwrite": "--export.overwrite=true",
+    "name": "--export.name=NAME",
+    "registry": "--export.registry=FOLDER",
+    "fast_dev_run": "--export.fast_dev_run=true",
+}
 
 
 class ExportEncoder(L.Callback):
@@ -41,7 +45,11 @@ class ExportEncoder(L.Callback):
     """
 
     def __init__(
-        self, name: str | None = None, registry: str | None = None, overwrite: bool = False, budget: str | None = None,
+        self,
+        name: str | None = None,
+        registry: str | None = None,
+        overwrite: bool = False,
+        budget: str | None = None,
         fast_dev_run: bool = False,
     ) -> None:
         self.name = name
@@ -72,7 +80,8 @@ class ExportEncoder(L.Callback):
         if (folder / f"{name}.json").exists() and not self.overwrite:
             raise SrlfdError(
                 f"encoder {name!r} already exists in {folder}; to replace it pass {CLI_FLAGS['overwrite']} "
-                f"(ExportEncoder(overwrite=True)), or keep both with {CLI_FLAGS['name']}")
+                f"(ExportEncoder(overwrite=True)), or keep both with {CLI_FLAGS['name']}"
+            )
 
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()
@@ -90,16 +99,26 @@ class ExportEncoder(L.Callback):
         if best:
             ckpt = torch.load(best, map_location=pl_module.device, weights_only=True)
             pl_module.load_state_dict(ckpt["state_dict"])
-        extra: dict[str, Any] = {"checkpoint": best or None, "epochs": trainer.current_epoch,
-                                 "global_step": trainer.global_step, "precision": str(trainer.precision),
-                                 "fit_wall_s": round(time.perf_counter() - self._t0, 1) if self._t0 else None}
+        extra: dict[str, Any] = {
+            "checkpoint": best or None,
+            "epochs": trainer.current_epoch,
+            "global_step": trainer.global_step,
+            "precision": str(trainer.precision),
+            "fit_wall_s": round(time.perf_counter() - self._t0, 1) if self._t0 else None,
+        }
         dm = getattr(trainer, "datamodule", None)
         metrics: dict[str, float] = {}
         if dm is not None and hasattr(dm, "val_dataloader"):
             metrics = pl_module.evaluate(dm.val_dataloader())  # type: ignore[operator]
         self.exported_path = export_module(
-            pl_module, name=self.name, registry=self.registry, overwrite=self.overwrite, metrics=metrics,
-            budget=self.budget, config=self.config_yaml, extra=extra,
+            pl_module,
+            name=self.name,
+            registry=self.registry,
+            overwrite=self.overwrite,
+            metrics=metrics,
+            budget=self.budget,
+            config=self.config_yaml,
+            extra=extra,
         )
         print(f"exported encoder to {self.exported_path}")
         note = shadow_note(self.exported_path)
@@ -111,8 +130,10 @@ def shadow_note(card_path: Path) -> str | None:
     """A note when an exported entry has the name of a shipped zoo entry (and so hides it on the search path)."""
     if is_shipped_zoo(card_path.parent) or not (shipped_zoo() / card_path.name).is_file():
         return None
-    return (f"note: {card_path.stem!r} is also the name of a shipped zoo entry; `load_encoder` and `--encoder` "
-            f"find the first one on the search path (yours in {card_path.parent} comes before the zoo's)")
+    return (
+        f"note: {card_path.stem!r} is also the name of a shipped zoo entry; `load_encoder` and `--encoder` "
+        f"find the first one on the search path (yours in {card_path.parent} comes before the zoo's)"
+    )
 
 
 def export_module(
@@ -135,8 +156,9 @@ def export_module(
     fields["command"] = shlex.join(["srlfd", *sys.argv[1:]])
     fields["config"] = config
     fields.update(extra or {})
-    return save_encoder(pl_module.encoder(), name or pl_module.export_name(), fields, registry=registry,
-                        overwrite=overwrite)
+    return save_encoder(
+        pl_module.encoder(), name or pl_module.export_name(), fields, registry=registry, overwrite=overwrite
+    )
 
 
 def load_checkpoint_module(path: str | Path, trust_class_path: bool = False) -> Any:
@@ -174,23 +196,34 @@ def _module_from_checkpoint(path: Path, ckpt: dict[str, Any], trust_class_path: 
     hparams = ckpt.get("hyper_parameters", {})
     state = ckpt.get("state_dict")
     if not isinstance(hparams, dict) or not isinstance(state, dict):
-        raise SrlfdError(f"checkpoint {path} lacks a hyper_parameters / state_dict mapping; export another checkpoint")
+        raise SrlfdError(
+            f"checkpoint {path} lacks a hyper_parameters / state_dict mapping; export another checkpoint"
+        )
     init_args = {k: v for k, v in hparams.items() if not str(k).startswith("_")}
     try:
         module = cls(**init_args)
     except (TypeError, ValueError) as e:
-        raise SrlfdError(f"checkpoint {path}: cannot build {class_path} from its hyperparameters ({e})") from None
+        raise SrlfdError(
+            f"checkpoint {path}: cannot build {class_path} from its hyperparameters ({e})"
+        ) from None
     try:
         module.load_state_dict(state)
     except RuntimeError as e:
         first = str(e).splitlines()[0] if str(e) else type(e).__name__
-        raise SrlfdError(f"checkpoint {path}: its weights do not fit {class_path} ({first}); "
-                         "was it written by another version of the method?") from None
+        raise SrlfdError(
+            f"checkpoint {path}: its weights do not fit {class_path} ({first}); "
+            "was it written by another version of the method?"
+        ) from None
     return module
 
 
-def export_checkpoint(path: str | Path, name: str | None = None, registry: str | None = None,
-                      overwrite: bool = False, trust_class_path: bool = False) -> Path:
+def export_checkpoint(
+    path: str | Path,
+    name: str | None = None,
+    registry: str | None = None,
+    overwrite: bool = False,
+    trust_class_path: bool = False,
+) -> Path:
     """``srlfd export CKPT``: export the encoder of a Lightning checkpoint to the registry."""
     ckpt = _read_checkpoint(path)
     module = _module_from_checkpoint(Path(path), ckpt, trust_class_path)
@@ -231,7 +264,9 @@ class QualityCurve(L.Callback):
         if not q:
             return
         metrics = {f"quality/{k}": float(q[k]) for k in ("knn_mse", "knn_probe_r2", "linear_probe_r2")}
-        metrics.update({f"quality/knn_probe_r2_{t}": float(v) for t, v in q["knn_probe_r2_per_target"].items()})
+        metrics.update(
+            {f"quality/knn_probe_r2_{t}": float(v) for t, v in q["knn_probe_r2_per_target"].items()}
+        )
         metrics["time/wall_s"] = time.perf_counter() - self._t0
         for logger in trainer.loggers:
             logger.log_metrics(metrics, step=trainer.global_step)

@@ -26,7 +26,10 @@ LIGHTNING_COMMANDS = {
 COMMANDS: dict[str, tuple[str, str]] = {
     "zoo": ("srlfd.zoo", "list and show the encoders in the registry (the model zoo)"),
     "export": ("srlfd.export", "export the encoder of a Lightning checkpoint to the registry"),
-    "transfer": ("srlfd.transfer", "learn a new task on a frozen encoder: tracker (ballistic) | sac (Reacher)"),
+    "transfer": (
+        "srlfd.transfer",
+        "learn a new task on a frozen encoder: tracker (ballistic) | sac (Reacher)",
+    ),
     "reproduce": ("srlfd.reproduce", "run a whole paper experiment and print its table: ballistic | reacher"),
     "compare": ("srlfd.compare", "tables and plots (mean ± std over seeds) from TensorBoard runs"),
     "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
@@ -85,8 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"srlfd: unknown command {command!r}{hint}; see `srlfd --help`", file=sys.stderr)
             return 2
         module = importlib.import_module(COMMANDS[command][0])
-        parser = argparse.ArgumentParser(prog=f"srlfd {command}", description=COMMANDS[command][1],
-                                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        parser = argparse.ArgumentParser(
+            prog=f"srlfd {command}",
+            description=COMMANDS[command][1],
+            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        )
         module.add_arguments(parser)
         args = parser.parse_args(rest)
         return int(module.run(args) or 0)

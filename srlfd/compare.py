@@ -81,7 +81,7 @@ def _group_and_seed(rel: Path) -> tuple[str, int | None]:
         m = SEED_DIR.match(parts[i])
         if m:
             seed = int(m.group(1))
-            rest = parts[:i] + parts[i + 1:]
+            rest = parts[:i] + parts[i + 1 :]
             return ("/".join(rest) or "."), seed
     return ("/".join(parts) or "."), None
 
@@ -142,7 +142,10 @@ def _natural_key(s: str) -> list[Any]:
 
 
 def load_runs(
-    rundir: str | Path, metric: str = DEFAULT_METRIC, last: int = 1, scale: float = 1.0,
+    rundir: str | Path,
+    metric: str = DEFAULT_METRIC,
+    last: int = 1,
+    scale: float = 1.0,
 ) -> tuple[list[Run], list[tuple[str, str]]]:
     """Read every run under ``rundir``: (usable runs, skipped runs as ``(relative path, reason)``).
 
@@ -152,13 +155,17 @@ def load_runs(
     """
     root = Path(rundir)
     if not root.is_dir():
-        raise SrlfdError(f"run directory {root} does not exist; pass the folder your runs log to, e.g. runs/transfer")
+        raise SrlfdError(
+            f"run directory {root} does not exist; pass the folder your runs log to, e.g. runs/transfer"
+        )
     if last < 1:
         raise SrlfdError(f"--last must be >= 1 (number of final evaluations to average), got {last}")
     dirs = find_run_dirs(root)
     if not dirs:
-        raise SrlfdError(f"no TensorBoard event files ({EVENT_GLOB}) under {root}; "
-                         "point RUNDIR at the folder given to the runs' loggers (e.g. runs/transfer)")
+        raise SrlfdError(
+            f"no TensorBoard event files ({EVENT_GLOB}) under {root}; "
+            "point RUNDIR at the folder given to the runs' loggers (e.g. runs/transfer)"
+        )
     runs: list[Run] = []
     skipped: list[tuple[str, str]] = []
     tags_seen: dict[str, int] = {}
@@ -192,7 +199,9 @@ def load_runs(
         for tag in scalars:
             tags_seen[tag] = tags_seen.get(tag, 0) + 1
         if not scalars:
-            skipped.append((name, "no scalars logged (the run started but logged nothing: still starting or crashed?)"))
+            skipped.append(
+                (name, "no scalars logged (the run started but logged nothing: still starting or crashed?)")
+            )
             continue
         if metric not in scalars:
             skipped.append((name, f"no scalar {metric!r}; its tags: {', '.join(sorted(scalars))}"))
@@ -203,15 +212,22 @@ def load_runs(
         if len(values) < last:
             notes.append(f"only {len(values)} evaluations (< --last {last}): averaged them all")
         if not np.all(np.isfinite(tail)):
-            skipped.append((name, f"non-finite {metric} in its last {len(tail)} evaluations ({tail.tolist()}): "
-                                  "the run diverged"))
+            skipped.append(
+                (
+                    name,
+                    f"non-finite {metric} in its last {len(tail)} evaluations ({tail.tolist()}): "
+                    "the run diverged",
+                )
+            )
             continue
         runs.append(Run(name, group, seed, steps, values, float(np.mean(tail)), notes))
     if not runs and metric not in tags_seen:
         listing = ", ".join(f"{t} ({n} runs)" for t, n in sorted(tags_seen.items())) or "none"
         detail = "" if tags_seen else " (" + "; ".join(f"{p}: {r}" for p, r in skipped[:5]) + ")"
-        raise SrlfdError(f"no run under {root} has the scalar {metric!r}; tags found: {listing}{detail}. "
-                         "Choose one with --metric")
+        raise SrlfdError(
+            f"no run under {root} has the scalar {metric!r}; tags found: {listing}{detail}. "
+            "Choose one with --metric"
+        )
     for path, reason in skipped:
         log.warning("skipped run %s: %s", path, reason)
     return runs, skipped
@@ -227,8 +243,9 @@ def _paper_entry(value: Any, key: str) -> tuple[float, float | None]:
         return float(value[0]), float(value[1])
     if isinstance(value, Mapping) and "mean" in value:
         return float(value["mean"]), (float(value["std"]) if value.get("std") is not None else None)
-    raise SrlfdError(f"paper value for {key!r} must be a number, [mean, std] or {{\"mean\": m, \"std\": s}}; "
-                     f"got {value!r}")
+    raise SrlfdError(
+        f'paper value for {key!r} must be a number, [mean, std] or {{"mean": m, "std": s}}; got {value!r}'
+    )
 
 
 def _load_paper(paper: Mapping[str, Any] | str | Path | None) -> dict[str, tuple[float, float | None]]:
@@ -241,7 +258,9 @@ def _load_paper(paper: Mapping[str, Any] | str | Path | None) -> dict[str, tuple
         except FileNotFoundError:
             raise SrlfdError(f"--paper file {path} does not exist") from None
         except json.JSONDecodeError as e:
-            raise SrlfdError(f"--paper file {path} is not valid JSON ({e}); expected {{\"group key\": value}}") from None
+            raise SrlfdError(
+                f'--paper file {path} is not valid JSON ({e}); expected {{"group key": value}}'
+            ) from None
     if not isinstance(paper, Mapping):
         raise SrlfdError("paper values must be a JSON object mapping group key -> value")
     return {str(k): _paper_entry(v, str(k)) for k, v in paper.items()}
@@ -287,12 +306,20 @@ def _value_label(metric: str, scale: float, unit: str | None) -> str:
     return label
 
 
-def markdown_table(stats: Sequence[GroupStats], metric: str, last: int, scale: float = 1.0,
-                   unit: str | None = None, skipped: Sequence[tuple[str, str]] = (),
-                   unmatched_paper: Sequence[str] = ()) -> str:
+def markdown_table(
+    stats: Sequence[GroupStats],
+    metric: str,
+    last: int,
+    scale: float = 1.0,
+    unit: str | None = None,
+    skipped: Sequence[tuple[str, str]] = (),
+    unmatched_paper: Sequence[str] = (),
+) -> str:
     """The table as GitHub markdown, with a caption stating the final-value and std conventions."""
     has_paper = any(s.paper is not None for s in stats)
-    head = ["group", "seeds", f"{_value_label(metric, scale, unit)}, mean ± std"] + (["paper"] if has_paper else [])
+    head = ["group", "seeds", f"{_value_label(metric, scale, unit)}, mean ± std"] + (
+        ["paper"] if has_paper else []
+    )
     lines = ["| " + " | ".join(head) + " |", "| --- | ---: | ---: |" + (" ---: |" if has_paper else "")]
     for s in stats:
         row = [f"`{s.group}`", str(len(s.runs)), _pm(s.mean, s.std)]
@@ -300,9 +327,12 @@ def markdown_table(stats: Sequence[GroupStats], metric: str, last: int, scale: f
             row.append(_pm(*s.paper) if s.paper else "")
         lines.append("| " + " | ".join(row) + " |")
     scaled = f", × {scale:g}" if scale != 1.0 else ""
-    lines += ["", f"Final value of a run: mean of its last {last} evaluation{'s' if last > 1 else ''} of "
-                  f"`{metric}`{scaled}. Mean ± sample standard deviation (ddof = 1) over seeds; "
-                  "no std for a single seed."]
+    lines += [
+        "",
+        f"Final value of a run: mean of its last {last} evaluation{'s' if last > 1 else ''} of "
+        f"`{metric}`{scaled}. Mean ± sample standard deviation (ddof = 1) over seeds; "
+        "no std for a single seed.",
+    ]
     notes = [(r.path, n) for s in stats for r in s.runs for n in r.notes]
     if notes:
         lines += ["", "Notes:"] + [f"- `{p}`: {n}" for p, n in notes]
@@ -314,29 +344,58 @@ def markdown_table(stats: Sequence[GroupStats], metric: str, last: int, scale: f
 
 
 def write_csv(path: Path, stats: Sequence[GroupStats], metric: str, last: int, scale: float) -> None:
-    cols = ["group", "n_seeds", "mean", "std", "median", "min", "max", "paper", "paper_std", "metric", "last",
-            "scale", "last_step_min", "last_step_max", "seeds", "values"]
+    cols = [
+        "group",
+        "n_seeds",
+        "mean",
+        "std",
+        "median",
+        "min",
+        "max",
+        "paper",
+        "paper_std",
+        "metric",
+        "last",
+        "scale",
+        "last_step_min",
+        "last_step_max",
+        "seeds",
+        "values",
+    ]
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for s in stats:
             f = s.finals
             last_steps = [int(r.steps[-1]) for r in s.runs]
-            w.writerow([
-                s.group, len(f), repr(s.mean), "" if math.isnan(s.std) else repr(s.std), repr(float(np.median(f))),
-                repr(float(f.min())), repr(float(f.max())),
-                "" if s.paper is None else repr(s.paper[0]),
-                "" if s.paper is None or s.paper[1] is None else repr(s.paper[1]),
-                metric, last, repr(scale), min(last_steps), max(last_steps),
-                ";".join("" if r.seed is None else str(r.seed) for r in s.runs),
-                ";".join(repr(r.final) for r in s.runs),
-            ])
+            w.writerow(
+                [
+                    s.group,
+                    len(f),
+                    repr(s.mean),
+                    "" if math.isnan(s.std) else repr(s.std),
+                    repr(float(np.median(f))),
+                    repr(float(f.min())),
+                    repr(float(f.max())),
+                    "" if s.paper is None else repr(s.paper[0]),
+                    "" if s.paper is None or s.paper[1] is None else repr(s.paper[1]),
+                    metric,
+                    last,
+                    repr(scale),
+                    min(last_steps),
+                    max(last_steps),
+                    ";".join("" if r.seed is None else str(r.seed) for r in s.runs),
+                    ";".join(repr(r.final) for r in s.runs),
+                ]
+            )
 
 
 # --------------------------------------------------------------------------------------------- plotting
 
 
-def align_curves(runs: Sequence[Run], max_points: int = 1000) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def align_curves(
+    runs: Sequence[Run], max_points: int = 1000
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Put seeds evaluated at slightly different steps on one grid: (grid, mean, std, count), each (G,).
 
     The grid is the union of the seeds' steps (a uniform grid of ``max_points`` if larger). Each seed is linearly
@@ -385,8 +444,9 @@ def _short_labels(groups: Sequence[str]) -> tuple[list[str], str]:
     return ["/".join(p[n:]) for p in parts], "/".join(parts[0][:n])
 
 
-def plot_curves(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str, xlabel: str = "step",
-                logy: str = "auto") -> None:
+def plot_curves(
+    path: Path, stats: Sequence[GroupStats], ylabel: str, title: str, xlabel: str = "step", logy: str = "auto"
+) -> None:
     """Mean over seeds, ± std band; dotted where only some seeds still run (early stopping, unequal budgets)."""
     from matplotlib.figure import Figure
 
@@ -411,8 +471,13 @@ def plot_curves(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(True, which="major", alpha=0.3)
-    fig.legend(fontsize="small", loc="outside right upper", title="mean ± std over seeds\n(dotted: not all seeds)",
-               title_fontsize="small", ncols=1 if len(stats) <= 12 else 2)
+    fig.legend(
+        fontsize="small",
+        loc="outside right upper",
+        title="mean ± std over seeds\n(dotted: not all seeds)",
+        title_fontsize="small",
+        ncols=1 if len(stats) <= 12 else 2,
+    )
     fig.savefig(path, dpi=150)
 
 
@@ -420,7 +485,9 @@ def _clip_log_floor(ax: Any, data: Sequence[Any], decades: float = 3.0) -> None:
     """Keep a log axis readable when a group sits many decades below the rest (an exact Kalman filter's ~1e-25):
     the axis stops ``decades`` below the smallest other group's median, and the far-off group is drawn as an
     arrow at the bottom edge labelled with its value."""
-    medians = sorted((float(np.median(d)), i) for i, d in enumerate(data, start=1) if len(d) and np.median(d) > 0)
+    medians = sorted(
+        (float(np.median(d)), i) for i, d in enumerate(data, start=1) if len(d) and np.median(d) > 0
+    )
     if len(medians) < 2:
         return
     floor = 10 ** (np.floor(np.log10(medians[1][0])) - decades)
@@ -429,8 +496,15 @@ def _clip_log_floor(ax: Any, data: Sequence[Any], decades: float = 3.0) -> None:
         return
     ax.set_ylim(bottom=floor)
     for m, i in low:
-        ax.annotate(f"{m:.2g}", xy=(i, floor), xytext=(0, 14), textcoords="offset points", ha="center",
-                    fontsize="small", arrowprops={"arrowstyle": "->", "color": "black"})
+        ax.annotate(
+            f"{m:.2g}",
+            xy=(i, floor),
+            xytext=(0, 14),
+            textcoords="offset points",
+            ha="center",
+            fontsize="small",
+            arrowprops={"arrowstyle": "->", "color": "black"},
+        )
 
 
 def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str, logy: str = "auto") -> None:
@@ -443,20 +517,42 @@ def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str,
     data = [s.finals for s in stats]
     labels, _ = _short_labels([s.group for s in stats])
     colors = _colors(len(stats))
-    bp = ax.boxplot(data, tick_labels=labels, showmeans=True, patch_artist=True, widths=0.55,
-                    meanprops={"marker": "^", "markerfacecolor": "white", "markeredgecolor": "black"},
-                    medianprops={"color": "black"}, flierprops={"marker": ""})  # seeds are drawn as dots below
+    bp = ax.boxplot(
+        data,
+        tick_labels=labels,
+        showmeans=True,
+        patch_artist=True,
+        widths=0.55,
+        meanprops={"marker": "^", "markerfacecolor": "white", "markeredgecolor": "black"},
+        medianprops={"color": "black"},
+        flierprops={"marker": ""},
+    )  # seeds are drawn as dots below
     for box, c in zip(bp["boxes"], colors, strict=True):
         box.set_facecolor((*c[:3], 0.35))
     rng = np.random.default_rng(0)  # fixed jitter: the figure is reproducible
     for i, (d, c) in enumerate(zip(data, colors, strict=True), start=1):
-        ax.scatter(i + rng.uniform(-0.12, 0.12, len(d)), d, s=14, color=c, edgecolor="black", lw=0.4, zorder=3,
-                   label="seed" if i == 1 else None)
+        ax.scatter(
+            i + rng.uniform(-0.12, 0.12, len(d)),
+            d,
+            s=14,
+            color=c,
+            edgecolor="black",
+            lw=0.4,
+            zorder=3,
+            label="seed" if i == 1 else None,
+        )
     paper_done = False
     for i, s in enumerate(stats, start=1):
         if s.paper is not None:
-            ax.hlines(s.paper[0], i - 0.35, i + 0.35, colors="red", lw=2, zorder=4,
-                      label="_nolegend_" if paper_done else "paper (± std)")
+            ax.hlines(
+                s.paper[0],
+                i - 0.35,
+                i + 0.35,
+                colors="red",
+                lw=2,
+                zorder=4,
+                label="_nolegend_" if paper_done else "paper (± std)",
+            )
             if s.paper[1] is not None:
                 ax.errorbar(i + 0.35, s.paper[0], yerr=s.paper[1], color="red", lw=1, capsize=3, zorder=4)
             paper_done = True
@@ -480,9 +576,16 @@ def plot_boxes(path: Path, stats: Sequence[GroupStats], ylabel: str, title: str,
 
 
 def report(
-    rundir: str | Path, out: str | Path, metric: str = DEFAULT_METRIC, last: int = 1,
-    paper: Mapping[str, Any] | str | Path | None = None, scale: float = 1.0, unit: str | None = None,
-    title: str | None = None, xlabel: str = "step", logy: str = "auto",
+    rundir: str | Path,
+    out: str | Path,
+    metric: str = DEFAULT_METRIC,
+    last: int = 1,
+    paper: Mapping[str, Any] | str | Path | None = None,
+    scale: float = 1.0,
+    unit: str | None = None,
+    title: str | None = None,
+    xlabel: str = "step",
+    logy: str = "auto",
 ) -> str:
     """Write ``table.md``, ``table.csv``, ``curves.png``, ``boxplot.png`` into ``out``; return the markdown.
 
@@ -503,7 +606,9 @@ def report(
         raise SrlfdError(f"logy must be auto, on or off; got {logy!r}")
     runs, skipped = load_runs(rundir, metric, last, scale)
     if not runs:
-        raise SrlfdError(f"every run under {rundir} was skipped: " + "; ".join(f"{p}: {r}" for p, r in skipped))
+        raise SrlfdError(
+            f"every run under {rundir} was skipped: " + "; ".join(f"{p}: {r}" for p, r in skipped)
+        )
     stats = aggregate(runs, paper)
     papers = _load_paper(paper)
     unmatched = sorted(set(papers) - {s.group for s in stats}, key=_natural_key)
@@ -516,29 +621,61 @@ def report(
     name = Path(rundir).resolve().name
     shared = _short_labels([s.group for s in stats])[1]
     name = f"{name}/{shared}" if shared else name
-    plot_curves(outdir / "curves.png", stats, ylabel, title or f"{metric}: learning curves ({name})", xlabel, logy)
-    plot_boxes(outdir / "boxplot.png", stats, f"final {ylabel}",
-               title or f"final {metric}, last {last} evaluation{'s' if last > 1 else ''} ({name})", logy)
+    plot_curves(
+        outdir / "curves.png", stats, ylabel, title or f"{metric}: learning curves ({name})", xlabel, logy
+    )
+    plot_boxes(
+        outdir / "boxplot.png",
+        stats,
+        f"final {ylabel}",
+        title or f"final {metric}, last {last} evaluation{'s' if last > 1 else ''} ({name})",
+        logy,
+    )
     return table
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("rundir", help="folder of runs (layout runs/{phase}/{experiment}/{method}-s{S}[-k{K}]/seed{N})")
-    parser.add_argument("--metric", default=DEFAULT_METRIC, help="scalar tag to compare (e.g. eval/success_rate)")
-    parser.add_argument("--last", type=int, default=1, help="average the last N evaluations of each run (paper: 5)")
-    parser.add_argument("--out", required=True, help="output folder for table.md, table.csv, curves.png, boxplot.png")
-    parser.add_argument("--scale", type=float, default=1.0, help="multiply values, e.g. 1e3 for Table 2's 10^-3 units")
-    parser.add_argument("--unit", default=None, help="unit of the scaled values, for labels (e.g. '10^-3 m^2')")
-    parser.add_argument("--paper", default=None,
-                        help='JSON file {"group key": value | [mean, std]} in the scaled units, shown beside ours')
+    parser.add_argument(
+        "rundir", help="folder of runs (layout runs/{phase}/{experiment}/{method}-s{S}[-k{K}]/seed{N})"
+    )
+    parser.add_argument(
+        "--metric", default=DEFAULT_METRIC, help="scalar tag to compare (e.g. eval/success_rate)"
+    )
+    parser.add_argument(
+        "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 5)"
+    )
+    parser.add_argument(
+        "--out", required=True, help="output folder for table.md, table.csv, curves.png, boxplot.png"
+    )
+    parser.add_argument(
+        "--scale", type=float, default=1.0, help="multiply values, e.g. 1e3 for Table 2's 10^-3 units"
+    )
+    parser.add_argument(
+        "--unit", default=None, help="unit of the scaled values, for labels (e.g. '10^-3 m^2')"
+    )
+    parser.add_argument(
+        "--paper",
+        default=None,
+        help='JSON file {"group key": value | [mean, std]} in the scaled units, shown beside ours',
+    )
     parser.add_argument("--title", default=None, help="figure title")
     parser.add_argument("--xlabel", default="step", help="x-axis label of the learning curves")
     parser.add_argument("--logy", choices=("auto", "on", "off"), default="auto", help="log-scale y axis")
 
 
 def run(args: argparse.Namespace) -> int:
-    table = report(args.rundir, args.out, metric=args.metric, last=args.last, paper=args.paper, scale=args.scale,
-                   unit=args.unit, title=args.title, xlabel=args.xlabel, logy=args.logy)
+    table = report(
+        args.rundir,
+        args.out,
+        metric=args.metric,
+        last=args.last,
+        paper=args.paper,
+        scale=args.scale,
+        unit=args.unit,
+        title=args.title,
+        xlabel=args.xlabel,
+        logy=args.logy,
+    )
     print(table, end="")
     print(f"\nwrote table.md, table.csv, curves.png, boxplot.png to {args.out}")
     return 0

@@ -45,8 +45,17 @@ import numpy as np
 
 from srlfd.errors import SrlfdError
 
-__all__ = ["DemoArrays", "load_demos", "dataset_id", "generate_demos", "task_goals", "demo_command",
-           "add_arguments", "run", "SPLITS"]
+__all__ = [
+    "DemoArrays",
+    "load_demos",
+    "dataset_id",
+    "generate_demos",
+    "task_goals",
+    "demo_command",
+    "add_arguments",
+    "run",
+    "SPLITS",
+]
 
 SPLITS = ("train", "val")
 NAMESPACE = "srlfd"
@@ -81,8 +90,18 @@ class DemoArrays:
     @property
     def nbytes(self) -> int:
         """Memory held by the arrays, in bytes."""
-        return sum(a.nbytes for a in (self.pixels, self.state, self.actions, self.has_action, self.task, self.goal,
-                                      self.episode_start))
+        return sum(
+            a.nbytes
+            for a in (
+                self.pixels,
+                self.state,
+                self.actions,
+                self.has_action,
+                self.task,
+                self.goal,
+                self.episode_start,
+            )
+        )
 
 
 # ---------------------------------------------------------------------------------------------- names
@@ -97,11 +116,20 @@ def dataset_id(experiment: str, tasks: int, split: str) -> str:
     return f"{NAMESPACE}/{experiment}-k{int(tasks)}-{split}-v0"
 
 
-def demo_command(experiment: str = "reacher", tasks: int = 16, train_paths: int = 238, val_paths: int = 60,
-                 oracle: str = "analytic", workers: int = 1, seed: int = 0) -> str:
+def demo_command(
+    experiment: str = "reacher",
+    tasks: int = 16,
+    train_paths: int = 238,
+    val_paths: int = 60,
+    oracle: str = "analytic",
+    workers: int = 1,
+    seed: int = 0,
+) -> str:
     """The ``srlfd demos reacher …`` command line that generates these arguments' datasets."""
-    return (f"srlfd demos reacher --experiment {experiment} --tasks {tasks} --train-paths {train_paths} "
-            f"--val-paths {val_paths} --oracle {oracle} --workers {workers} --seed {seed}")
+    return (
+        f"srlfd demos reacher --experiment {experiment} --tasks {tasks} --train-paths {train_paths} "
+        f"--val-paths {val_paths} --oracle {oracle} --workers {workers} --seed {seed}"
+    )
 
 
 def task_goals(tasks: int, seed: int = 0) -> np.ndarray:
@@ -132,8 +160,10 @@ def _missing_message(did: str) -> str:
     if m:
         cmd = demo_command(m["experiment"], int(m["tasks"]))
         return f"no demonstration dataset {did!r} under {where}: create it with `{cmd}`"
-    return (f"no dataset {did!r} under {where}; demonstration ids read srlfd/<experiment>-k<K>-<train|val>-v0, "
-            f"created by `{demo_command()}`")
+    return (
+        f"no dataset {did!r} under {where}; demonstration ids read srlfd/<experiment>-k<K>-<train|val>-v0, "
+        f"created by `{demo_command()}`"
+    )
 
 
 def load_demos(did: str) -> DemoArrays:
@@ -149,14 +179,21 @@ def load_demos(did: str) -> DemoArrays:
     ds = minari.load_dataset(did)
     meta = ds.storage.metadata.get("srlfd")
     if not isinstance(meta, dict):
-        raise SrlfdError(f"dataset {did!r} was not written by `srlfd demos` (no 'srlfd' metadata); regenerate it")
+        raise SrlfdError(
+            f"dataset {did!r} was not written by `srlfd demos` (no 'srlfd' metadata); regenerate it"
+        )
     n_paths, n_obs = ds.total_episodes, ds.total_steps + ds.total_episodes
     h = w = int(meta["image_size"])
     out = DemoArrays(
-        pixels=np.empty((n_obs, h, w, 3), np.uint8), state=np.empty((n_obs, 4), np.float32),
-        actions=np.zeros((n_obs, 2), np.float32), has_action=np.ones(n_obs, bool),
-        task=np.empty(n_obs, np.int64), goal=np.empty((n_obs, 2), np.float32),
-        episode_start=np.empty(n_paths, np.int64), metadata=meta)
+        pixels=np.empty((n_obs, h, w, 3), np.uint8),
+        state=np.empty((n_obs, 4), np.float32),
+        actions=np.zeros((n_obs, 2), np.float32),
+        has_action=np.ones(n_obs, bool),
+        task=np.empty(n_obs, np.int64),
+        goal=np.empty((n_obs, 2), np.float32),
+        episode_start=np.empty(n_paths, np.int64),
+        metadata=meta,
+    )
     i = 0
     for p, ep in enumerate(ds.iterate_episodes()):
         obs = ep.observations
@@ -167,7 +204,7 @@ def load_demos(did: str) -> DemoArrays:
         out.state[sl] = obs["state"]
         out.task[sl] = obs["task"]
         out.goal[sl] = obs["goal"]
-        out.actions[i:i + n - 1] = ep.actions
+        out.actions[i : i + n - 1] = ep.actions
         out.has_action[i + n - 1] = False
         i += n
     if i != n_obs:
@@ -209,11 +246,16 @@ def _rollout(job: tuple) -> dict[str, np.ndarray]:
         done = term or trunc
     n = len(pixels)
     return {
-        "pixels": np.stack(pixels), "state": np.stack(states).astype(np.float32),
+        "pixels": np.stack(pixels),
+        "state": np.stack(states).astype(np.float32),
         "goal": np.broadcast_to(np.asarray(goal, np.float32), (n, 2)).copy(),
-        "task": np.full(n, task, np.int64), "actions": np.stack(actions).astype(np.float32),
-        "rewards": np.asarray(rewards, np.float64), "terminations": np.asarray(terms, bool),
-        "truncations": np.asarray(truncs, bool), "is_success": np.asarray(success, bool), "seed": seed,
+        "task": np.full(n, task, np.int64),
+        "actions": np.stack(actions).astype(np.float32),
+        "rewards": np.asarray(rewards, np.float64),
+        "terminations": np.asarray(terms, bool),
+        "truncations": np.asarray(truncs, bool),
+        "is_success": np.asarray(success, bool),
+        "seed": seed,
     }
 
 
@@ -221,20 +263,29 @@ def _episode_buffer(path: dict[str, np.ndarray], episode_id: int):
     from minari.data_collector import EpisodeBuffer
 
     obs = {k: path[k] for k in ("pixels", "state", "goal", "task")}
-    return EpisodeBuffer(id=episode_id, seed=int(path["seed"]), observations=obs, actions=path["actions"],
-                         rewards=list(path["rewards"]), terminations=list(path["terminations"]),
-                         truncations=list(path["truncations"]), infos={"is_success": path["is_success"]})
+    return EpisodeBuffer(
+        id=episode_id,
+        seed=int(path["seed"]),
+        observations=obs,
+        actions=path["actions"],
+        rewards=list(path["rewards"]),
+        terminations=list(path["terminations"]),
+        truncations=list(path["truncations"]),
+        infos={"is_success": path["is_success"]},
+    )
 
 
 def _spaces(tasks: int, image_size: int):
     from gymnasium import spaces
 
-    obs = spaces.Dict({
-        "pixels": spaces.Box(0, 255, (image_size, image_size, 3), np.uint8),
-        "state": spaces.Box(-np.inf, np.inf, (4,), np.float32),
-        "goal": spaces.Box(-1.0, 1.0, (2,), np.float32),
-        "task": spaces.Box(0, tasks - 1, (), np.int64),
-    })
+    obs = spaces.Dict(
+        {
+            "pixels": spaces.Box(0, 255, (image_size, image_size, 3), np.uint8),
+            "state": spaces.Box(-np.inf, np.inf, (4,), np.float32),
+            "goal": spaces.Box(-1.0, 1.0, (2,), np.float32),
+            "task": spaces.Box(0, tasks - 1, (), np.int64),
+        }
+    )
     return obs, spaces.Box(-1.0, 1.0, (2,), np.float32)
 
 
@@ -257,8 +308,11 @@ def _ensure_namespace(root: Path) -> None:
 
     with _minari_root(root):
         if NAMESPACE not in list_local_namespaces():
-            create_namespace(NAMESPACE, description="State Representation Learning from Demonstration "
-                                    "(Merckling et al., LOD 2020): Reacher demonstrations, see `srlfd demos`")
+            create_namespace(
+                NAMESPACE,
+                description="State Representation Learning from Demonstration "
+                "(Merckling et al., LOD 2020): Reacher demonstrations, see `srlfd demos`",
+            )
 
 
 def _generation_args(meta: dict[str, Any]) -> dict[str, Any]:
@@ -284,8 +338,9 @@ def _worker_init() -> None:
     torch.set_num_threads(1)  # one thread per worker process: the workers are the parallelism
 
 
-def _write_split(did: str, jobs: list[tuple], meta: dict[str, Any], workers: int, progress: bool,
-                 root: Path) -> dict[str, Any]:
+def _write_split(
+    did: str, jobs: list[tuple], meta: dict[str, Any], workers: int, progress: bool, root: Path
+) -> dict[str, Any]:
     import minari
     from tqdm import tqdm
 
@@ -306,29 +361,45 @@ def _write_split(did: str, jobs: list[tuple], meta: dict[str, Any], workers: int
                 bar.update(1)
                 if len(buffers) >= 64 or i == len(jobs) - 1:  # write in chunks: bounded memory
                     if dataset is None:
-                        with warnings.catch_warnings():  # Minari nags about code_permalink/author_email/eval_env
+                        with (
+                            warnings.catch_warnings()
+                        ):  # Minari nags about code_permalink/author_email/eval_env
                             warnings.simplefilter("ignore", UserWarning)
                             dataset = minari.create_dataset_from_buffers(
-                                did, buffers, env=ENV_IDS[meta["experiment"]], observation_space=obs_space,
-                                action_space=act_space, algorithm_name=f"{meta['oracle']} oracle (srlfd.oracles)",
-                                author="srlfd", description=meta["description"],
+                                did,
+                                buffers,
+                                env=ENV_IDS[meta["experiment"]],
+                                observation_space=obs_space,
+                                action_space=act_space,
+                                algorithm_name=f"{meta['oracle']} oracle (srlfd.oracles)",
+                                author="srlfd",
+                                description=meta["description"],
                                 code_permalink=f"srlfd git {meta['git_commit']}",
-                                jpeg_encoding=False)  # lossless frames
+                                jpeg_encoding=False,
+                            )  # lossless frames
                     else:
                         dataset.update_dataset_from_buffer(buffers)
                     buffers = []
             bar.close()
             seconds = time.perf_counter() - t0
-            meta = {**meta, "frames": frames, "paths": len(jobs), "success_rate": successes / len(jobs),
-                    "generation_seconds": round(seconds, 2), "frames_per_second": round(frames / seconds, 1)}
+            meta = {
+                **meta,
+                "frames": frames,
+                "paths": len(jobs),
+                "success_rate": successes / len(jobs),
+                "generation_seconds": round(seconds, 2),
+                "frames_per_second": round(frames / seconds, 1),
+            }
             assert dataset is not None, "no episodes were written"  # jobs is non-empty: the loop created it
             dataset.storage.update_metadata({"srlfd": meta})
         _ensure_namespace(root)
         try:  # the one atomic step: the finished dataset appears under its final id
             os.replace(staging_root / did, final)
         except OSError as e:
-            raise SrlfdError(f"could not move the finished dataset to {final} ({e}); is another "
-                             "`srlfd demos` writing the same id?") from None
+            raise SrlfdError(
+                f"could not move the finished dataset to {final} ({e}); is another "
+                "`srlfd demos` writing the same id?"
+            ) from None
         return meta
     finally:
         shutil.rmtree(staging_root, ignore_errors=True)
@@ -336,9 +407,20 @@ def _write_split(did: str, jobs: list[tuple], meta: dict[str, Any], workers: int
             staging_root.parent.rmdir()
 
 
-def generate_demos(experiment: str, tasks: int, train_paths: int, val_paths: int, oracle: str = "analytic",
-                   workers: int = 1, seed: int = 0, overwrite: bool = False, image_size: int = 64,
-                   registry: str | None = None, progress: bool = False, command: str | None = None) -> list[str]:
+def generate_demos(
+    experiment: str,
+    tasks: int,
+    train_paths: int,
+    val_paths: int,
+    oracle: str = "analytic",
+    workers: int = 1,
+    seed: int = 0,
+    overwrite: bool = False,
+    image_size: int = 64,
+    registry: str | None = None,
+    progress: bool = False,
+    command: str | None = None,
+) -> list[str]:
     """Generate (or finish generating) the train and val datasets of ``experiment``; returns their ids.
 
     Args:
@@ -376,13 +458,21 @@ def generate_demos(experiment: str, tasks: int, train_paths: int, val_paths: int
             continue
         did = dataset_id(experiment, tasks, split)
         meta = {
-            "experiment": experiment, "split": split, "tasks": tasks, "paths_per_task": n_paths, "oracle": oracle,
-            "seed": seed, "image_size": image_size, "goals": goals.tolist(), "command": command,
+            "experiment": experiment,
+            "split": split,
+            "tasks": tasks,
+            "paths_per_task": n_paths,
+            "oracle": oracle,
+            "seed": seed,
+            "image_size": image_size,
+            "goals": goals.tolist(),
+            "command": command,
             "path_seed_law": "SeedSequence([seed, split_index (train=0, val=1), task, path]).generate_state(1)[0]",
             "goal_seed_law": "sample_goals(default_rng(SeedSequence([seed, 1000003, tasks])), tasks)",
-            "git_commit": git_commit(), "minari_version": minari.__version__,
+            "git_commit": git_commit(),
+            "minari_version": minari.__version__,
             "description": f"Reacher demonstrations ({experiment}, {split} split): {tasks} goals x {n_paths} "
-                           f"paths of the {oracle} oracle, <= 50 steps, 64x64 uint8 frames + ground truth",
+            f"paths of the {oracle} oracle, <= 50 steps, 64x64 uint8 frames + ground truth",
         }
         final = _dataset_dir(did, root)
         if (final / "data").is_dir():
@@ -394,11 +484,18 @@ def generate_demos(experiment: str, tasks: int, train_paths: int, val_paths: int
                 if _generation_args(old) == _generation_args(meta):
                     ids.append(did)
                     continue
-                raise SrlfdError(f"dataset {did!r} already exists with other arguments ({_generation_args(old)}); "
-                                 "pass --overwrite to replace it")
-        jobs = [(experiment, oracle, registry, image_size, k, tuple(goals[k]), _path_seed(seed, split, k, p))
-                for k in range(tasks) for p in range(n_paths)]
-        if final.exists():  # overwrite: build the new one first, then swap, so the old stays until the new is done
+                raise SrlfdError(
+                    f"dataset {did!r} already exists with other arguments ({_generation_args(old)}); "
+                    "pass --overwrite to replace it"
+                )
+        jobs = [
+            (experiment, oracle, registry, image_size, k, tuple(goals[k]), _path_seed(seed, split, k, p))
+            for k in range(tasks)
+            for p in range(n_paths)
+        ]
+        if (
+            final.exists()
+        ):  # overwrite: build the new one first, then swap, so the old stays until the new is done
             trash = root / _STAGING / f"old-{uuid.uuid4().hex[:8]}"
             trash.parent.mkdir(parents=True, exist_ok=True)
             new_root = root / _STAGING / f"new-{uuid.uuid4().hex[:8]}"
@@ -420,8 +517,11 @@ def generate_demos(experiment: str, tasks: int, train_paths: int, val_paths: int
 # ---------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    r = sub.add_parser("reacher", help="generate the Reacher demonstrations (train + val Minari datasets)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    r = sub.add_parser(
+        "reacher",
+        help="generate the Reacher demonstrations (train + val Minari datasets)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     r.add_argument("--experiment", default="reacher", choices=list(EXPERIMENTS))
     r.add_argument("--tasks", type=int, default=16, help="number of tasks K (goals)")
     r.add_argument("--train-paths", type=int, default=238, help="paths per task, training split")
@@ -445,18 +545,38 @@ def run(args: argparse.Namespace) -> int:
             raise SrlfdError(_missing_message(args.dataset))
         ds = minari.load_dataset(args.dataset)
         meta = ds.storage.metadata
-        print(json.dumps({"id": args.dataset, "episodes": ds.total_episodes, "steps": ds.total_steps,
-                          "dataset_size_mb": meta.get("dataset_size"), **meta.get("srlfd", {})}, indent=2))
+        print(
+            json.dumps(
+                {
+                    "id": args.dataset,
+                    "episodes": ds.total_episodes,
+                    "steps": ds.total_steps,
+                    "dataset_size_mb": meta.get("dataset_size"),
+                    **meta.get("srlfd", {}),
+                },
+                indent=2,
+            )
+        )
         return 0
     import shlex
     import sys
 
     argv: Sequence[str] = sys.argv[1:] if sys.argv and sys.argv[0].endswith("srlfd") else []
     command = "srlfd " + " ".join(shlex.quote(a) for a in argv) if argv else None
-    ids = generate_demos(args.experiment, args.tasks, args.train_paths, args.val_paths, oracle=args.oracle,
-                         workers=args.workers, seed=args.seed, overwrite=args.overwrite,
-                         image_size=args.image_size, registry=args.registry, progress=not args.no_progress,
-                         command=command)
+    ids = generate_demos(
+        args.experiment,
+        args.tasks,
+        args.train_paths,
+        args.val_paths,
+        oracle=args.oracle,
+        workers=args.workers,
+        seed=args.seed,
+        overwrite=args.overwrite,
+        image_size=args.image_size,
+        registry=args.registry,
+        progress=not args.no_progress,
+        command=command,
+    )
     for did in ids:
         print(did)
     return 0

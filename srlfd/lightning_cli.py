@@ -94,12 +94,16 @@ class SrlfdCLI(LightningCLI):
     def apply_export_options(self) -> None:
         """Apply ``--export.*`` to the config's ExportEncoder; refuse them when the config has none."""
         options = self._subcommand_config().get("export")
-        given = {k: v for k, v in (dict(vars(options)) if options is not None else {}).items() if v is not None}
+        given = {
+            k: v for k, v in (dict(vars(options)) if options is not None else {}).items() if v is not None
+        }
         callbacks = self.export_callbacks()
         if given and not callbacks:
             flags = ", ".join(f"--export.{k}" for k in given)
-            raise ConfigError(f"{flags} given, but the config has no srlfd.callbacks.ExportEncoder; add one with "
-                              "--trainer.callbacks+=srlfd.callbacks.ExportEncoder")
+            raise ConfigError(
+                f"{flags} given, but the config has no srlfd.callbacks.ExportEncoder; add one with "
+                "--trainer.callbacks+=srlfd.callbacks.ExportEncoder"
+            )
         for cb in callbacks:
             for key, value in given.items():
                 setattr(cb, key, value)
@@ -149,8 +153,10 @@ def check_heads_match(model: Any, datamodule: Any) -> None:
     if model_heads is None or data_tasks is None or model_heads[1] == data_tasks[1]:
         return
     (mk, mv), (dk, dv) = model_heads, data_tasks
-    raise ConfigError(f"the model has {mk}={mv} heads but the data has {dk}={dv} tasks; set both, e.g. "
-                      f"--model.init_args.{mk}={dv} --data.init_args.{dk}={dv}")
+    raise ConfigError(
+        f"the model has {mk}={mv} heads but the data has {dk}={dv} tasks; set both, e.g. "
+        f"--model.init_args.{mk}={dv} --data.init_args.{dk}={dv}"
+    )
 
 
 def save_predictions(predictions: list[Any], path: Path) -> Path:

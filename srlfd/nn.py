@@ -83,7 +83,9 @@ class Encoder(nn.Module):
         """
         if not isinstance(obs, Tensor):
             arr = np.ascontiguousarray(obs)
-            if not arr.flags.writeable:  # e.g. a gymnasium observation: torch refuses to share read-only memory
+            if (
+                not arr.flags.writeable
+            ):  # e.g. a gymnasium observation: torch refuses to share read-only memory
                 arr = arr.copy()
             obs = torch.from_numpy(arr).to(self._weights_device())
             if obs.is_floating_point():
@@ -134,7 +136,9 @@ class RecurrentEncoder(Encoder):
     def initial_state(self, batch_size: int, generator: torch.Generator | None = None) -> Tensor:
         raise NotImplementedError
 
-    def unroll(self, obs: Tensor, state: Tensor | None = None, generator: torch.Generator | None = None) -> Tensor:
+    def unroll(
+        self, obs: Tensor, state: Tensor | None = None, generator: torch.Generator | None = None
+    ) -> Tensor:
         """Run the recursion over a sequence ``obs: (B, T, obs_dim)``; returns every state, ``(B, T, S)``."""
         if state is None:
             state = self.initial_state(obs.shape[0], generator=generator).to(obs)
@@ -269,7 +273,8 @@ class PCAEncoder(FrameEncoder):
 
     def forward(self, obs: Tensor) -> Tensor:
         assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}")
+            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}"
+        )
         x = obs.reshape(obs.shape[0], -1).float() / 255.0
         return (x - self.mean) @ self.components.T
 
@@ -285,7 +290,9 @@ def gaussian_init_(module: nn.Module, std: float, seed: int | None = None) -> No
                 p.copy_(torch.randn(p.shape, generator=gen) * std)
 
 
-def mlp(in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
+def mlp(
+    in_dim: int, hidden: Sequence[int], out_dim: int, activation: type[nn.Module] = nn.ReLU
+) -> nn.Sequential:
     """A plain MLP ``in_dim → hidden... → out_dim`` with ``activation`` between layers."""
     layers: list[nn.Module] = []
     d = in_dim
@@ -315,7 +322,9 @@ class HeadBank(nn.Module):
     ) -> None:
         super().__init__()
         assert n_heads > 0, f"n_heads must be positive, got {n_heads}"
-        assert activation in ("relu", "leaky_relu"), f"activation must be 'relu' or 'leaky_relu', got {activation!r}"
+        assert activation in ("relu", "leaky_relu"), (
+            f"activation must be 'relu' or 'leaky_relu', got {activation!r}"
+        )
         self.n_heads = n_heads
         self.activation = activation
         dims = [in_dim, *hidden, out_dim]

@@ -31,8 +31,19 @@ from torch import nn
 from srlfd.errors import SrlfdError
 from srlfd.nn import Encoder
 
-__all__ = ["Oracle", "AnalyticOracle", "SacOracle", "SacActor", "load", "evaluate", "train_sac", "featurize",
-           "save_frame_strip", "add_arguments", "run"]
+__all__ = [
+    "Oracle",
+    "AnalyticOracle",
+    "SacOracle",
+    "SacActor",
+    "load",
+    "evaluate",
+    "train_sac",
+    "featurize",
+    "save_frame_strip",
+    "add_arguments",
+    "run",
+]
 
 ORACLES = ("analytic", "reacher-sac")
 
@@ -108,8 +119,9 @@ def featurize(obs: np.ndarray) -> np.ndarray:
     (up to pybullet's 100 rad/s cap) and goals (≤ 0.2 m) to order 1."""
     obs = np.asarray(obs, dtype=np.float32)
     q1, v1, q2, v2, gx, gy = np.moveaxis(obs, -1, 0)
-    return np.stack([np.cos(q1), np.sin(q1), np.cos(q2), np.sin(q2), v1 / 20, v2 / 20, gx / 0.2, gy / 0.2],
-                    axis=-1).astype(np.float32)
+    return np.stack(
+        [np.cos(q1), np.sin(q1), np.cos(q2), np.sin(q2), v1 / 20, v2 / 20, gx / 0.2, gy / 0.2], axis=-1
+    ).astype(np.float32)
 
 
 class SacActor(Encoder):
@@ -121,7 +133,9 @@ class SacActor(Encoder):
 
     obs_dtype = "float32"
 
-    def __init__(self, hidden: tuple[int, ...] | list[int] = (256, 256), obs_dim: int = 6, act_dim: int = 2) -> None:
+    def __init__(
+        self, hidden: tuple[int, ...] | list[int] = (256, 256), obs_dim: int = 6, act_dim: int = 2
+    ) -> None:
         """
         Args:
             hidden: widths of the hidden ReLU layers (SB3 ``net_arch``; the paper's SAC: 256-256).
@@ -171,7 +185,12 @@ def oracle_paths() -> list[Path]:
     from srlfd.registry import registry_paths, shipped_zoo
 
     env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
-    return [*env, Path.cwd() / "checkpoints" / ORACLE_FOLDER, shipped_zoo() / ORACLE_FOLDER, *registry_paths()]
+    return [
+        *env,
+        Path.cwd() / "checkpoints" / ORACLE_FOLDER,
+        shipped_zoo() / ORACLE_FOLDER,
+        *registry_paths(),
+    ]
 
 
 def default_oracle_folder() -> Path:
@@ -194,8 +213,10 @@ def load(name: str = "analytic", registry: str | None = None) -> Oracle:
     folder = next((f for f in folders if (f / f"{name}.json").is_file()), None)
     if folder is None:
         where = ", ".join(str(f) for f in folders)
-        raise SrlfdError(f"no SAC oracle named {name!r} in {where}: train it with "
-                         f"`srlfd oracle train --name {name}`, or use --oracle analytic")
+        raise SrlfdError(
+            f"no SAC oracle named {name!r} in {where}: train it with "
+            f"`srlfd oracle train --name {name}`, or use --oracle analytic"
+        )
     actor = load_encoder(name, registry=folder)
     if actor.card.get("method") != "sac-oracle":
         raise SrlfdError(f"registry entry {name!r} is a {actor.card.get('method')!r}, not a SAC oracle")
@@ -203,8 +224,9 @@ def load(name: str = "analytic", registry: str | None = None) -> Oracle:
 
 
 # ---------------------------------------------------------------------------------------------- evaluation
-def evaluate(oracle: Oracle, episodes: int = 500, seed: int = 0, experiment: str = "reacher",
-             n_envs: int = 16) -> dict[str, float]:
+def evaluate(
+    oracle: Oracle, episodes: int = 500, seed: int = 0, experiment: str = "reacher", n_envs: int = 16
+) -> dict[str, float]:
     """Sparse success rate of ``oracle`` within 50 steps over ``episodes`` random starts and goals.
 
     Runs ``n_envs`` state-mode environments side by side so one batched ``act`` serves them all; episode ``i``
@@ -236,7 +258,11 @@ def evaluate(oracle: Oracle, episodes: int = 500, seed: int = 0, experiment: str
     finally:
         for env in envs:
             env.close()
-    return {"success_rate": float(np.mean(successes)), "mean_steps": float(np.mean(steps)), "episodes": episodes}
+    return {
+        "success_rate": float(np.mean(successes)),
+        "mean_steps": float(np.mean(steps)),
+        "episodes": episodes,
+    }
 
 
 # ---------------------------------------------------------------------------------------------- SAC training
@@ -266,10 +292,20 @@ def _dense_env(experiment: str, seed: int):
     return env
 
 
-def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", registry: str | None = None,
-              learning_rate: float = 1e-3, batch_size: int = 256, learning_starts: int = 1000,
-              gradient_steps: int = 1, eval_episodes: int = 200, overwrite: bool = False,
-              command: str | None = None, device: str = "auto") -> dict[str, Any]:
+def train_sac(
+    steps: int = 200_000,
+    seed: int = 0,
+    name: str = "reacher-sac",
+    registry: str | None = None,
+    learning_rate: float = 1e-3,
+    batch_size: int = 256,
+    learning_starts: int = 1000,
+    gradient_steps: int = 1,
+    eval_episodes: int = 200,
+    overwrite: bool = False,
+    command: str | None = None,
+    device: str = "auto",
+) -> dict[str, Any]:
     """Train SB3 SAC (MLP 256-256) on ``state+goal`` with a dense shaped reward, evaluate its sparse success
     rate and save the deterministic actor to the registry as ``name`` (safetensors + card, no pickle).
 
@@ -289,9 +325,18 @@ def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", re
 
     torch.manual_seed(seed)
     env = _dense_env("reacher", seed)
-    model = SAC("MlpPolicy", env, learning_rate=learning_rate, batch_size=batch_size, seed=seed,
-                learning_starts=learning_starts, gradient_steps=gradient_steps, policy_kwargs={"net_arch": [256, 256]},
-                device=device, verbose=0)
+    model = SAC(
+        "MlpPolicy",
+        env,
+        learning_rate=learning_rate,
+        batch_size=batch_size,
+        seed=seed,
+        learning_starts=learning_starts,
+        gradient_steps=gradient_steps,
+        policy_kwargs={"net_arch": [256, 256]},
+        device=device,
+        verbose=0,
+    )
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps, progress_bar=False)
     train_s = time.perf_counter() - t0
@@ -304,14 +349,28 @@ def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", re
     actor.eval()
     result = evaluate(SacOracle(actor, name), episodes=eval_episodes, seed=1_000_000)
     fields = {
-        "method": "sac-oracle", "experiment": "reacher", "state_dim": 4, "dataset_id": None,
-        "metrics": {"success_rate": result["success_rate"], "mean_steps": result["mean_steps"],
-                    "eval_episodes": eval_episodes, "train_steps": steps, "train_seconds": round(train_s, 1)},
+        "method": "sac-oracle",
+        "experiment": "reacher",
+        "state_dim": 4,
+        "dataset_id": None,
+        "metrics": {
+            "success_rate": result["success_rate"],
+            "mean_steps": result["mean_steps"],
+            "eval_episodes": eval_episodes,
+            "train_steps": steps,
+            "train_seconds": round(train_s, 1),
+        },
         "quality": {},
         "command": command,
-        "sac": {"learning_rate": learning_rate, "batch_size": batch_size, "learning_starts": learning_starts,
-                "gradient_steps": gradient_steps, "seed": seed, "net_arch": [256, 256],
-                "reward": "-distance/0.1 + 10*success (training only)"},
+        "sac": {
+            "learning_rate": learning_rate,
+            "batch_size": batch_size,
+            "learning_starts": learning_starts,
+            "gradient_steps": gradient_steps,
+            "seed": seed,
+            "net_arch": [256, 256],
+            "reward": "-distance/0.1 + 10*success (training only)",
+        },
     }
     folder = registry if registry is not None else default_oracle_folder()
     path = save_encoder(actor, name, fields, registry=folder, overwrite=overwrite)
@@ -321,19 +380,27 @@ def train_sac(steps: int = 200_000, seed: int = 0, name: str = "reacher-sac", re
 # ---------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-    ev = sub.add_parser("eval", help="success rate of an oracle within 50 steps (sparse reward, paper's metric)",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    ev = sub.add_parser(
+        "eval",
+        help="success rate of an oracle within 50 steps (sparse reward, paper's metric)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     ev.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name")
     ev.add_argument("--episodes", type=int, default=500, help="random starts and goals")
     ev.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     ev.add_argument("--experiment", default="reacher", choices=["reacher", "reacher-noisy"])
     ev.add_argument("--registry", default=None, help="only this registry folder")
-    tr = sub.add_parser("train", help="train the SAC oracle on state+goal (SB3) and save it to the registry",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    tr = sub.add_parser(
+        "train",
+        help="train the SAC oracle on state+goal (SB3) and save it to the registry",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     tr.add_argument("--steps", type=int, default=200_000, help="environment steps")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--name", default="reacher-sac", help="registry name")
-    tr.add_argument("--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints/oracles)")
+    tr.add_argument(
+        "--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints/oracles)"
+    )
     tr.add_argument("--lr", type=float, default=1e-3, help="learning rate")
     tr.add_argument("--batch-size", type=int, default=256)
     tr.add_argument("--learning-starts", type=int, default=1000)
@@ -358,10 +425,20 @@ def run(args: argparse.Namespace) -> int:
         return 0
     torch.set_num_threads(1)  # 2 shared cores: one thread per run, parallelise over seeds instead
     command = "srlfd " + " ".join(shlex.quote(a) for a in ["oracle", *sys.argv[2:]])
-    result = train_sac(steps=args.steps, seed=args.seed, name=args.name, registry=args.registry,
-                       learning_rate=args.lr, batch_size=args.batch_size, learning_starts=args.learning_starts,
-                       gradient_steps=args.gradient_steps, eval_episodes=args.eval_episodes,
-                       overwrite=args.overwrite, command=command, device=args.device)
+    result = train_sac(
+        steps=args.steps,
+        seed=args.seed,
+        name=args.name,
+        registry=args.registry,
+        learning_rate=args.lr,
+        batch_size=args.batch_size,
+        learning_starts=args.learning_starts,
+        gradient_steps=args.gradient_steps,
+        eval_episodes=args.eval_episodes,
+        overwrite=args.overwrite,
+        command=command,
+        device=args.device,
+    )
     metrics: dict[str, Any] = result["metrics"]  # type: ignore[assignment]
     print(json.dumps({"name": args.name, **metrics, "path": result["path"]}))
     return 0
@@ -392,5 +469,7 @@ def save_frame_strip(path: str, seed: int = 0, n_frames: int = 8, scale: int = 4
         pad = np.full((frames[0].shape[0], 2, 3), 255, np.uint8)  # white gutter between frames
         rows.append(np.concatenate([x for i in picks for x in (frames[i], pad)][:-1], axis=1))
     strip = np.concatenate([rows[0], np.full((2, rows[0].shape[1], 3), 255, np.uint8), rows[1]], axis=0)
-    Image.fromarray(strip).resize((strip.shape[1] * scale, strip.shape[0] * scale), Image.Resampling.NEAREST).save(path)
+    Image.fromarray(strip).resize(
+        (strip.shape[1] * scale, strip.shape[0] * scale), Image.Resampling.NEAREST
+    ).save(path)
     return strip

@@ -52,11 +52,14 @@ def probe_targets(state: np.ndarray | Tensor) -> np.ndarray:
     """``(N, 4)`` ground truth ``(θ1, θ̇1, θ2, θ̇2)`` → ``(N, 6)`` ``(cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2)``."""
     s = np.asarray(state, dtype=np.float64)
     assert s.ndim == 2 and s.shape[1] == 4, f"state must be (N, 4) = (θ1, θ̇1, θ2, θ̇2), got {s.shape}"
-    return np.stack([np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 2]), np.sin(s[:, 2]), s[:, 1], s[:, 3]], axis=1)
+    return np.stack(
+        [np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 2]), np.sin(s[:, 2]), s[:, 1], s[:, 3]], axis=1
+    )
 
 
-def linear_probe_r2(z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray,
-                    alpha: float = 1.0) -> tuple[float, list[float]]:
+def linear_probe_r2(
+    z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray, alpha: float = 1.0
+) -> tuple[float, list[float]]:
     """Ridge probe fitted on ``(z_fit, y_fit)``, R² on ``(z_eval, y_eval)``: (uniform mean, per-target list)."""
     from sklearn.linear_model import Ridge
     from sklearn.metrics import r2_score
@@ -91,8 +94,9 @@ def knn_mse_per_target(z: np.ndarray, y: np.ndarray, k: int = 5) -> list[float]:
     return [float(v) for v in ((y[others] - y[:, None, :]) ** 2).mean(axis=(0, 1))]
 
 
-def knn_probe_r2(z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray, k: int = 5
-                 ) -> tuple[float, list[float]]:
+def knn_probe_r2(
+    z_fit: np.ndarray, y_fit: np.ndarray, z_eval: np.ndarray, y_eval: np.ndarray, k: int = 5
+) -> tuple[float, list[float]]:
     """``k``-nearest-neighbour regression ``z → y`` (features standardised on the fit set), R² on the eval set:
     (uniform mean, per-target list)."""
     from sklearn.metrics import r2_score
@@ -125,16 +129,20 @@ def encode_states(encoder: FrameEncoder, prev: Tensor, obs: Tensor, batch_size: 
     device = next(iter(encoder.buffers()), next(iter(encoder.parameters()), torch.empty(0))).device
     out = []
     for a in range(0, obs.shape[0], batch_size):
-        p, o = prev[a:a + batch_size].to(device), obs[a:a + batch_size].to(device)
+        p, o = prev[a : a + batch_size].to(device), obs[a : a + batch_size].to(device)
         out.append(encoder.encode_pair(p, o).float().cpu())
     encoder.train(was_training)
     return torch.cat(out).numpy().astype(np.float64)
 
 
-def representation_quality(encoder: FrameEncoder, train: dict[str, Tensor], val: dict[str, Tensor], k: int = 5
-                           ) -> dict[str, Any]:
+def representation_quality(
+    encoder: FrameEncoder, train: dict[str, Tensor], val: dict[str, Tensor], k: int = 5
+) -> dict[str, Any]:
     """Every metric above; ``train`` / ``val`` are ``{"prev", "obs", "state"}`` as ``quality_data`` returns them."""
-    z_fit, z_val = encode_states(encoder, train["prev"], train["obs"]), encode_states(encoder, val["prev"], val["obs"])
+    z_fit, z_val = (
+        encode_states(encoder, train["prev"], train["obs"]),
+        encode_states(encoder, val["prev"], val["obs"]),
+    )
     y_fit, y_val = probe_targets(train["state"]), probe_targets(val["state"])
     r2, r2_per = linear_probe_r2(z_fit, y_fit, z_val, y_val)
     corr = gt_correlation(z_val, y_val)
@@ -163,8 +171,9 @@ def quality_from_module(module: Any, max_fit: int = 20_000, max_eval: int = 10_0
     dm = getattr(trainer, "datamodule", None) if trainer is not None else None
     if dm is None or not hasattr(dm, "quality_data"):
         return {}
-    return representation_quality(module.encoder(), dm.quality_data("train", max_fit, seed=0),
-                                  dm.quality_data("val", max_eval, seed=1))
+    return representation_quality(
+        module.encoder(), dm.quality_data("train", max_fit, seed=0), dm.quality_data("val", max_eval, seed=1)
+    )
 
 
 BALLISTIC_TARGETS = ("x", "y", "dx", "dy")
@@ -172,8 +181,9 @@ BALLISTIC_TARGETS = ("x", "y", "dx", "dy")
 ``o_t - o_{t-1}`` (velocity × Δt, the part of the next position a state must carry beyond the position)."""
 
 
-def ballistic_probe_r2(encoder: Any, n_paths: int = 4096, seed: int = 12345, noise: float = 1e-2
-                       ) -> dict[str, float]:
+def ballistic_probe_r2(
+    encoder: Any, n_paths: int = 4096, seed: int = 12345, noise: float = 1e-2
+) -> dict[str, float]:
     """R² of least-squares linear probes from a recurrent ballistic encoder's states ``s_1 .. s_{T-2}`` to
     :data:`BALLISTIC_TARGETS`, fitted on ``n_paths`` paths of the oracles' family and scored on as many others.
 

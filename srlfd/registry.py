@@ -197,7 +197,9 @@ def _read_regular_file(path: Path, limit: int, what: str = "card") -> bytes:
         if not stat.S_ISREG(st.st_mode):
             raise RegistryError(f"{what} {path} is not a regular file; remove it")
         if st.st_size > limit:
-            raise RegistryError(f"{what} {path} is {st.st_size} bytes, more than the {limit} allowed; remove it")
+            raise RegistryError(
+                f"{what} {path} is {st.st_size} bytes, more than the {limit} allowed; remove it"
+            )
         with os.fdopen(fd, "rb", closefd=False) as f:
             data = f.read(limit + 1)
     except OSError as e:
@@ -211,8 +213,18 @@ def _read_regular_file(path: Path, limit: int, what: str = "card") -> bytes:
 
 #: card fields and the JSON types they must have (``read_card`` refuses anything else)
 _CARD_TYPES: dict[str, type | tuple[type, ...]] = {
-    "name": str, "method": str, "experiment": str, "class_path": str, "init_args": dict, "obs_shape": list,
-    "obs_dtype": str, "latent_dim": int, "state_dim": int, "recurrent": bool, "sha256": str, "metrics": dict,
+    "name": str,
+    "method": str,
+    "experiment": str,
+    "class_path": str,
+    "init_args": dict,
+    "obs_shape": list,
+    "obs_dtype": str,
+    "latent_dim": int,
+    "state_dim": int,
+    "recurrent": bool,
+    "sha256": str,
+    "metrics": dict,
     "quality": dict,
 }
 
@@ -229,7 +241,9 @@ def read_card(path: Path) -> dict[str, Any]:
     except UnicodeDecodeError as e:
         raise RegistryError(f"cannot read card {path}: not UTF-8 ({e.reason})") from None
     except json.JSONDecodeError as e:
-        raise RegistryError(f"card {path} is not valid JSON ({e.msg} at line {e.lineno}); re-export the entry") from None
+        raise RegistryError(
+            f"card {path} is not valid JSON ({e.msg} at line {e.lineno}); re-export the entry"
+        ) from None
     except RecursionError:
         raise RegistryError(f"card {path} nests too deeply to be a card; remove it") from None
     if not isinstance(card, dict):
@@ -246,11 +260,15 @@ def read_card(path: Path) -> dict[str, Any]:
     for key, kind in _CARD_TYPES.items():
         value = card[key]
         if not isinstance(value, kind) or (kind is int and isinstance(value, bool)):
-            raise RegistryError(f"card {path}: field {key!r} must be a JSON {getattr(kind, '__name__', kind)}, "
-                                f"found {type(value).__name__}; re-export the entry")
+            raise RegistryError(
+                f"card {path}: field {key!r} must be a JSON {getattr(kind, '__name__', kind)}, "
+                f"found {type(value).__name__}; re-export the entry"
+            )
     if card["name"] != path.stem:
-        raise RegistryError(f"card {path} names itself {card['name']!r}, not {path.stem!r}; rename the file or "
-                            "re-export the entry")
+        raise RegistryError(
+            f"card {path} names itself {card['name']!r}, not {path.stem!r}; rename the file or "
+            "re-export the entry"
+        )
     return card
 
 
@@ -276,8 +294,9 @@ def find_entry(name: str, registry: str | Path | None = None) -> Path:
     )
 
 
-def scan_cards(pattern: str | None = None, registry: str | Path | None = None
-               ) -> tuple[list[dict[str, Any]], list[tuple[Path, str]]]:
+def scan_cards(
+    pattern: str | None = None, registry: str | Path | None = None
+) -> tuple[list[dict[str, Any]], list[tuple[Path, str]]]:
     """``(cards, skipped)``: the readable cards whose name matches the glob ``pattern`` (all if None), sorted by
     name, and ``(path, reason)`` for each matching card that could not be read (one bad card never hides the rest).
     """
@@ -296,8 +315,14 @@ def scan_cards(pattern: str | None = None, registry: str | Path | None = None
     return out, skipped
 
 
-def list_encoders(pattern: str | None = None, registry: str | Path | None = None, *, method: str | None = None,
-                  experiment: str | None = None, state_dim: int | None = None) -> list[dict[str, Any]]:
+def list_encoders(
+    pattern: str | None = None,
+    registry: str | Path | None = None,
+    *,
+    method: str | None = None,
+    experiment: str | None = None,
+    state_dim: int | None = None,
+) -> list[dict[str, Any]]:
     """Cards of every entry whose name matches the glob ``pattern`` (all if None), sorted by name, keeping only
     the cards whose ``method`` (``"srlfd"``, ``"pca"``…), ``experiment`` (``"reacher"``, ``"ballistic"``…) and
     ``state_dim`` (the size of the state a learner sees, e.g. 16) equal the ones given.
@@ -308,8 +333,11 @@ def list_encoders(pattern: str | None = None, registry: str | Path | None = None
     Unreadable cards are skipped here (:func:`scan_cards` says why; ``srlfd zoo list`` prints it); loading one
     raises.
     """
-    wanted = {k: v for k, v in (("method", method), ("experiment", experiment), ("state_dim", state_dim))
-              if v is not None}
+    wanted = {
+        k: v
+        for k, v in (("method", method), ("experiment", experiment), ("state_dim", state_dim))
+        if v is not None
+    }
     return [c for c in scan_cards(pattern, registry)[0] if all(c.get(k) == v for k, v in wanted.items())]
 
 
@@ -326,9 +354,13 @@ def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module]
     try:
         cls = getattr(importlib.import_module(module_name), cls_name)
     except (ImportError, AttributeError) as e:
-        raise RegistryError(f"card class_path {class_path!r} does not import ({e}); is the right srlfd installed?") from None
+        raise RegistryError(
+            f"card class_path {class_path!r} does not import ({e}); is the right srlfd installed?"
+        ) from None
     if not (isinstance(cls, type) and issubclass(cls, base)):
-        raise RegistryError(f"card class_path {class_path!r} is not a {base.__module__}.{base.__qualname__} class")
+        raise RegistryError(
+            f"card class_path {class_path!r} is not a {base.__module__}.{base.__qualname__} class"
+        )
     return cls
 
 
@@ -347,9 +379,13 @@ def weights_file(card_path: Path, card: Mapping[str, Any]) -> Path:
     ref = card.get("weights")
     if ref is None:
         return card_path.with_suffix(".safetensors")
-    if not isinstance(ref, str) or ref != _versioned_weights_name(card_path.stem, str(card.get("sha256", ""))):
-        raise RegistryError(f"card {card_path}: field 'weights' = {ref!r} is not this entry's versioned weights file; "
-                            "re-export the entry")
+    if not isinstance(ref, str) or ref != _versioned_weights_name(
+        card_path.stem, str(card.get("sha256", ""))
+    ):
+        raise RegistryError(
+            f"card {card_path}: field 'weights' = {ref!r} is not this entry's versioned weights file; "
+            "re-export the entry"
+        )
     return card_path.parent / ref
 
 
@@ -376,7 +412,9 @@ def load_encoder(
         card = read_card(card_path)
         weights_path = weights_file(card_path, card)
         if not weights_path.is_file():
-            raise RegistryError(f"entry {name!r}: weights file {weights_path} is missing; re-export the entry")
+            raise RegistryError(
+                f"entry {name!r}: weights file {weights_path} is missing; re-export the entry"
+            )
         blob = _read_regular_file(weights_path, MAX_WEIGHTS_BYTES, what="weights file")
     digest = hashlib.sha256(blob).hexdigest()
     if digest != card["sha256"]:
@@ -388,7 +426,9 @@ def load_encoder(
     try:
         module = cls(**card["init_args"])
     except TypeError as e:
-        raise RegistryError(f"entry {name!r}: cannot build {card['class_path']} from the card's init_args ({e})") from None
+        raise RegistryError(
+            f"entry {name!r}: cannot build {card['class_path']} from the card's init_args ({e})"
+        ) from None
     try:
         state = st_load(blob)
     except (SafetensorError, ValueError, OSError) as e:
@@ -428,7 +468,11 @@ def git_commit() -> str:
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, timeout=5
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=5,
         ).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.SubprocessError):
@@ -453,7 +497,9 @@ def _atomic_write(path: Path, data: bytes) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            if hasattr(os, "fchmod"):  # mkstemp creates 0o600: a shared registry must be readable as umask allows
+            if hasattr(
+                os, "fchmod"
+            ):  # mkstemp creates 0o600: a shared registry must be readable as umask allows
                 os.fchmod(f.fileno(), 0o666 & ~_umask())
             f.write(data)
             f.flush()
@@ -511,7 +557,9 @@ def save_encoder(
     check_name(name)
     for attr in ("init_args", "latent_dim", "obs_shape", "obs_dtype"):
         if not hasattr(module, attr):
-            raise RegistryError(f"{type(module).__name__} lacks {attr!r}; encoders must follow the srlfd.nn contract")
+            raise RegistryError(
+                f"{type(module).__name__} lacks {attr!r}; encoders must follow the srlfd.nn contract"
+            )
     folder = writable_folder(registry)
     state = {k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}
     blob = st_save(state, metadata={"name": name})
@@ -544,8 +592,10 @@ def save_encoder(
     try:
         with _folder_lock(folder, exclusive=True):  # the existence check and the write are one step
             if card_path.exists() and not overwrite:
-                raise RegistryError(f"encoder {name!r} already exists in {folder}; pass overwrite=True "
-                                    "(srlfd export: --overwrite; srlfd fit: --export.overwrite=true)")
+                raise RegistryError(
+                    f"encoder {name!r} already exists in {folder}; pass overwrite=True "
+                    "(srlfd export: --overwrite; srlfd fit: --export.overwrite=true)"
+                )
             _remove_debris(card_path)
             if card_path.exists():
                 _commit_overwrite(card_path, blob, card)
@@ -560,8 +610,10 @@ def check_name(name: str) -> None:
     """Refuse a registry name that is not ``[a-z0-9][a-z0-9._-]*`` (whole string) or longer than
     :data:`MAX_NAME_LEN`."""
     if not isinstance(name, str) or not _NAME_RE.fullmatch(name):
-        raise RegistryError(f"invalid encoder name {name!r}: use lowercase letters, digits, '-', '_' and '.', "
-                            "starting with a letter or digit")
+        raise RegistryError(
+            f"invalid encoder name {name!r}: use lowercase letters, digits, '-', '_' and '.', "
+            "starting with a letter or digit"
+        )
     if len(name) > MAX_NAME_LEN:
         raise RegistryError(f"encoder name of {len(name)} characters is too long: at most {MAX_NAME_LEN}")
 
@@ -574,7 +626,9 @@ def writable_folder(registry: str | Path | None) -> Path:
     except OSError as e:
         raise RegistryError(f"cannot create registry folder {folder}: {_os_reason(e)}") from None
     if not os.access(folder, os.W_OK):
-        raise RegistryError(f"registry folder {folder} is not writable; pass registry=… or set $SRLFD_REGISTRY")
+        raise RegistryError(
+            f"registry folder {folder} is not writable; pass registry=… or set $SRLFD_REGISTRY"
+        )
     return folder
 
 
@@ -634,7 +688,12 @@ def _commit_overwrite(card_path: Path, blob: bytes, card: dict[str, Any]) -> Non
             link.unlink(missing_ok=True)
         _atomic_write(card_path, _card_bytes(card))
         versioned.unlink(missing_ok=True)
-    if isinstance(old_ref, str) and old_ref != versioned.name and "/" not in old_ref and old_ref.startswith("."):
+    if (
+        isinstance(old_ref, str)
+        and old_ref != versioned.name
+        and "/" not in old_ref
+        and old_ref.startswith(".")
+    ):
         with contextlib.suppress(OSError):
             (folder / old_ref).unlink(missing_ok=True)  # a versioned file an earlier overwrite left
     _fsync_folder(folder)
@@ -647,7 +706,9 @@ def _remove_debris(card_path: Path) -> None:
     owns these.
     """
     name = card_path.stem
-    pattern = re.compile(rf"\.\.?{re.escape(name)}\.(json|safetensors|[0-9a-f]{{16}}\.safetensors)(\..+\.tmp)?")
+    pattern = re.compile(
+        rf"\.\.?{re.escape(name)}\.(json|safetensors|[0-9a-f]{{16}}\.safetensors)(\..+\.tmp)?"
+    )
     keep = read_card_weights_ref(card_path) if card_path.exists() else None
     with contextlib.suppress(OSError):
         for entry in os.listdir(card_path.parent):
@@ -671,8 +732,19 @@ def _state_dim(module: nn.Module) -> int:
 
 
 #: card fields ``update_card`` may not change: they define the module and vouch for the weights
-_FROZEN_FIELDS = ("schema_version", "name", "class_path", "init_args", "obs_shape", "obs_dtype", "latent_dim",
-                  "state_dim", "recurrent", "sha256", "weights")
+_FROZEN_FIELDS = (
+    "schema_version",
+    "name",
+    "class_path",
+    "init_args",
+    "obs_shape",
+    "obs_dtype",
+    "latent_dim",
+    "state_dim",
+    "recurrent",
+    "sha256",
+    "weights",
+)
 
 
 def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | None = None) -> Path:
@@ -686,7 +758,9 @@ def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | Non
         raise RegistryError(f"update_card cannot change {frozen} of {name!r}; re-export the encoder instead")
     card_path = find_entry(name, registry)
     try:
-        with _folder_lock(card_path.parent, exclusive=True):  # read-modify-write: no concurrent update is lost
+        with _folder_lock(
+            card_path.parent, exclusive=True
+        ):  # read-modify-write: no concurrent update is lost
             card = read_card(card_path)
             for key, value in _jsonable(dict(fields)).items():
                 if isinstance(value, dict) and isinstance(card.get(key), dict):
@@ -695,5 +769,7 @@ def update_card(name: str, fields: Mapping[str, Any], registry: str | Path | Non
                     card[key] = value
             _atomic_write(card_path, _card_bytes(card))
     except OSError as e:
-        raise RegistryError(f"cannot update the card of {name!r} in {card_path.parent}: {_os_reason(e)}") from None
+        raise RegistryError(
+            f"cannot update the card of {name!r} in {card_path.parent}: {_os_reason(e)}"
+        ) from None
     return card_path

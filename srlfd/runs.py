@@ -31,8 +31,16 @@ if TYPE_CHECKING:  # heavy imports stay out of `srlfd --help`
     from stable_baselines3.common.logger import Logger
     from torch.utils.tensorboard import SummaryWriter
 
-__all__ = ["SEED_DIR", "group_name", "make_logger", "quiet_lightning", "run_dir", "run_hparams", "sb3_logger",
-           "summary_writer"]
+__all__ = [
+    "SEED_DIR",
+    "group_name",
+    "make_logger",
+    "quiet_lightning",
+    "run_dir",
+    "run_hparams",
+    "sb3_logger",
+    "summary_writer",
+]
 
 #: the last folder of a run: ``seed{N}``; ``srlfd compare`` strips it to form the group key
 SEED_DIR = re.compile(r"^seed(\d+)$")
@@ -69,8 +77,13 @@ def group_name(method: str, state_dim: int | None = None, k: int | None = None) 
 
 
 def run_dir(
-    root: str | Path, phase: str, experiment: str, method: str, state_dim: int | None = None,
-    k: int | None = None, seed: int = 0,
+    root: str | Path,
+    phase: str,
+    experiment: str,
+    method: str,
+    state_dim: int | None = None,
+    k: int | None = None,
+    seed: int = 0,
 ) -> Path:
     """``{root}/{phase}/{experiment}/{method}[-s{S}][-k{K}]/seed{N}`` (not created).
 
@@ -83,21 +96,39 @@ def run_dir(
     """
     if int(seed) < 0:
         raise SrlfdError(f"seed must be a non-negative integer, got {seed!r}")
-    return (Path(root) / _check_name("phase", phase) / _check_name("experiment", experiment)
-            / group_name(method, state_dim, k) / f"seed{int(seed)}")
+    return (
+        Path(root)
+        / _check_name("phase", phase)
+        / _check_name("experiment", experiment)
+        / group_name(method, state_dim, k)
+        / f"seed{int(seed)}"
+    )
 
 
 def run_hparams(
-    phase: str, experiment: str, method: str, state_dim: int | None = None, k: int | None = None, seed: int = 0,
+    phase: str,
+    experiment: str,
+    method: str,
+    state_dim: int | None = None,
+    k: int | None = None,
+    seed: int = 0,
     hparams: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The hyperparameters recorded for a run: the layout fields, then ``hparams`` (which may not contradict them)."""
-    fields: dict[str, Any] = {"phase": phase, "experiment": experiment, "method": method, "state_dim": state_dim,
-                              "k": k, "seed": int(seed)}
+    fields: dict[str, Any] = {
+        "phase": phase,
+        "experiment": experiment,
+        "method": method,
+        "state_dim": state_dim,
+        "k": k,
+        "seed": int(seed),
+    }
     for key, value in (hparams or {}).items():
         if key in fields and fields[key] is not None and value != fields[key]:
-            raise SrlfdError(f"hparams[{key!r}]={value!r} contradicts the run layout ({key}={fields[key]!r}); "
-                             "pass it as the layout argument instead")
+            raise SrlfdError(
+                f"hparams[{key!r}]={value!r} contradicts the run layout ({key}={fields[key]!r}); "
+                "pass it as the layout argument instead"
+            )
         fields[key] = value
     return {k_: v for k_, v in fields.items() if v is not None}
 
@@ -130,8 +161,14 @@ def _write_hparams(writer: SummaryWriter, params: Mapping[str, Any], group: str)
 
 
 def make_logger(
-    root: str | Path, phase: str, experiment: str, method: str, state_dim: int | None = None, k: int | None = None,
-    seed: int = 0, hparams: Mapping[str, Any] | None = None,
+    root: str | Path,
+    phase: str,
+    experiment: str,
+    method: str,
+    state_dim: int | None = None,
+    k: int | None = None,
+    seed: int = 0,
+    hparams: Mapping[str, Any] | None = None,
 ) -> TensorBoardLogger:
     """A Lightning ``TensorBoardLogger`` whose ``log_dir`` is exactly :func:`run_dir` (checkpoints go under it).
 
@@ -143,8 +180,9 @@ def make_logger(
 
     path = run_dir(root, phase, experiment, method, state_dim, k, seed)
     params = run_hparams(phase, experiment, method, state_dim, k, seed, hparams)
-    logger = TensorBoardLogger(save_dir=str(path.parent.parent), name=path.parent.name, version=path.name,
-                               default_hp_metric=False)
+    logger = TensorBoardLogger(
+        save_dir=str(path.parent.parent), name=path.parent.name, version=path.name, default_hp_metric=False
+    )
     assert Path(logger.log_dir) == path, f"TensorBoardLogger log_dir {logger.log_dir} != run layout {path}"
     logger.log_hyperparams(params)  # metrics=None + default_hp_metric=False: only hparams.yaml, no TB summary
     _write_hparams(logger.experiment, params, path.parent.name)
@@ -152,8 +190,14 @@ def make_logger(
 
 
 def summary_writer(
-    root: str | Path, phase: str, experiment: str, method: str, state_dim: int | None = None, k: int | None = None,
-    seed: int = 0, hparams: Mapping[str, Any] | None = None,
+    root: str | Path,
+    phase: str,
+    experiment: str,
+    method: str,
+    state_dim: int | None = None,
+    k: int | None = None,
+    seed: int = 0,
+    hparams: Mapping[str, Any] | None = None,
 ) -> SummaryWriter:
     """A ``torch.utils.tensorboard.SummaryWriter`` writing in :func:`run_dir`, hparams already recorded.
 
@@ -163,13 +207,22 @@ def summary_writer(
 
     path = run_dir(root, phase, experiment, method, state_dim, k, seed)
     writer = SummaryWriter(log_dir=str(path))
-    _write_hparams(writer, run_hparams(phase, experiment, method, state_dim, k, seed, hparams), path.parent.name)
+    _write_hparams(
+        writer, run_hparams(phase, experiment, method, state_dim, k, seed, hparams), path.parent.name
+    )
     return writer
 
 
 def sb3_logger(
-    root: str | Path, phase: str, experiment: str, method: str, state_dim: int | None = None, k: int | None = None,
-    seed: int = 0, hparams: Mapping[str, Any] | None = None, formats: Sequence[str] = ("stdout", "csv", "tensorboard"),
+    root: str | Path,
+    phase: str,
+    experiment: str,
+    method: str,
+    state_dim: int | None = None,
+    k: int | None = None,
+    seed: int = 0,
+    hparams: Mapping[str, Any] | None = None,
+    formats: Sequence[str] = ("stdout", "csv", "tensorboard"),
 ) -> Logger:
     """A Stable-Baselines3 ``Logger`` (``stable_baselines3.common.logger.configure``) writing in :func:`run_dir`.
 
@@ -180,7 +233,9 @@ def sb3_logger(
         formats: SB3 output formats; ``tensorboard`` is required (it is what ``srlfd compare`` reads).
     """
     if "tensorboard" not in formats:
-        raise SrlfdError(f"sb3_logger formats {list(formats)} must include 'tensorboard' (srlfd compare reads it)")
+        raise SrlfdError(
+            f"sb3_logger formats {list(formats)} must include 'tensorboard' (srlfd compare reads it)"
+        )
     from stable_baselines3.common.logger import TensorBoardOutputFormat, configure
 
     path = run_dir(root, phase, experiment, method, state_dim, k, seed)

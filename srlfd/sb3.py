@@ -50,7 +50,11 @@ class _PairVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, observation_space: spaces.Space) -> None:
         frame_space = venv.observation_space
-        assert isinstance(frame_space, spaces.Box) and frame_space.dtype == np.uint8 and len(frame_space.shape) == 3, (
+        assert (
+            isinstance(frame_space, spaces.Box)
+            and frame_space.dtype == np.uint8
+            and len(frame_space.shape) == 3
+        ), (
             f"expected uint8 (H, W, C) image observations, got {frame_space}; make the env with obs_mode='pixels'"
         )
         super().__init__(venv, observation_space=observation_space)
@@ -78,7 +82,7 @@ class _PairVecEnv(VecEnvWrapper):
         z_all = self._embed(frames)
         z = z_all[: self.num_envs]
         if term:
-            terminal = self._pair(self._prev[term], z_all[self.num_envs:])
+            terminal = self._pair(self._prev[term], z_all[self.num_envs :])
             for j, i in enumerate(term):
                 infos[i] = dict(infos[i], terminal_observation=terminal[j])
         # After a done, `obs` is the next episode's o_0 (SB3 auto-reset): its previous frame is itself.
@@ -159,12 +163,15 @@ class FrozenEncoderExtractor(BaseFeaturesExtractor):
         registry: look the name up only in this folder.
     """
 
-    def __init__(self, observation_space: gym.spaces.Box, encoder: str | Encoder,
-                 registry: str | Path | None = None) -> None:
+    def __init__(
+        self, observation_space: gym.spaces.Box, encoder: str | Encoder, registry: str | Path | None = None
+    ) -> None:
         phi = load_encoder(encoder, registry=registry) if isinstance(encoder, str) else copy.deepcopy(encoder)
         if getattr(phi, "recurrent", False):
-            raise SrlfdError("FrozenEncoderExtractor takes frame encoders; wrap the env in "
-                             "srlfd.wrappers.FrozenEncoder to give a policy a recurrent encoder's state")
+            raise SrlfdError(
+                "FrozenEncoderExtractor takes frame encoders; wrap the env in "
+                "srlfd.wrappers.FrozenEncoder to give a policy a recurrent encoder's state"
+            )
         want = (2, *tuple(phi.obs_shape))
         if tuple(observation_space.shape or ()) != want:
             raise SrlfdError(

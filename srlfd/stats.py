@@ -38,15 +38,18 @@ def _resampled_means(values: Sequence[float], rng: np.random.Generator, n: int) 
     return x[rng.integers(0, x.size, size=(n, x.size))].mean(axis=1)
 
 
-def bootstrap_mean(values: Sequence[float], level: float = 0.95, seed: int = 0, n: int = N_RESAMPLES) -> Interval:
+def bootstrap_mean(
+    values: Sequence[float], level: float = 0.95, seed: int = 0, n: int = N_RESAMPLES
+) -> Interval:
     """Mean of ``values`` (one per seed) with its percentile-bootstrap interval."""
     means = _resampled_means(values, np.random.default_rng(seed), n)
     lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
     return Interval(float(np.mean(values)), float(lo), float(hi), level)
 
 
-def bootstrap_diff(a: Sequence[float], b: Sequence[float], level: float = 0.95, seed: int = 0,
-                   n: int = N_RESAMPLES) -> Interval:
+def bootstrap_diff(
+    a: Sequence[float], b: Sequence[float], level: float = 0.95, seed: int = 0, n: int = N_RESAMPLES
+) -> Interval:
     """``mean(a) - mean(b)`` for two independent groups of seeds, each resampled on its own."""
     rng = np.random.default_rng(seed)
     d = _resampled_means(a, rng, n) - _resampled_means(b, rng, n)

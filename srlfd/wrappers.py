@@ -68,15 +68,23 @@ def __getattr__(name: str) -> Any:  # the SB3 classes, without importing SB3 for
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def resolve_encoder(encoder: str | Encoder, registry: str | Path | None = None, device: str | torch.device | None = None,
-                    trust_class_path: bool = False) -> Encoder:
+def resolve_encoder(
+    encoder: str | Encoder,
+    registry: str | Path | None = None,
+    device: str | torch.device | None = None,
+    trust_class_path: bool = False,
+) -> Encoder:
     """A registry name loaded frozen (:func:`srlfd.registry.load_encoder`, on ``device`` or the CPU), or a loaded
     encoder module put in eval mode (and moved to ``device`` if given)."""
     if isinstance(encoder, str):
-        return load_encoder(encoder, registry=registry, trust_class_path=trust_class_path, device=device or "cpu")
+        return load_encoder(
+            encoder, registry=registry, trust_class_path=trust_class_path, device=device or "cpu"
+        )
     if not all(hasattr(encoder, a) for a in ("obs_shape", "latent_dim")):
-        raise SrlfdError(f"{type(encoder).__name__} is not an srlfd encoder (no obs_shape / latent_dim); pass a "
-                         "registry name such as 'srlfd-reacher-s16' or a module from srlfd.load_encoder")
+        raise SrlfdError(
+            f"{type(encoder).__name__} is not an srlfd encoder (no obs_shape / latent_dim); pass a "
+            "registry name such as 'srlfd-reacher-s16' or a module from srlfd.load_encoder"
+        )
     encoder = encoder.eval()
     return encoder.to(device) if device is not None else encoder
 
@@ -89,14 +97,24 @@ def _check_space(space: gym.Space, encoder: Encoder) -> None:
     """Refuse observations the encoder cannot read, saying how to make the env emit the right ones."""
     name, want = _encoder_name(encoder), tuple(int(s) for s in encoder.obs_shape)
     images = str(getattr(encoder, "obs_dtype", "")) == "uint8"
-    fix = (f"make the env emit uint8 ({', '.join(map(str, want))}) frames (the Reacher: obs_mode='pixels', "
-           f"image_size={want[0]})") if images else f"make the env emit observations of shape {want}"
+    fix = (
+        (
+            f"make the env emit uint8 ({', '.join(map(str, want))}) frames (the Reacher: obs_mode='pixels', "
+            f"image_size={want[0]})"
+        )
+        if images
+        else f"make the env emit observations of shape {want}"
+    )
     if not isinstance(space, spaces.Box):
         raise SrlfdError(f"{name} reads one array per step, the env's observation space is {space}; {fix}")
     if tuple(space.shape) != want:
-        raise SrlfdError(f"the env emits observations of shape {tuple(space.shape)}, {name} expects {want}; {fix}")
+        raise SrlfdError(
+            f"the env emits observations of shape {tuple(space.shape)}, {name} expects {want}; {fix}"
+        )
     if images and space.dtype != np.uint8:
-        raise SrlfdError(f"the env emits {space.dtype} observations, {name} reads uint8 images (0–255); {fix}")
+        raise SrlfdError(
+            f"the env emits {space.dtype} observations, {name} reads uint8 images (0–255); {fix}"
+        )
 
 
 def _state_space(encoder: Encoder) -> spaces.Box:
@@ -120,9 +138,14 @@ class _EncoderState:
         self.generator.manual_seed(int(seed))
 
     @torch.no_grad()
-    def advance(self, obs: np.ndarray, starts: np.ndarray, rows: np.ndarray | None = None,
-                finals: np.ndarray | None = None, final_rows: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray | None]:
+    def advance(
+        self,
+        obs: np.ndarray,
+        starts: np.ndarray,
+        rows: np.ndarray | None = None,
+        finals: np.ndarray | None = None,
+        final_rows: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """Encode one step of every env in one forward pass; returns ``(states (N, D), final_states (M, D))``.
 
         Args:
@@ -134,7 +157,9 @@ class _EncoderState:
         """
         n = self.num_envs
         rows = np.arange(n) if rows is None else np.asarray(rows, dtype=np.int64)
-        final_rows = np.zeros(0, dtype=np.int64) if final_rows is None else np.asarray(final_rows, dtype=np.int64)
+        final_rows = (
+            np.zeros(0, dtype=np.int64) if final_rows is None else np.asarray(final_rows, dtype=np.int64)
+        )
         rows_t, final_t = torch.from_numpy(rows), torch.from_numpy(final_rows)
         starts = np.asarray(starts, dtype=bool)
         if self.memory is None and not (starts[rows].all() and len(rows) == n):
@@ -146,7 +171,11 @@ class _EncoderState:
             x = np.concatenate([x, np.asarray(finals)])
         start_t = torch.as_tensor(starts[rows])
         if self.recurrent:
-            m = torch.zeros(len(rows), int(self.encoder.latent_dim)) if memory is None else memory[rows_t].clone()
+            m = (
+                torch.zeros(len(rows), int(self.encoder.latent_dim))
+                if memory is None
+                else memory[rows_t].clone()
+            )
             if start_t.any():
                 recurrent = cast(RecurrentEncoder, self.encoder)
                 s0 = recurrent.initial_state(int(start_t.sum()), generator=self.generator)
@@ -156,15 +185,17 @@ class _EncoderState:
                 assert memory is not None
                 m = torch.cat([m, memory[final_t].to(m)])
             s_all = self.encoder(x, m)
-            states, final_states, new_memory = s_all[: len(rows)], s_all[len(rows):], s_all[: len(rows)]
+            states, final_states, new_memory = s_all[: len(rows)], s_all[len(rows) :], s_all[: len(rows)]
         else:
             z_all = self.encoder(x)
             z = z_all[: len(rows)]
-            prev = z if memory is None else torch.where(start_t.to(z.device)[:, None], z, memory[rows_t].to(z))
+            prev = (
+                z if memory is None else torch.where(start_t.to(z.device)[:, None], z, memory[rows_t].to(z))
+            )
             states, new_memory, final_states = torch.cat([prev, z], dim=1), z, z_all[:0]
             if len(final_rows):
                 assert memory is not None
-                final_states = torch.cat([memory[final_t].to(z), z_all[len(rows):]], dim=1)
+                final_states = torch.cat([memory[final_t].to(z), z_all[len(rows) :]], dim=1)
         if self.memory is None:
             self.memory = new_memory.clone()
         else:
@@ -198,8 +229,15 @@ class FrozenEncoder(gym.ObservationWrapper):
         trust_class_path: passed to :func:`srlfd.load_encoder`.
     """
 
-    def __init__(self, env: gym.Env, encoder: str | Encoder, *, registry: str | Path | None = None,
-                 device: str | torch.device | None = None, trust_class_path: bool = False) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        encoder: str | Encoder,
+        *,
+        registry: str | Path | None = None,
+        device: str | torch.device | None = None,
+        trust_class_path: bool = False,
+    ) -> None:
         super().__init__(env)
         self.encoder = resolve_encoder(encoder, registry, device, trust_class_path)
         _check_space(env.observation_space, self.encoder)
@@ -207,7 +245,9 @@ class FrozenEncoder(gym.ObservationWrapper):
         self._state = _EncoderState(self.encoder, num_envs=1)
         self._starting = True
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict]:
         if seed is not None:
             self._state.seed(seed)
         self._starting = True
@@ -236,8 +276,15 @@ class FrozenEncoderVector(VectorWrapper):
     ``SyncVectorEnv``, ``AsyncVectorEnv``).
     """
 
-    def __init__(self, env: VectorEnv, encoder: str | Encoder, *, registry: str | Path | None = None,
-                 device: str | torch.device | None = None, trust_class_path: bool = False) -> None:
+    def __init__(
+        self,
+        env: VectorEnv,
+        encoder: str | Encoder,
+        *,
+        registry: str | Path | None = None,
+        device: str | torch.device | None = None,
+        trust_class_path: bool = False,
+    ) -> None:
         super().__init__(env)
         self.encoder = resolve_encoder(encoder, registry, device, trust_class_path)
         _check_space(env.single_observation_space, self.encoder)
@@ -247,8 +294,9 @@ class FrozenEncoderVector(VectorWrapper):
         self._state = _EncoderState(self.encoder, num_envs=self.num_envs)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         mask = (options or {}).get("reset_mask")  # read first: SyncVectorEnv pops it from options
         obs, info = self.env.reset(seed=seed, options=options)
         if seed is not None:

@@ -10,8 +10,15 @@ from typing import Any
 from srlfd.registry import find_entry, read_card, scan_cards
 
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
-TABLE_METRICS = ("val/tracking_error", "val/loss", "linear_probe_r2", "knn_mse", "knn_probe_r2", "probe_r2_dx",
-                 "transfer")
+TABLE_METRICS = (
+    "val/tracking_error",
+    "val/loss",
+    "linear_probe_r2",
+    "knn_mse",
+    "knn_probe_r2",
+    "probe_r2_dx",
+    "transfer",
+)
 #: the headline figure of each transfer result on a card, in order of preference
 TRANSFER_KEYS = (("tracking_error_x1e3", "e-3"), ("success_rate", ""), ("tracking_error", ""))
 
@@ -58,7 +65,9 @@ def _fmt_transfer(transfer: Any) -> str:
 
 def _row(card: dict[str, Any]) -> list[str]:
     vals = {**card.get("metrics", {}), **card.get("quality", {})}
-    cells = [_fmt_transfer(card.get("transfer")) if k == "transfer" else _fmt(vals.get(k)) for k in TABLE_METRICS]
+    cells = [
+        _fmt_transfer(card.get("transfer")) if k == "transfer" else _fmt(vals.get(k)) for k in TABLE_METRICS
+    ]
     return [card["name"], card["method"], card["experiment"], str(card["state_dim"]), *cells]
 
 

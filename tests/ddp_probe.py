@@ -11,7 +11,11 @@ import torch
 
 def _fingerprint(batch) -> str:
     h = hashlib.sha256()
-    items = batch.values() if isinstance(batch, dict) else (batch if isinstance(batch, (list, tuple)) else [batch])
+    items = (
+        batch.values()
+        if isinstance(batch, dict)
+        else (batch if isinstance(batch, (list, tuple)) else [batch])
+    )
     for x in items:
         if isinstance(x, torch.Tensor):
             h.update(x.detach().cpu().contiguous().numpy().tobytes())

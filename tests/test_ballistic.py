@@ -40,8 +40,11 @@ def test_flat_ground_closed_forms() -> None:
 
 
 def test_trajectory_lands_at_x_max_with_dt() -> None:
-    v0, alpha, y0 = (torch.tensor([20.0], dtype=D), torch.tensor([math.radians(35.0)], dtype=D),
-                     torch.tensor([17.0], dtype=D))
+    v0, alpha, y0 = (
+        torch.tensor([20.0], dtype=D),
+        torch.tensor([math.radians(35.0)], dtype=D),
+        torch.tensor([17.0], dtype=D),
+    )
     tr = trajectories(v0, alpha, y0)
     vs = 20.0 * math.sin(math.radians(35.0))
     t_max = (vs + math.sqrt(vs * vs + 2 * G * 17.0)) / G  # positive root of y(t) = 0
@@ -53,7 +56,9 @@ def test_trajectory_lands_at_x_max_with_dt() -> None:
     # velocities: vx constant, vy the derivative of y (exact central difference for a parabola)
     central = (tr.pos[0, 2:, 1] - tr.pos[0, :-2, 1]) / (2 * tr.dt)
     torch.testing.assert_close(central, tr.vel[0, 1:-1, 1])
-    torch.testing.assert_close(tr.vel[0, :, 0], torch.full((12,), 20.0 * math.cos(math.radians(35.0)), dtype=D))
+    torch.testing.assert_close(
+        tr.vel[0, :, 0], torch.full((12,), 20.0 * math.cos(math.radians(35.0)), dtype=D)
+    )
 
 
 def test_oracle_law_is_seeded_and_in_range() -> None:
@@ -115,7 +120,9 @@ def test_tracker_datamodule_and_validation_set() -> None:
     assert sorted({round(a) for a in angles.tolist()}) == [25, 30, 35, 40, 45, 50, 55]
 
 
-def _kalman_reference(pos: np.ndarray, dt: float, position_var: float, velocity_var: float = 100.0) -> np.ndarray:
+def _kalman_reference(
+    pos: np.ndarray, dt: float, position_var: float, velocity_var: float = 100.0
+) -> np.ndarray:
     """Independent computation: with Q = R = 0 the state is a deterministic linear function of s_0, so the filter's
     estimate after o_1..o_t is the Gaussian conditional mean of s_0 given those exact measurements, pushed forward.
     """
@@ -152,7 +159,9 @@ def test_kalman_exact_convention_matches_two_point_closed_form() -> None:
     torch.testing.assert_close(pred, closed, rtol=0, atol=1e-9)
     err = tracking_error(pred, val["obs"][:, 2:]).item()
     assert err < 1e-20
-    assert err == tracking_error(kalman_predictions(val["obs"], val["dt"]), val["obs"][:, 2:]).item()  # deterministic
+    assert (
+        err == tracking_error(kalman_predictions(val["obs"], val["dt"]), val["obs"][:, 2:]).item()
+    )  # deterministic
 
 
 @pytest.mark.parametrize("position_var", [0.0, 1.0, 4.0])

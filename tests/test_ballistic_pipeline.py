@@ -46,7 +46,10 @@ def test_config_parses(config: Path, registry: Path) -> None:
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.name)
 def test_config_fast_dev_run_exports(config: Path, registry: Path) -> None:
     # a fast_dev_run exports only when asked (issue 16)
-    assert main(["fit", "--config", str(config), "--trainer.fast_dev_run", "true", "--export.fast_dev_run=true"]) == 0
+    assert (
+        main(["fit", "--config", str(config), "--trainer.fast_dev_run", "true", "--export.fast_dev_run=true"])
+        == 0
+    )
     encoder = load_encoder("srlfd-ballistic-s4-k6", registry=registry)
     assert encoder.card["method"] == "srlfd" and encoder.card["recurrent"] is True
     assert encoder.card["n_heads"] == 6 and len(encoder.card["oracles_v0_alpha_deg"]) == 6
@@ -56,15 +59,22 @@ def test_fit_export_load_round_trip(registry: Path) -> None:
     L.seed_everything(0, verbose=False)
     model = RecurrentSRLfD(n_heads=2, state_dim=3, lr=1e-2)
     data = BallisticDataModule(n_oracles=2, iterations_per_epoch=5, seed=0)
-    trainer = L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-                        enable_model_summary=False, callbacks=[ExportEncoder(registry=str(registry))])
+    trainer = L.Trainer(
+        max_epochs=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[ExportEncoder(registry=str(registry))],
+    )
     trainer.fit(model, datamodule=data)
     loaded = load_encoder("srlfd-ballistic-s3-k2", registry=registry)
     obs = next(iter(data.val_dataloader()))["obs"].reshape(-1, 12, 2)
     gen = lambda: torch.Generator().manual_seed(1)  # noqa: E731
     with torch.no_grad():
-        torch.testing.assert_close(loaded.unroll(obs, generator=gen()), model.phi.unroll(obs, generator=gen()),
-                                   rtol=0, atol=0)
+        torch.testing.assert_close(
+            loaded.unroll(obs, generator=gen()), model.phi.unroll(obs, generator=gen()), rtol=0, atol=0
+        )
     assert not any(p.requires_grad for p in loaded.parameters())
     assert loaded.card["metrics"]["val/tracking_error"] > 0
 
@@ -75,13 +85,23 @@ def test_tracker_on_every_baseline(encoder: str, registry: Path, tmp_path: Path)
         from srlfd.nn import LinearRecurrentEncoder
         from srlfd.registry import save_encoder
 
-        save_encoder(LinearRecurrentEncoder(3), encoder, {"method": "srlfd", "experiment": "ballistic", "n_heads": 2},
-                     registry=registry)
+        save_encoder(
+            LinearRecurrentEncoder(3),
+            encoder,
+            {"method": "srlfd", "experiment": "ballistic", "n_heads": 2},
+            registry=registry,
+        )
     summary = train_tracker(encoder, seed=0, budget=TINY, out=tmp_path / "runs")
     run_dir = Path(summary["run_dir"])
     assert run_dir.parent.parent == tmp_path / "runs" / "transfer" / "ballistic"
-    expected = {"ground-truth": "ground-truth", "position": "position", "kalman": "kalman",
-                "random": "random-s4", "end-to-end": "end-to-end-s4", "srlfd-ballistic-s3-k2": "srlfd-s3-k2"}
+    expected = {
+        "ground-truth": "ground-truth",
+        "position": "position",
+        "kalman": "kalman",
+        "random": "random-s4",
+        "end-to-end": "end-to-end-s4",
+        "srlfd-ballistic-s3-k2": "srlfd-s3-k2",
+    }
     assert run_dir.parent.name == expected[encoder] and run_dir.name == "seed0"
     assert list(run_dir.glob("events.out.tfevents.*"))
     on_disk = json.loads((run_dir / "summary.json").read_text())
@@ -119,7 +139,10 @@ def test_tracker_cli_validates_inputs(registry: Path, capsys: pytest.CaptureFixt
 
 def test_tracker_cli_kalman(registry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "k"
-    assert main(["transfer", "tracker", "--encoder", "kalman", "--kalman-position-var", "1", "--out", str(out)]) == 0
+    assert (
+        main(["transfer", "tracker", "--encoder", "kalman", "--kalman-position-var", "1", "--out", str(out)])
+        == 0
+    )
     summary = json.loads((out / "transfer" / "ballistic" / "kalman" / "seed0" / "summary.json").read_text())
     assert summary["kalman_position_var"] == 1.0 and 1e-3 < summary["tracking_error"] < 1.0
 
@@ -133,13 +156,25 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     monkeypatch.setattr(rb, "K_SWEEP", (2, 6))
     monkeypatch.setattr(rb, "SD_SWEEP", (3, 4))
     monkeypatch.chdir(tmp_path)
-    repo_zoo = Path(__file__).resolve().parent.parent / "checkpoints"  # ships srlfd-ballistic-*: must stay untouched
+    repo_zoo = (
+        Path(__file__).resolve().parent.parent / "checkpoints"
+    )  # ships srlfd-ballistic-*: must stay untouched
     zoo_before = [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")]
-    tables = [rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
-              for i in range(2)]
+    tables = [
+        rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
+        for i in range(2)
+    ]
     assert tables[0] == tables[1]
     assert set(tables[0]) == {"table2a", "table2b", "table2c"}
-    for key in ("srlfd-s4-k6", "kalman", "kalman-pvar1", "ground-truth", "position", "random-s4", "end-to-end-s4"):
+    for key in (
+        "srlfd-s4-k6",
+        "kalman",
+        "kalman-pvar1",
+        "ground-truth",
+        "position",
+        "random-s4",
+        "end-to-end-s4",
+    ):
         assert f"`{key}`" in tables[0]["table2a"]
     assert "`srlfd-s4-k2`" in tables[0]["table2b"] and "`srlfd-s4-k6`" in tables[0]["table2b"]
     assert "`srlfd-s3-k6`" in tables[0]["table2c"]
@@ -148,21 +183,34 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     assert (tmp_path / "runs0" / "registry" / "seed0" / "srlfd-ballistic-s4-k6.json").is_file()
     assert (tmp_path / "runs0" / "pretrain" / "ballistic" / "srlfd-s4-k6" / "seed0").is_dir()
     assert [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")] == zoo_before, (
-        "reproduce wrote into the repo's checkpoints/; it must write under <out>/registry only")
+        "reproduce wrote into the repo's checkpoints/; it must write under <out>/registry only"
+    )
     # Each exported card says how to reproduce it and what its tracker measured.
     reg = tmp_path / "runs0" / "registry" / "seed0"
-    for name in ("srlfd-ballistic-s4-k6", "srlfd-ballistic-s3-k6", "srlfd-ballistic-s4-k2", "random-ballistic-s4"):
+    for name in (
+        "srlfd-ballistic-s4-k6",
+        "srlfd-ballistic-s3-k6",
+        "srlfd-ballistic-s4-k2",
+        "random-ballistic-s4",
+    ):
         card = json.loads((reg / f"{name}.json").read_text())
         assert card["command"] == "srlfd reproduce ballistic --budget quick --seeds 1 --sweep-seeds 1"
         assert card["budget"] == "quick" and card["config"] and card["seed"] == 0
         tracker = card["transfer"]["tracker"]
         assert tracker["seeds"] == [0] and tracker["command"] == card["command"]
-        summary_dir = {"srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6", "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
-                       "srlfd-ballistic-s4-k2": "ballistic-sweep-k/srlfd-s4-k2", "random-ballistic-s4": "ballistic/random-s4"}[name]
-        summary = json.loads((tmp_path / "runs0" / "transfer" / summary_dir / "seed0" / "summary.json").read_text())
+        summary_dir = {
+            "srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6",
+            "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
+            "srlfd-ballistic-s4-k2": "ballistic-sweep-k/srlfd-s4-k2",
+            "random-ballistic-s4": "ballistic/random-s4",
+        }[name]
+        summary = json.loads(
+            (tmp_path / "runs0" / "transfer" / summary_dir / "seed0" / "summary.json").read_text()
+        )
         assert tracker["tracking_error"] == summary["tracking_error"]
     assert json.loads((reg / "srlfd-ballistic-s4-k6.json").read_text())["dataset_id"] == (
-        "generated:ballistic-oracles-k6-seed0")
+        "generated:ballistic-oracles-k6-seed0"
+    )
 
 
 def test_exported_random_baseline_is_the_trackers(tmp_path: Path) -> None:
@@ -170,8 +218,9 @@ def test_exported_random_baseline_is_the_trackers(tmp_path: Path) -> None:
     from srlfd.reproduce.ballistic import export_random_baseline
     from srlfd.transfer.tracker import _build_states
 
-    name = export_random_baseline(4, seed=3, registry=tmp_path / "reg", command="srlfd reproduce ballistic",
-                                  budget_name="quick")
+    name = export_random_baseline(
+        4, seed=3, registry=tmp_path / "reg", command="srlfd reproduce ballistic", budget_name="quick"
+    )
     loaded = load_encoder(name, registry=tmp_path / "reg")
     built = _build_states("random", 4, seed=3, registry=None)[0].encoder
     for key, value in built.state_dict().items():
@@ -189,8 +238,15 @@ def test_cosine_schedule_anneals_to_zero(tmp_path: Path) -> None:
         def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):  # type: ignore[no-untyped-def]
             seen.append(trainer.optimizers[0].param_groups[0]["lr"])
 
-    trainer = L.Trainer(max_epochs=2, accelerator="cpu", logger=False, enable_checkpointing=False,
-                        enable_progress_bar=False, enable_model_summary=False, callbacks=[Record()])
+    trainer = L.Trainer(
+        max_epochs=2,
+        accelerator="cpu",
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[Record()],
+    )
     trainer.fit(model, datamodule=data)
     assert len(seen) == 10 and seen[0] == pytest.approx(1e-2)
     assert all(a > b for a, b in zip(seen, seen[1:], strict=False)) and seen[-1] < 1e-3
@@ -213,7 +269,9 @@ def test_tracker_standardizer_whitens_states_and_keeps_constant_dims() -> None:
     torch.testing.assert_close(s.std(0), torch.ones(4), atol=1e-4, rtol=0)
 
     class WithConstant(nn.Module):  # a dimension equal to 7 everywhere carries nothing to rescale
-        def forward(self, b: dict[str, torch.Tensor], generator: torch.Generator | None = None) -> torch.Tensor:
+        def forward(
+            self, b: dict[str, torch.Tensor], generator: torch.Generator | None = None
+        ) -> torch.Tensor:
             return torch.cat([b["obs"], torch.full_like(b["obs"][..., :1], 7.0)], dim=-1)
 
     module = TrackerModule(WithConstant(), 3, standardize=True)
@@ -229,7 +287,9 @@ def test_tracker_standardize_and_train_law_are_wired(registry: Path, tmp_path: P
     std = train_tracker("ground-truth", seed=0, budget=replace(TINY, standardize=True), out=tmp_path / "b")
     assert raw["standardize"] is False and std["standardize"] is True
     assert std["val_history"] != raw["val_history"]
-    narrow = train_tracker("ground-truth", seed=0, budget=replace(TINY, train_law="validation"), out=tmp_path / "c")
+    narrow = train_tracker(
+        "ground-truth", seed=0, budget=replace(TINY, train_law="validation"), out=tmp_path / "c"
+    )
     assert raw["train_law"] == "oracles" and narrow["train_law"] == "validation"
     assert narrow["val_history"] != raw["val_history"]
 
@@ -256,8 +316,10 @@ def test_quiet_lightning_silences_trainer_banners_in_a_fresh_process() -> None:
     import subprocess
     import sys
 
-    code = ("from srlfd.runs import quiet_lightning\nquiet_lightning()\n"
-            "import lightning as L\nL.Trainer(accelerator='cpu', logger=False, enable_progress_bar=False)\n")
+    code = (
+        "from srlfd.runs import quiet_lightning\nquiet_lightning()\n"
+        "import lightning as L\nL.Trainer(accelerator='cpu', logger=False, enable_progress_bar=False)\n"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "GPU available" not in out.stdout + out.stderr

@@ -27,16 +27,28 @@ REPO = Path(__file__).resolve().parent.parent
 QUICK = REPO / "configs" / "ballistic" / "srlfd-quick.yaml"
 REACHER = REPO / "configs" / "reacher"
 SHIPPED = "srlfd-ballistic-s4-k6"
-TINY_FIT = ["--trainer.max_epochs=2", "--data.init_args.iterations_per_epoch=3", "--trainer.enable_model_summary=false"]
+TINY_FIT = [
+    "--trainer.max_epochs=2",
+    "--data.init_args.iterations_per_epoch=3",
+    "--trainer.enable_model_summary=false",
+]
 
 
 def _fit_args(tmp_path: Path, *extra: str) -> list[str]:
-    return ["fit", "--config", str(QUICK), f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}", *TINY_FIT,
-            *extra]
+    return [
+        "fit",
+        "--config",
+        str(QUICK),
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        *TINY_FIT,
+        *extra,
+    ]
 
 
 def _digest(folder: Path) -> dict[str, str]:
-    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.rglob("*")) if p.is_file()
+    }
 
 
 @pytest.fixture
@@ -61,7 +73,10 @@ def test_default_write_path_and_search_order(checkout: Path, tmp_path: Path) -> 
 
     mine = tmp_path / "data" / "srlfd" / "registry"
     assert user_registry() == mine
-    assert registry_paths() == [mine, tmp_path / "checkpoints"]  # ./checkpoints and the zoo are one folder here
+    assert registry_paths() == [
+        mine,
+        tmp_path / "checkpoints",
+    ]  # ./checkpoints and the zoo are one folder here
     path = save_encoder(LinearRecurrentEncoder(4), SHIPPED, {"method": "mine"})
     assert path.parent == mine  # the old default: ./checkpoints, i.e. into the shipped zoo
     assert load_encoder(SHIPPED).card["method"] == "mine"  # the user's entry comes first on the search path
@@ -97,7 +112,9 @@ def test_collision_is_refused_before_training(tmp_path: Path, capsys) -> None:
     card = tmp_path / "registry" / f"{SHIPPED}.json"
     before = card.read_bytes()
     capsys.readouterr()
-    assert main(_fit_args(tmp_path, "--export.overwrite=false", "--trainer.logger.init_args.version=again")) == 2
+    assert (
+        main(_fit_args(tmp_path, "--export.overwrite=false", "--trainer.logger.init_args.version=again")) == 2
+    )
     err = capsys.readouterr().err
     assert "already exists" in err and "--export.overwrite=true" in err and "Traceback" not in err
     assert not (tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "again").exists(), "it trained first"
@@ -112,8 +129,14 @@ def test_export_callback_checks_before_the_first_step(tmp_path: Path) -> None:
 
     save_encoder(LinearRecurrentEncoder(3), "srlfd-ballistic-s3-k2", {}, registry=tmp_path / "zoo")
     model = RecurrentSRLfD(n_heads=2, state_dim=3)
-    trainer = L.Trainer(max_steps=3, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-                        enable_model_summary=False, callbacks=[ExportEncoder(registry=str(tmp_path / "zoo"))])
+    trainer = L.Trainer(
+        max_steps=3,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        callbacks=[ExportEncoder(registry=str(tmp_path / "zoo"))],
+    )
     with pytest.raises(SrlfdError, match="--export.overwrite=true"):
         trainer.fit(model, datamodule=BallisticDataModule(n_oracles=2, iterations_per_epoch=3))
     assert trainer.global_step == 0
@@ -131,8 +154,9 @@ def _assert_same_encoder(exported: torch.nn.Module, module: torch.nn.Module, obs
     with torch.no_grad():
         if getattr(exported, "recurrent", False):
             gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
-            torch.testing.assert_close(exported.unroll(obs, generator=gen()), phi.unroll(obs, generator=gen()),
-                                       rtol=0, atol=0)
+            torch.testing.assert_close(
+                exported.unroll(obs, generator=gen()), phi.unroll(obs, generator=gen()), rtol=0, atol=0
+            )
         else:
             torch.testing.assert_close(exported(obs), phi(obs), rtol=0, atol=0)
 
@@ -143,7 +167,9 @@ def test_export_of_ballistic_fit_checkpoints(tmp_path: Path, capsys) -> None:
     obs = BallisticDataModule().val_dataloader().dataset[0]["obs"].reshape(-1, 12, 2)
     for which in ("best", "last"):
         ckpt = ckpts / f"{which}.ckpt"
-        assert "_class_path" in torch.load(ckpt, weights_only=True)["hyper_parameters"]  # what LightningCLI writes
+        assert (
+            "_class_path" in torch.load(ckpt, weights_only=True)["hyper_parameters"]
+        )  # what LightningCLI writes
         name = f"my-ballistic-{which}"
         assert main(["export", str(ckpt), "--name", name, "--registry", str(tmp_path / "myreg")]) == 0
         exported = load_encoder(name, registry=tmp_path / "myreg")
@@ -153,8 +179,13 @@ def test_export_of_ballistic_fit_checkpoints(tmp_path: Path, capsys) -> None:
         assert exported.card["checkpoint"] == str(ckpt)
 
 
-REACHER_CONFIGS = ["srlfd-reacher-s16.yaml", "ae-reacher-s16.yaml", "vae-reacher-s16.yaml", "pca-reacher-s16.yaml",
-                   "random-reacher-s16.yaml"]
+REACHER_CONFIGS = [
+    "srlfd-reacher-s16.yaml",
+    "ae-reacher-s16.yaml",
+    "vae-reacher-s16.yaml",
+    "pca-reacher-s16.yaml",
+    "random-reacher-s16.yaml",
+]
 
 
 @pytest.fixture(scope="module")
@@ -168,17 +199,30 @@ def test_export_of_reacher_fit_checkpoints(config: str, demos, tmp_path: Path) -
     carry ``_class_path`` / ``_instantiator``), fitted on tiny synthetic demonstrations."""
     from srlfd.lightning_cli import SrlfdCLI
 
-    args = ["--config", str(REACHER / config), f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
-            "--trainer.accelerator=cpu", "--trainer.devices=1", "--trainer.precision=32-true",
-            "--trainer.enable_model_summary=false"]
+    args = [
+        "--config",
+        str(REACHER / config),
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        "--trainer.accelerator=cpu",
+        "--trainer.devices=1",
+        "--trainer.precision=32-true",
+        "--trainer.enable_model_summary=false",
+    ]
     if not config.startswith("random"):
         args.append("--trainer.max_epochs=1")
     if config.startswith("srlfd"):
         args.append("--model.init_args.tasks=2")
     cli = SrlfdCLI(args=args, run=False)
-    dm = ReacherDemoDataModule.from_arrays(*demos, dataset="synthetic/reacher-k2-train-v0", tasks=2,
-                                           mode=cli.datamodule.mode, batch_per_task=4, image_batch_size=24,
-                                           val_batch_size=16, steps_per_epoch=2)
+    dm = ReacherDemoDataModule.from_arrays(
+        *demos,
+        dataset="synthetic/reacher-k2-train-v0",
+        tasks=2,
+        mode=cli.datamodule.mode,
+        batch_per_task=4,
+        image_batch_size=24,
+        val_batch_size=16,
+        steps_per_epoch=2,
+    )
     cli.trainer.fit(cli.model, datamodule=dm)
     last = tmp_path / "last.ckpt"
     cli.trainer.save_checkpoint(last)
@@ -199,10 +243,22 @@ def test_export_of_reacher_fit_checkpoints(config: str, demos, tmp_path: Path) -
     [
         (b"", "cannot read checkpoint"),
         ({"srlfd_class_path": "srlfd.nn.ConvEncoder", "state_dict": {}, "hyper_parameters": {}}, "not a"),
-        ({"srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD", "state_dict": {},
-          "hyper_parameters": {"n_heads": 2}}, "weights do not fit"),
-        ({"srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD", "state_dict": {},
-          "hyper_parameters": {"no_such_arg": 2}}, "cannot build"),
+        (
+            {
+                "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD",
+                "state_dict": {},
+                "hyper_parameters": {"n_heads": 2},
+            },
+            "weights do not fit",
+        ),
+        (
+            {
+                "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD",
+                "state_dict": {},
+                "hyper_parameters": {"no_such_arg": 2},
+            },
+            "cannot build",
+        ),
     ],
     ids=["empty-file", "not-a-method", "missing-keys", "unknown-hparam"],
 )
@@ -222,8 +278,14 @@ def test_predict_writes_encoder_states(tmp_path: Path, capsys) -> None:
     assert main(_fit_args(tmp_path)) == 0
     best = tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "seed0-quick" / "checkpoints" / "best.ckpt"
     capsys.readouterr()
-    args = ["predict", "--config", str(QUICK), f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
-            "--trainer.logger.init_args.version=predict", f"--ckpt_path={best}"]
+    args = [
+        "predict",
+        "--config",
+        str(QUICK),
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        "--trainer.logger.init_args.version=predict",
+        f"--ckpt_path={best}",
+    ]
     assert main(args) == 0  # the old code: "Trainer.predict requires forward"
     path = tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "predict" / "predictions.pt"
     assert f"wrote predictions to {path}" in capsys.readouterr().out
@@ -242,7 +304,9 @@ def test_ballistic_test_split_is_held_out() -> None:
     test = next(iter(dm.test_dataloader()))  # the old code returned the validation set
     assert test["obs"].shape[1] != val["obs"].shape[1] or not torch.equal(test["obs"], val["obs"])
     y0 = test["obs"][:, :, 0, 1]
-    assert not any(torch.isclose(y0, torch.tensor(v)).any() for v in VAL_Y0), "test paths start on the val grid"
+    assert not any(torch.isclose(y0, torch.tensor(v)).any() for v in VAL_Y0), (
+        "test paths start on the val grid"
+    )
     train = next(iter(dm.train_dataloader()))
     assert not torch.isin(y0.flatten(), train["obs"][:, :, 0, 1].flatten()).any()
     again = next(iter(BallisticDataModule(n_oracles=3, iterations_per_epoch=2).test_dataloader()))
@@ -252,8 +316,10 @@ def test_ballistic_test_split_is_held_out() -> None:
 def test_srlfd_test_on_ballistic_reports_test_metrics(tmp_path: Path) -> None:
     from srlfd.lightning_cli import SrlfdCLI
 
-    cli = SrlfdCLI(args=["--config", str(QUICK), "--trainer.logger=false", "--trainer.enable_model_summary=false"],
-                   run=False)
+    cli = SrlfdCLI(
+        args=["--config", str(QUICK), "--trainer.logger=false", "--trainer.enable_model_summary=false"],
+        run=False,
+    )
     test = cli.trainer.test(cli.model, datamodule=cli.datamodule, verbose=False)[0]
     val = cli.trainer.validate(cli.model, datamodule=cli.datamodule, verbose=False)[0]
     assert set(test) == {"test/loss", "test/tracking_error"}
@@ -261,8 +327,12 @@ def test_srlfd_test_on_ballistic_reports_test_metrics(tmp_path: Path) -> None:
 
 
 def test_srlfd_test_on_reacher_says_there_is_no_test_split(tmp_path: Path, capsys) -> None:
-    args = ["test", "--config", str(REACHER / "srlfd-reacher-s16.yaml"),
-            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"]
+    args = [
+        "test",
+        "--config",
+        str(REACHER / "srlfd-reacher-s16.yaml"),
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+    ]
     assert main(args) == 2  # the old code re-ran validation and called it test
     err = capsys.readouterr().err
     assert "no test split" in err and "srlfd validate" in err and "Traceback" not in err
@@ -270,8 +340,13 @@ def test_srlfd_test_on_reacher_says_there_is_no_test_split(tmp_path: Path, capsy
 
 # --- item 6: a model/data mismatch is one line naming the fix --------------------------------------------------
 def test_tasks_mismatch_is_one_line(tmp_path: Path, capsys) -> None:
-    args = ["fit", "--config", str(REACHER / "srlfd-reacher-s16.yaml"), "--data.init_args.tasks=2",
-            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"]
+    args = [
+        "fit",
+        "--config",
+        str(REACHER / "srlfd-reacher-s16.yaml"),
+        "--data.init_args.tasks=2",
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+    ]
     assert main(args) == 2
     err = capsys.readouterr().err
     assert "--model.init_args.tasks=2" in err and "Traceback" not in err
@@ -312,7 +387,13 @@ def test_zoo_show_into_a_closed_pipe(tmp_path: Path) -> None:
     # a card larger than a pipe's buffer, so the writer is still writing when `head` leaves
     save_encoder(LinearRecurrentEncoder(2), "big-card-s2", {"note": "x" * 300_000}, registry=tmp_path / "big")
     cmd = f"{sys.executable} -m srlfd.cli zoo show big-card-s2 --registry {tmp_path / 'big'} | head -c 5"
-    proc = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=120,
-                          env={**os.environ, "OMP_NUM_THREADS": "1"})
-    assert proc.stdout == "{\n  \""
+    proc = subprocess.run(
+        cmd,
+        shell=True,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
+    assert proc.stdout == '{\n  "'
     assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr

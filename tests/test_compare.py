@@ -23,7 +23,9 @@ SERIES = {
 }
 
 
-def _write(root: Path, method: str, s: int, k: int | None, seed: int, values: list[float], step0: int = 0) -> Path:
+def _write(
+    root: Path, method: str, s: int, k: int | None, seed: int, values: list[float], step0: int = 0
+) -> Path:
     w = summary_writer(root, "transfer", "ballistic", method, s, k, seed, {"budget": "quick"})
     for i, v in enumerate(values):
         w.add_scalar(METRIC, v, global_step=step0 + 10 * i)
@@ -55,7 +57,8 @@ def test_layout_names() -> None:
     assert group_name("srlfd", 4, 6) == "srlfd-s4-k6"
     assert group_name("kalman") == "kalman"
     assert run_dir("runs", "transfer", "reacher-noisy", "pca", 16, seed=3) == Path(
-        "runs/transfer/reacher-noisy/pca-s16/seed3")
+        "runs/transfer/reacher-noisy/pca-s16/seed3"
+    )
     with pytest.raises(SrlfdError, match="valid run-folder name"):
         run_dir("runs", "transfer", "ballistic", "a/b")
     with pytest.raises(SrlfdError, match="contradicts"):
@@ -64,9 +67,14 @@ def test_layout_names() -> None:
 
 def test_table_numbers_grouping_and_last(runs_root: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    md = report(runs_root / "transfer", out, metric=METRIC, last=2, paper={"ballistic/srlfd-s4-k6": [1.0, 0.5]})
+    md = report(
+        runs_root / "transfer", out, metric=METRIC, last=2, paper={"ballistic/srlfd-s4-k6": [1.0, 0.5]}
+    )
     rows = _csv(out)
-    assert set(rows) == {"ballistic/srlfd-s4-k6", "ballistic/random-s4"}  # seeds grouped, seed folder stripped
+    assert set(rows) == {
+        "ballistic/srlfd-s4-k6",
+        "ballistic/random-s4",
+    }  # seeds grouped, seed folder stripped
     finals = [0.75, 1.25, 1.625]  # mean of the last 2 values of each seed
     srlfd = rows["ballistic/srlfd-s4-k6"]
     assert int(srlfd["n_seeds"]) == 3 and srlfd["seeds"] == "0;1;2"
@@ -87,7 +95,9 @@ def test_table_numbers_grouping_and_last(runs_root: Path, tmp_path: Path) -> Non
     assert float(_csv(out)["ballistic/srlfd-s4-k6"]["mean"]) == pytest.approx(1e3 * (0.5 + 1.0 + 1.25) / 3)
     # --last larger than the run: all evaluations averaged, and said so
     md = report(runs_root / "transfer" / "ballistic", out, metric=METRIC, last=10)
-    assert float(_csv(out)["random-s4"]["mean"]) == pytest.approx((7.5 + 7.25) / 2)  # group keys relative to RUNDIR
+    assert float(_csv(out)["random-s4"]["mean"]) == pytest.approx(
+        (7.5 + 7.25) / 2
+    )  # group keys relative to RUNDIR
     assert "only 4 evaluations (< --last 10)" in md
 
 
@@ -141,7 +151,10 @@ def test_corrupt_truncated_empty_runs_are_skipped(runs_root: Path, tmp_path: Pat
 
     md = report(runs_root, tmp_path / "out", metric=METRIC, last=1)
     rows = _csv(tmp_path / "out")
-    assert rows["transfer/ballistic/srlfd-s4-k6"]["seeds"] == "0" and rows["transfer/ballistic/random-s4"]["n_seeds"] == "2"
+    assert (
+        rows["transfer/ballistic/srlfd-s4-k6"]["seeds"] == "0"
+        and rows["transfer/ballistic/random-s4"]["n_seeds"] == "2"
+    )
     skipped = md.split("Skipped runs:")[1]
     assert "`transfer/ballistic/srlfd-s4-k6/seed1`: truncated" in skipped
     assert "`transfer/ballistic/srlfd-s4-k6/seed2`: corrupt" in skipped and "crc" in skipped
@@ -152,8 +165,11 @@ def test_corrupt_truncated_empty_runs_are_skipped(runs_root: Path, tmp_path: Pat
 
 
 def test_unknown_metric_lists_tags(runs_root: Path, tmp_path: Path) -> None:
-    with pytest.raises(SrlfdError, match=r"'eval/success_rate'.*tags found: train/loss \(5 runs\), "
-                                         r"val/tracking_error \(5 runs\)"):
+    with pytest.raises(
+        SrlfdError,
+        match=r"'eval/success_rate'.*tags found: train/loss \(5 runs\), "
+        r"val/tracking_error \(5 runs\)",
+    ):
         report(runs_root, tmp_path / "out", metric="eval/success_rate")
     # a metric that only some runs have: those without it are skipped, naming their tags
     w = summary_writer(runs_root, "transfer", "ballistic", "pca", 4, seed=0)
@@ -166,8 +182,18 @@ def test_unknown_metric_lists_tags(runs_root: Path, tmp_path: Path) -> None:
 def test_cli(runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paper = tmp_path / "paper.json"
     paper.write_text('{"ballistic/random-s4": 6.0, "ballistic/nope": 1}')
-    rc = main(["compare", str(runs_root / "transfer"), "--last", "2", "--out", str(tmp_path / "o"),
-               "--paper", str(paper)])
+    rc = main(
+        [
+            "compare",
+            str(runs_root / "transfer"),
+            "--last",
+            "2",
+            "--out",
+            str(tmp_path / "o"),
+            "--paper",
+            str(paper),
+        ]
+    )
     out = capsys.readouterr().out
     assert rc == 0 and "| `ballistic/random-s4` | 2 | 6.25 ± 0.354 | 6.00 |" in out
     assert "Paper values matching no group: `ballistic/nope`" in out
@@ -185,21 +211,34 @@ def _hparams_session(path: Path) -> tuple[str, dict[str, object]]:
             for v in ev.summary.value:
                 if v.tag == metadata.SESSION_START_INFO_TAG:
                     info = metadata.parse_session_start_info_plugin_data(v.metadata.plugin_data.content)
-                    values = {k: x.WhichOneof("kind") and getattr(x, x.WhichOneof("kind")) for k, x in info.hparams.items()}
+                    values = {
+                        k: x.WhichOneof("kind") and getattr(x, x.WhichOneof("kind"))
+                        for k, x in info.hparams.items()
+                    }
                     return info.group_name, values
     raise AssertionError(f"no hparams session in {path}")
 
 
 def test_lightning_and_sb3_loggers_write_in_the_layout(tmp_path: Path) -> None:
-    logger = make_logger(tmp_path, "fit", "ballistic", "srlfd", 4, 6, seed=2, hparams={"budget": "quick", "lr": 1e-4})
+    logger = make_logger(
+        tmp_path, "fit", "ballistic", "srlfd", 4, 6, seed=2, hparams={"budget": "quick", "lr": 1e-4}
+    )
     expected = tmp_path / "fit" / "ballistic" / "srlfd-s4-k6" / "seed2"
     assert Path(logger.log_dir) == expected
     logger.log_metrics({METRIC: 0.5}, step=10)
     logger.finalize("success")
     group, hp = _hparams_session(expected)
     assert group == "srlfd-s4-k6"
-    assert hp == {"phase": "fit", "experiment": "ballistic", "method": "srlfd", "state_dim": 4.0, "k": 6.0,
-                  "seed": 2.0, "budget": "quick", "lr": pytest.approx(1e-4)}
+    assert hp == {
+        "phase": "fit",
+        "experiment": "ballistic",
+        "method": "srlfd",
+        "state_dim": 4.0,
+        "k": 6.0,
+        "seed": 2.0,
+        "budget": "quick",
+        "lr": pytest.approx(1e-4),
+    }
 
     sb3 = sb3_logger(tmp_path, "fit", "ballistic", "srlfd", 4, 6, seed=3, formats=("tensorboard",))
     sb3.record(METRIC, 1.5)

@@ -15,13 +15,28 @@ TESTS = Path(__file__).resolve().parent
 
 def _fit_ddp(tmp_path: Path, config: Path, *overrides: str) -> Path:
     probe = tmp_path / "probe"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
-           "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "srlfd.cli", "fit", "--config", str(config),
-           "--trainer.strategy=ddp", "--trainer.devices=2", "--trainer.accelerator=cpu",
-           "--trainer.enable_progress_bar=false", "--trainer.enable_model_summary=false",
-           f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
-           "--trainer.callbacks+=ddp_probe.BatchProbe", f"--trainer.callbacks.out_dir={probe}", *overrides]
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]),
+        "OMP_NUM_THREADS": "1",
+    }
+    cmd = [
+        sys.executable,
+        "-m",
+        "srlfd.cli",
+        "fit",
+        "--config",
+        str(config),
+        "--trainer.strategy=ddp",
+        "--trainer.devices=2",
+        "--trainer.accelerator=cpu",
+        "--trainer.enable_progress_bar=false",
+        "--trainer.enable_model_summary=false",
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        "--trainer.callbacks+=ddp_probe.BatchProbe",
+        f"--trainer.callbacks.out_dir={probe}",
+        *overrides,
+    ]
     proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     return probe
@@ -38,8 +53,12 @@ def _check_ranks(probe: Path, registry: Path, name: str) -> None:
 
 
 def test_ballistic_srlfd_under_ddp(tmp_path):
-    _fit_ddp(tmp_path, REPO / "configs" / "ballistic" / "srlfd-quick.yaml",
-             "--data.init_args.iterations_per_epoch=5", "--trainer.max_epochs=1")
+    _fit_ddp(
+        tmp_path,
+        REPO / "configs" / "ballistic" / "srlfd-quick.yaml",
+        "--data.init_args.iterations_per_epoch=5",
+        "--trainer.max_epochs=1",
+    )
     _check_ranks(tmp_path / "probe", tmp_path / "registry", "srlfd-ballistic-s4-k6")
 
 
@@ -48,8 +67,14 @@ def test_image_srlfd_under_ddp(tmp_path, monkeypatch):
     from srlfd.demos import generate_demos
 
     generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
-    _fit_ddp(tmp_path, REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml",
-             "--data.init_args.dataset=srlfd/reacher-k2-train-v0", "--data.init_args.tasks=2",
-             "--data.init_args.batch_per_task=4", "--data.init_args.steps_per_epoch=3",
-             "--model.init_args.tasks=2", "--trainer.max_epochs=1")
+    _fit_ddp(
+        tmp_path,
+        REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml",
+        "--data.init_args.dataset=srlfd/reacher-k2-train-v0",
+        "--data.init_args.tasks=2",
+        "--data.init_args.batch_per_task=4",
+        "--data.init_args.steps_per_epoch=3",
+        "--model.init_args.tasks=2",
+        "--trainer.max_epochs=1",
+    )
     _check_ranks(tmp_path / "probe", tmp_path / "registry", "srlfd-reacher-s16")

@@ -46,7 +46,15 @@ def test_round_trip_equals_what_the_oracle_produced(small):
     assert np.array_equal(np.flatnonzero(~train.has_action), ends)
     # Replaying path (task 2, path 1) from its seed gives the very same frames, states and actions.
     p = 2 * 3 + 1
-    job = ("reacher", "analytic", None, 64, 2, tuple(goals[2].astype(np.float64)), demos._path_seed(0, "train", 2, 1))
+    job = (
+        "reacher",
+        "analytic",
+        None,
+        64,
+        2,
+        tuple(goals[2].astype(np.float64)),
+        demos._path_seed(0, "train", 2, 1),
+    )
     replay = demos._rollout(job)
     sl = slice(train.episode_start[p], ends[p] + 1)
     np.testing.assert_array_equal(train.pixels[sl], replay["pixels"])
@@ -111,8 +119,10 @@ def test_workers_give_the_same_data_noisy(minari_root, tmp_path, monkeypatch):
 def test_cli_generates_and_reports(minari_root, capsys):
     from srlfd.cli import main
 
-    assert main(["demos", "reacher", "--tasks", "2", "--train-paths", "1", "--val-paths", "1",
-                 "--no-progress"]) == 0
+    assert (
+        main(["demos", "reacher", "--tasks", "2", "--train-paths", "1", "--val-paths", "1", "--no-progress"])
+        == 0
+    )
     assert capsys.readouterr().out.split() == ["srlfd/reacher-k2-train-v0", "srlfd/reacher-k2-val-v0"]
     assert main(["demos", "info", "srlfd/reacher-k2-val-v0"]) == 0
     assert '"split": "val"' in capsys.readouterr().out
@@ -128,10 +138,16 @@ def test_sac_oracle_demos_from_registry(minari_root, tmp_path):
 
     torch.manual_seed(0)
     registry = tmp_path / "registry"
-    save_encoder(SacActor(hidden=(16,)), "reacher-sac", {"method": "sac-oracle", "experiment": "reacher",
-                                                         "state_dim": 4}, registry=registry)
+    save_encoder(
+        SacActor(hidden=(16,)),
+        "reacher-sac",
+        {"method": "sac-oracle", "experiment": "reacher", "state_dim": 4},
+        registry=registry,
+    )
     (did,) = demos.generate_demos("reacher", 1, 2, 0, oracle="sac", registry=str(registry))
     arrays = demos.load_demos(did)
     assert arrays.metadata["oracle"] == "sac"
-    acts = load("sac", registry=str(registry)).act(arrays.state[arrays.has_action], arrays.goal[arrays.has_action])
+    acts = load("sac", registry=str(registry)).act(
+        arrays.state[arrays.has_action], arrays.goal[arrays.has_action]
+    )
     np.testing.assert_allclose(arrays.actions[arrays.has_action], acts, atol=1e-6)

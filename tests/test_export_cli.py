@@ -76,8 +76,13 @@ def _fit(tmp_path, max_epochs=3, spoil=False):
     ckpt = ModelCheckpoint(dirpath=tmp_path / "ckpt", monitor="val/loss", mode="min", save_last=True)
     export = ExportEncoder(registry=str(tmp_path / "zoo"), budget="test")
     callbacks = [ckpt, export, *([SpoilAfterFirstEpoch()] if spoil else [])]
-    trainer = L.Trainer(max_epochs=max_epochs, callbacks=callbacks, logger=False, enable_progress_bar=False,
-                        enable_model_summary=False)
+    trainer = L.Trainer(
+        max_epochs=max_epochs,
+        callbacks=callbacks,
+        logger=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+    )
     trainer.fit(model, datamodule=TinyData())
     model.spoiler = callbacks[-1] if spoil else None
     return model, ckpt, export
@@ -103,12 +108,22 @@ def test_export_callback_exports_best_checkpoint(tmp_path):
 
 def test_srlfd_export_command(tmp_path, capsys):
     _, ckpt, _ = _fit(tmp_path, max_epochs=1)
-    args = ["export", ckpt.best_model_path, "--name", "tiny-test-exported-s8", "--registry", str(tmp_path / "r2")]
+    args = [
+        "export",
+        ckpt.best_model_path,
+        "--name",
+        "tiny-test-exported-s8",
+        "--registry",
+        str(tmp_path / "r2"),
+    ]
     # TinyMethod lives in this test file, outside the srlfd packages: refused unless the user opts in.
     assert main(args) == 2
     assert "outside the srlfd packages" in capsys.readouterr().err
     assert main([*args, "--trust-class-path"]) == 0
-    assert load_encoder("tiny-test-exported-s8", registry=tmp_path / "r2").card["checkpoint"] == ckpt.best_model_path
+    assert (
+        load_encoder("tiny-test-exported-s8", registry=tmp_path / "r2").card["checkpoint"]
+        == ckpt.best_model_path
+    )
 
 
 def test_srlfd_export_refuses_a_non_srlfd_checkpoint(tmp_path, capsys):

@@ -21,7 +21,9 @@ def demos():
 
 def _datamodule(demos, **kw) -> ReacherDemoDataModule:
     train, val = demos
-    return ReacherDemoDataModule.from_arrays(train, val, dataset="synthetic/reacher-k2-train-v0", tasks=TASKS, **kw)
+    return ReacherDemoDataModule.from_arrays(
+        train, val, dataset="synthetic/reacher-k2-train-v0", tasks=TASKS, **kw
+    )
 
 
 def test_config_files_match_generator():
@@ -49,8 +51,13 @@ def test_config_parses_alone(name):
 
 
 # One config per method (the experiment / size variants only change two numbers, checked above).
-FIT_CONFIGS = ["srlfd-reacher-s16.yaml", "ae-reacher-noisy-s16.yaml", "vae-reacher-s48.yaml",
-               "pca-reacher-s16.yaml", "random-reacher-noisy-s48.yaml"]
+FIT_CONFIGS = [
+    "srlfd-reacher-s16.yaml",
+    "ae-reacher-noisy-s16.yaml",
+    "vae-reacher-s48.yaml",
+    "pca-reacher-s16.yaml",
+    "random-reacher-noisy-s48.yaml",
+]
 
 
 @pytest.mark.parametrize("name", FIT_CONFIGS)
@@ -60,15 +67,26 @@ def test_config_fits_and_exports(name, demos, tmp_path, monkeypatch):
     torch.set_num_threads(1)
     registry = tmp_path / "zoo"
     monkeypatch.setenv("SRLFD_REGISTRY", str(registry))
-    args = ["--config", str(CONFIG_DIR / name), f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
-            "--trainer.accelerator=cpu", "--trainer.devices=1"]
+    args = [
+        "--config",
+        str(CONFIG_DIR / name),
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        "--trainer.accelerator=cpu",
+        "--trainer.devices=1",
+    ]
     if not name.startswith("random"):
         args += ["--trainer.max_epochs=1"]
     if name.startswith("srlfd"):
         args += [f"--model.init_args.tasks={TASKS}"]
     cli = SrlfdCLI(args=args, run=False)
-    dm = _datamodule(demos, mode=cli.datamodule.mode, batch_per_task=4, image_batch_size=24, val_batch_size=16,
-                     steps_per_epoch=2)
+    dm = _datamodule(
+        demos,
+        mode=cli.datamodule.mode,
+        batch_per_task=4,
+        image_batch_size=24,
+        val_batch_size=16,
+        steps_per_epoch=2,
+    )
     cli.trainer.fit(cli.model, datamodule=dm)
     module = cli.model
     exported = module.export_name()
@@ -113,8 +131,14 @@ def test_srlfd_learns_and_validates_per_head(demos):
     model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
     dm.setup("fit")
     before = model.evaluate(dm.val_dataloader())
-    trainer = L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-                        enable_model_summary=False, accelerator="cpu")
+    trainer = L.Trainer(
+        max_epochs=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+    )
     trainer.fit(model, dm)
     after = model.evaluate(dm.val_dataloader())
     assert set(after) == {"val/loss", *(f"val/loss_head{k}" for k in range(TASKS))}
@@ -164,8 +188,14 @@ def test_pca_layer_matches_sklearn(demos):
     train = demos[0]
     dm = _datamodule(demos, mode="images", image_batch_size=len(train.pixels))  # one batch = exact PCA
     model = PCA(state_dim=8)
-    L.Trainer(max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False,
-              enable_model_summary=False, accelerator="cpu").fit(model, dm)
+    L.Trainer(
+        max_epochs=1,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+    ).fit(model, dm)
     x = train.pixels.reshape(len(train.pixels), -1).astype(np.float64) / 255
     ref = SkPCA(n_components=4, svd_solver="full").fit(x)
     comps = model.phi.components.double().numpy()
@@ -185,9 +215,11 @@ def test_streaming_pca_matches_sklearn_incremental_pca():
     x = rng.normal(size=(300, 40)) @ rng.normal(size=(40, 40)) + rng.normal(size=40)  # correlated features
     ours, ref = StreamingPCA(5), IncrementalPCA(n_components=5)
     for a in range(0, 300, 64):
-        ours.partial_fit(torch.from_numpy(x[a:a + 64]))
-        ref.partial_fit(x[a:a + 64])
+        ours.partial_fit(torch.from_numpy(x[a : a + 64]))
+        ref.partial_fit(x[a : a + 64])
     np.testing.assert_allclose(ours.mean_.numpy(), ref.mean_, atol=1e-10)
     np.testing.assert_allclose(ours.singular_values_.numpy(), ref.singular_values_, rtol=1e-8)
     np.testing.assert_allclose(ours.components_.numpy(), ref.components_, atol=1e-7)
-    np.testing.assert_allclose(ours.explained_variance_ratio_.numpy(), ref.explained_variance_ratio_, rtol=1e-8)
+    np.testing.assert_allclose(
+        ours.explained_variance_ratio_.numpy(), ref.explained_variance_ratio_, rtol=1e-8
+    )

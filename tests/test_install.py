@@ -33,8 +33,13 @@ def _names(requirements: list[str]) -> set[str]:
 
 def _run(code: str, *, block: bool) -> subprocess.CompletedProcess[str]:
     prelude = f"import sys\nfor _m in {OPTIONAL_MODULES!r}:\n    sys.modules[_m] = None\n" if block else ""
-    return subprocess.run([sys.executable, "-c", prelude + textwrap.dedent(code)], capture_output=True, text=True,
-                          timeout=300, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-c", prelude + textwrap.dedent(code)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=ROOT,
+    )
 
 
 def test_core_dependencies_and_extras():
@@ -52,7 +57,8 @@ def test_core_dependencies_and_extras():
 
 
 def test_core_install_loads_every_zoo_encoder_and_runs_the_wrapper_without_the_extras():
-    out = _run("""
+    out = _run(
+        """
         import gymnasium as gym
         import numpy as np
         from gymnasium.utils.env_checker import check_env
@@ -88,13 +94,16 @@ def test_core_install_loads_every_zoo_encoder_and_runs_the_wrapper_without_the_e
             obs, _ = env.reset(seed=0)
             assert obs.shape == (card["state_dim"],), (card["name"], obs.shape)
         print("loaded", len(cards))
-    """, block=True)
+    """,
+        block=True,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("loaded")
 
 
 def test_without_an_extra_the_error_is_one_line_naming_it():
-    out = _run("""
+    out = _run(
+        """
         import gymnasium as gym
         import srlfd
         from srlfd.extras import MissingExtraError
@@ -110,7 +119,9 @@ def test_without_an_extra_the_error_is_one_line_naming_it():
                 print(e)
             else:
                 raise SystemExit(f"{what} did not fail")
-    """, block=True)
+    """,
+        block=True,
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.splitlines() == [
         "the Reacher env needs pybullet, which is not installed: pip install 'srlfd[envs]'",
@@ -120,17 +131,24 @@ def test_without_an_extra_the_error_is_one_line_naming_it():
 
 
 def test_cli_names_the_missing_extra_in_one_line():
-    out = _run("""
+    out = _run(
+        """
         from srlfd.cli import main
         raise SystemExit(main(["fit", "--help"]))
-    """, block=True)
+    """,
+        block=True,
+    )
     assert out.returncode == 2, out.stderr
-    assert out.stderr.strip() == "srlfd fit: error: this needs lightning, which is not installed: pip install 'srlfd[train]'"
+    assert (
+        out.stderr.strip()
+        == "srlfd fit: error: this needs lightning, which is not installed: pip install 'srlfd[train]'"
+    )
 
 
 def test_loading_and_wrapping_imports_none_of_the_heavy_extras():
     """With everything installed, using an encoder still imports none of pybullet, SB3, minari, matplotlib…"""
-    out = _run(f"""
+    out = _run(
+        f"""
         import sys
         import numpy as np
         import gymnasium as gym
@@ -144,5 +162,7 @@ def test_loading_and_wrapping_imports_none_of_the_heavy_extras():
         srlfd.load_encoder("srlfd-ballistic-s4-k6")
         loaded = sorted(m for m in {HEAVY!r} if m in sys.modules)
         assert not loaded, loaded
-    """, block=False)
+    """,
+        block=False,
+    )
     assert out.returncode == 0, out.stderr

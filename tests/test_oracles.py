@@ -29,8 +29,15 @@ def test_evaluate_independent_of_parallel_envs():
 def test_act_is_batched_deterministic_and_bounded():
     oracle = oracles.load("analytic")
     rng = np.random.default_rng(0)
-    state = np.stack([rng.uniform(-np.pi, np.pi, 32), rng.normal(0, 20, 32),
-                      rng.uniform(-2.6, 2.6, 32), rng.normal(0, 20, 32)], -1)
+    state = np.stack(
+        [
+            rng.uniform(-np.pi, np.pi, 32),
+            rng.normal(0, 20, 32),
+            rng.uniform(-2.6, 2.6, 32),
+            rng.normal(0, 20, 32),
+        ],
+        -1,
+    )
     goal = rng.uniform(-0.15, 0.15, (32, 2))
     batch = oracle.act(state, goal)
     assert batch.shape == (32, 2) and batch.dtype == np.float32
@@ -52,8 +59,16 @@ def test_sac_actor_features_match_featurize():
 def test_sac_oracle_tiny_train_save_load(tmp_path, monkeypatch):
     monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path))
     torch.set_num_threads(1)
-    out = oracles.train_sac(steps=300, learning_starts=100, batch_size=32, eval_episodes=4, seed=0,
-                            registry=str(tmp_path), command="pytest", device="cpu")
+    out = oracles.train_sac(
+        steps=300,
+        learning_starts=100,
+        batch_size=32,
+        eval_episodes=4,
+        seed=0,
+        registry=str(tmp_path),
+        command="pytest",
+        device="cpu",
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["reacher-sac.json", "reacher-sac.safetensors"]
     card = json.loads((tmp_path / "reacher-sac.json").read_text())
     assert card["method"] == "sac-oracle" and card["metrics"]["train_steps"] == 300

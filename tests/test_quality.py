@@ -20,8 +20,10 @@ from srlfd.quality import (
 
 def _states(n: int, seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    return np.stack([rng.uniform(-np.pi, np.pi, n), rng.normal(0, 3, n), rng.uniform(-2.6, 2.6, n),
-                     rng.normal(0, 3, n)], 1)
+    return np.stack(
+        [rng.uniform(-np.pi, np.pi, n), rng.normal(0, 3, n), rng.uniform(-2.6, 2.6, n), rng.normal(0, 3, n)],
+        1,
+    )
 
 
 def test_probe_targets_order():
@@ -65,7 +67,9 @@ def test_knn_excludes_the_sample_itself_and_handles_duplicates():
     z = np.array([[0.0], [0.0], [1.0], [1.0]])  # exact duplicates in z
     # Standardised y is ±1, so each sample's single neighbour (its duplicate) has the same target.
     assert knn_mse(z, y, k=1) == 0.0
-    assert knn_mse(np.array([[0.0], [2.0], [3.0], [5.0]]), y, k=1) == pytest.approx(2.0)  # 2 of 4 cross: (±2)² / 2
+    assert knn_mse(np.array([[0.0], [2.0], [3.0], [5.0]]), y, k=1) == pytest.approx(
+        2.0
+    )  # 2 of 4 cross: (±2)² / 2
 
 
 def test_constant_dimension_has_zero_correlation():

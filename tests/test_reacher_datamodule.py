@@ -106,12 +106,16 @@ def test_errors_name_the_fix(demos):
         ReacherDemoDataModule.from_arrays(train, val, tasks=K + 1, image_shape=(32, 32, 3)).setup()
     bad = dataclasses.replace(train, task=np.where(train.task == 1, 0, train.task))
     with pytest.raises(SrlfdError, match=r"tasks \[1\] have no demonstrations"):
-        ReacherDemoDataModule.from_arrays(dataclasses.replace(bad, metadata={}), val, tasks=K,
-                                          image_shape=(32, 32, 3)).setup()
+        ReacherDemoDataModule.from_arrays(
+            dataclasses.replace(bad, metadata={}), val, tasks=K, image_shape=(32, 32, 3)
+        ).setup()
     with pytest.raises(SrlfdError, match="mode must be"):
         ReacherDemoDataModule(mode="frames")
     assert val_dataset_id("srlfd/reacher-noisy-k16-train-v0") == "srlfd/reacher-noisy-k16-val-v0"
-    assert demos_command("srlfd/reacher-noisy-k4-train-v0") == "srlfd demos reacher --experiment reacher-noisy --tasks 4"
+    assert (
+        demos_command("srlfd/reacher-noisy-k4-train-v0")
+        == "srlfd demos reacher --experiment reacher-noisy --tasks 4"
+    )
 
 
 def test_missing_dataset_names_the_demos_command(tmp_path, monkeypatch):
@@ -134,11 +138,21 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
     ids = generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
     assert ids == ["srlfd/reacher-k2-train-v0", "srlfd/reacher-k2-val-v0"]
     config = Path(__file__).resolve().parent.parent / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
-    rc = main(["fit", "--config", str(config),
-               "--data.init_args.dataset=srlfd/reacher-k2-train-v0", "--data.init_args.tasks=2",
-               "--data.init_args.batch_per_task=4", "--data.init_args.steps_per_epoch=2",
-               "--model.init_args.tasks=2", "--trainer.max_epochs=1", "--trainer.accelerator=cpu",
-               f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    rc = main(
+        [
+            "fit",
+            "--config",
+            str(config),
+            "--data.init_args.dataset=srlfd/reacher-k2-train-v0",
+            "--data.init_args.tasks=2",
+            "--data.init_args.batch_per_task=4",
+            "--data.init_args.steps_per_epoch=2",
+            "--model.init_args.tasks=2",
+            "--trainer.max_epochs=1",
+            "--trainer.accelerator=cpu",
+            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        ]
+    )
     assert rc == 0
     enc = load_encoder("srlfd-reacher-s16")
     assert enc.card["dataset_id"] == "srlfd/reacher-k2-train-v0"

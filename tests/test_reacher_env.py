@@ -109,14 +109,18 @@ def test_mass_matrix_matches_pybullet():
     env.close()
 
 
-@pytest.mark.parametrize(("offset", "success"), [(SUCCESS_RADIUS - 0.001, True), (SUCCESS_RADIUS + 0.001, False)])
+@pytest.mark.parametrize(
+    ("offset", "success"), [(SUCCESS_RADIUS - 0.001, True), (SUCCESS_RADIUS + 0.001, False)]
+)
 def test_success_and_termination_at_radius(offset, success):
     env = ReacherEnv(obs_mode="state")
     tip = fingertip(0.4, 1.2)
     goal = tip + np.array([offset, 0.0])
     _, info = env.reset(seed=0, options={"state": (0.4, 1.2), "goal": goal})
     assert info["distance"] == pytest.approx(offset, abs=1e-6)
-    _, reward, terminated, truncated, info = env.step(np.zeros(2, np.float32))  # at rest, no torque: stays put
+    _, reward, terminated, truncated, info = env.step(
+        np.zeros(2, np.float32)
+    )  # at rest, no torque: stays put
     assert (reward, terminated, info["is_success"]) == ((1.0, True, True) if success else (0.0, False, False))
     assert not truncated
     env.close()

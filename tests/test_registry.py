@@ -220,8 +220,13 @@ def test_update_card_merges_and_protects_identity(tmp_path):
     _save(tmp_path)
     update_card("srlfd-test-s8", {"transfer": {"tracker": {"tracking_error": 0.01, "seeds": [0]}}})
     update_card("srlfd-test-s8", {"transfer": {"sac": {"success_rate": 0.5}}})
-    card = load_encoder("srlfd-test-s8").card  # still loads: the hash vouches for the weights, not the card text
-    assert card["transfer"] == {"tracker": {"tracking_error": 0.01, "seeds": [0]}, "sac": {"success_rate": 0.5}}
+    card = load_encoder(
+        "srlfd-test-s8"
+    ).card  # still loads: the hash vouches for the weights, not the card text
+    assert card["transfer"] == {
+        "tracker": {"tracking_error": 0.01, "seeds": [0]},
+        "sac": {"success_rate": 0.5},
+    }
     with pytest.raises(RegistryError, match="cannot change"):
         update_card("srlfd-test-s8", {"sha256": "0" * 64})
 
@@ -276,11 +281,15 @@ def test_full_disk_during_overwrite_keeps_the_old_entry(tmp_path, monkeypatch):
     with pytest.raises(RegistryError, match="no space left"):
         save_encoder(_enc(2.0), "srlfd-test-s2", {"method": "new", "git_commit": "x"}, overwrite=True)
     monkeypatch.setattr(reg, "_atomic_write", real)
-    loaded = load_encoder("srlfd-test-s2")  # the old code left the old card with the new weights: sha256 mismatch
+    loaded = load_encoder(
+        "srlfd-test-s2"
+    )  # the old code left the old card with the new weights: sha256 mismatch
     assert loaded.card["method"] == "old"
     assert all(float(p.flatten()[0]) == 1.0 for p in loaded.parameters())
-    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
-                                                                         "srlfd-test-s2.safetensors"]
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == [
+        "srlfd-test-s2.json",
+        "srlfd-test-s2.safetensors",
+    ]
 
 
 def test_overwrite_cut_short_after_the_switch_is_the_new_entry(tmp_path, monkeypatch):
@@ -297,17 +306,21 @@ def test_overwrite_cut_short_after_the_switch_is_the_new_entry(tmp_path, monkeyp
     monkeypatch.setattr(reg.os, "link", no_link)
     save_encoder(_enc(2.0), "srlfd-test-s2", {"method": "new", "git_commit": "x"}, overwrite=True)
     monkeypatch.setattr(reg.os, "link", real_link)
-    assert any(p.name.startswith(".srlfd-test-s2.") for p in (tmp_path / "registry").iterdir())  # on its versioned file
+    assert any(
+        p.name.startswith(".srlfd-test-s2.") for p in (tmp_path / "registry").iterdir()
+    )  # on its versioned file
     loaded = load_encoder("srlfd-test-s2")
     assert loaded.card["method"] == "new" and all(float(p.flatten()[0]) == 2.0 for p in loaded.parameters())
     save_encoder(_enc(3.0), "srlfd-test-s2", {"method": "newer", "git_commit": "x"}, overwrite=True)
     assert load_encoder("srlfd-test-s2").card["method"] == "newer"
     # the next write tidied up: back to the plain two files
-    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
-                                                                         "srlfd-test-s2.safetensors"]
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == [
+        "srlfd-test-s2.json",
+        "srlfd-test-s2.safetensors",
+    ]
 
 
-FULL_DISK_SCRIPT = r'''
+FULL_DISK_SCRIPT = r"""
 import json, os, sys, torch
 from srlfd.nn import LinearRecurrentEncoder
 from srlfd.registry import load_encoder, save_encoder
@@ -343,7 +356,7 @@ try:
 except RegistryError as e:
     state = ["broken", str(e)]
 print(json.dumps({"outcome": outcome, "state": state, "files": sorted(os.listdir(reg))}))
-'''
+"""
 
 
 def test_overwrite_on_a_real_full_tmpfs(tmp_path):
@@ -361,14 +374,28 @@ def test_overwrite_on_a_real_full_tmpfs(tmp_path):
     mnt.mkdir()
     script = tmp_path / "full.py"
     script.write_text(FULL_DISK_SCRIPT)
-    probe = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c",
-                            f"mount -t tmpfs -o size=512k tmpfs {mnt}"], capture_output=True)
+    probe = subprocess.run(
+        [
+            "unshare",
+            "--user",
+            "--map-root-user",
+            "--mount",
+            "sh",
+            "-c",
+            f"mount -t tmpfs -o size=512k tmpfs {mnt}",
+        ],
+        capture_output=True,
+    )
     if probe.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs here: {probe.stderr.decode()[:200]}")
-    cmd = (f"mount -t tmpfs -o size=512k tmpfs {mnt} && mkdir {mnt}/reg && "
-           f"{sys.executable} {script} {mnt}/reg")
-    proc = subprocess.run(["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", cmd], capture_output=True,
-                          text=True, timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    cmd = f"mount -t tmpfs -o size=512k tmpfs {mnt} && mkdir {mnt}/reg && {sys.executable} {script} {mnt}/reg"
+    proc = subprocess.run(
+        ["unshare", "--user", "--map-root-user", "--mount", "sh", "-c", cmd],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     result = json.loads(proc.stdout.strip().splitlines()[-1])
     assert "no space left" in result["outcome"].lower(), result
@@ -425,8 +452,16 @@ def _writers(tmp_path, mode: str, n: int = 2, rounds: int = 60) -> list[dict]:
     script.write_text(WRITER_SCRIPT)
     reg = tmp_path / "registry"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    procs = [subprocess.Popen([sys.executable, str(script), str(reg), str(w + 1), str(rounds), mode, str(n)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for w in range(n)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, str(script), str(reg), str(w + 1), str(rounds), mode, str(n)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for w in range(n)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-3000:]
@@ -440,8 +475,10 @@ def test_concurrent_overwrites_never_tear_an_entry(tmp_path):
     assert [r["torn"] for r in results] == [0, 0]
     final = load_encoder("srlfd-test-s2", registry=tmp_path / "registry")
     assert float(next(final.parameters()).flatten()[0]) == final.card["writer"]
-    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == ["srlfd-test-s2.json",
-                                                                         "srlfd-test-s2.safetensors"]
+    assert sorted(p.name for p in (tmp_path / "registry").iterdir()) == [
+        "srlfd-test-s2.json",
+        "srlfd-test-s2.safetensors",
+    ]
 
 
 def test_concurrent_creates_of_one_name_have_one_winner(tmp_path):
@@ -475,13 +512,20 @@ def test_zoo_list_skips_and_reports_bad_cards(tmp_path):
     _, good = _save(tmp_path, "srlfd-good-s8")
     card = json.loads(good.read_text())
     (reg / "deep.json").write_text("[" * 100_000 + "]" * 100_000)  # RecursionError in the old reader
-    (reg / "listy.json").write_text(json.dumps({**card, "name": "listy", "metrics": [1, 2]}))  # TypeError in zoo list
+    (reg / "listy.json").write_text(
+        json.dumps({**card, "name": "listy", "metrics": [1, 2]})
+    )  # TypeError in zoo list
     (reg / "numbered.json").write_text(json.dumps({**card, "name": 12345}))
     (reg / "twin.json").write_text(json.dumps(card))  # repeats srlfd-good-s8's name: was listed twice
     (reg / "zero.json").symlink_to("/dev/zero")  # MemoryError in the old reader
     os.mkfifo(reg / "fifo.json")  # hung the old reader
-    proc = subprocess.run([sys.executable, "-m", "srlfd.cli", "zoo", "list", "--registry", str(reg)],
-                          capture_output=True, text=True, timeout=120, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = subprocess.run(
+        [sys.executable, "-m", "srlfd.cli", "zoo", "list", "--registry", str(reg)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = [line.split()[0] for line in proc.stdout.splitlines()[1:]]
     assert rows == ["srlfd-good-s8"]
@@ -494,10 +538,17 @@ def test_a_rerun_removes_what_a_killed_writer_left(tmp_path):
     """Temp files of a SIGKILLed export of a name are removed by the next write of that name, and only those."""
     reg = tmp_path / "registry"
     reg.mkdir()
-    debris = [".srlfd-test-s8.json.k1l_d.tmp", ".srlfd-test-s8.safetensors.x9.tmp",
-              "..srlfd-test-s8.0123456789abcdef.safetensors.q.tmp", ".srlfd-test-s8.0123456789abcdef.safetensors"]
+    debris = [
+        ".srlfd-test-s8.json.k1l_d.tmp",
+        ".srlfd-test-s8.safetensors.x9.tmp",
+        "..srlfd-test-s8.0123456789abcdef.safetensors.q.tmp",
+        ".srlfd-test-s8.0123456789abcdef.safetensors",
+    ]
     for name in [*debris, ".other-s8.json.abc.tmp"]:
         (reg / name).write_bytes(b"partial")
     _save(tmp_path)
-    assert sorted(p.name for p in reg.iterdir()) == [".other-s8.json.abc.tmp", "srlfd-test-s8.json",
-                                                      "srlfd-test-s8.safetensors"]
+    assert sorted(p.name for p in reg.iterdir()) == [
+        ".other-s8.json.abc.tmp",
+        "srlfd-test-s8.json",
+        "srlfd-test-s8.safetensors",
+    ]

@@ -27,7 +27,9 @@ class Payload:
 
 def test_export_never_unpickles_code(tmp_path, capsys):
     evil = tmp_path / "evil.ckpt"
-    torch.save({"state_dict": {}, "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD", "x": Payload()}, evil)
+    torch.save(
+        {"state_dict": {}, "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD", "x": Payload()}, evil
+    )
     assert main(["export", str(evil)]) == 2
     assert "weights_only" in capsys.readouterr().err
     assert not (tmp_path / "pwned.txt").exists()
@@ -41,9 +43,18 @@ def test_export_refuses_a_class_outside_srlfd(tmp_path, capsys):
 
 
 def _fit_cmd(tmp_path: Path, *extra: str) -> list[str]:
-    return [sys.executable, "-m", "srlfd.cli", "fit", "--config", str(QUICK),
-            "--trainer.enable_progress_bar=false", "--trainer.enable_model_summary=false",
-            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}", *extra]
+    return [
+        sys.executable,
+        "-m",
+        "srlfd.cli",
+        "fit",
+        "--config",
+        str(QUICK),
+        "--trainer.enable_progress_bar=false",
+        "--trainer.enable_model_summary=false",
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        *extra,
+    ]
 
 
 def test_killed_fit_resumes_from_last_checkpoint(tmp_path):
@@ -51,16 +62,32 @@ def test_killed_fit_resumes_from_last_checkpoint(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     args = ["--data.init_args.iterations_per_epoch=100000", "--trainer.max_epochs=1"]
     ckpt_dir = tmp_path / "runs" / "ballistic" / "srlfd-s4-k6" / "seed0-quick" / "checkpoints"
-    proc = subprocess.Popen(_fit_cmd(tmp_path, *args), cwd=tmp_path, env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        _fit_cmd(tmp_path, *args),
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     _kill_when(proc, lambda: (ckpt_dir / "last.ckpt").exists())
     step_killed = torch.load(ckpt_dir / "last.ckpt", weights_only=True)["global_step"]
     assert step_killed > 0
     # Resume with a short remaining budget: the run must start from step_killed, then finish and export.
     resumed = subprocess.run(
-        _fit_cmd(tmp_path, f"--trainer.max_steps={step_killed + 10}", "--data.init_args.iterations_per_epoch=100000",
-                 "--trainer.max_epochs=1", "--ckpt_path=last"),
-        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+        _fit_cmd(
+            tmp_path,
+            f"--trainer.max_steps={step_killed + 10}",
+            "--data.init_args.iterations_per_epoch=100000",
+            "--trainer.max_epochs=1",
+            "--ckpt_path=last",
+        ),
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "Restoring states from the checkpoint" in resumed.stderr + resumed.stdout
     assert torch.load(ckpt_dir / "last.ckpt", weights_only=True)["global_step"] == step_killed + 10
@@ -82,8 +109,13 @@ def test_bad_input_is_one_clear_line(argv, message, capsys):
 
 
 def test_unknown_config_key_fails_before_training(tmp_path):
-    proc = subprocess.run(_fit_cmd(tmp_path, "--model.init_args.no_such_key=1"), cwd=tmp_path,
-                          capture_output=True, text=True, timeout=300)
+    proc = subprocess.run(
+        _fit_cmd(tmp_path, "--model.init_args.no_such_key=1"),
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode != 0
     assert "no_such_key" in proc.stderr
     assert not (tmp_path / "runs").exists() and not (tmp_path / "registry").exists()
@@ -94,7 +126,9 @@ def _kill_when(proc: subprocess.Popen, ready, timeout: float = 240) -> None:
     deadline = time.time() + timeout
     try:
         while not ready():
-            assert proc.poll() is None, f"the job ended before it could be killed: {proc.stderr.read()[-2000:]}"
+            assert proc.poll() is None, (
+                f"the job ended before it could be killed: {proc.stderr.read()[-2000:]}"
+            )
             assert time.time() < deadline, "the job never reached the point where it should be killed"
             time.sleep(0.05)
         proc.send_signal(signal.SIGKILL)
@@ -109,11 +143,30 @@ def test_killed_demos_leave_no_dataset_and_rerun_finishes(tmp_path):
     from srlfd.demos import load_demos
 
     env = {**os.environ, "MINARI_DATASETS_PATH": str(tmp_path / "minari"), "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", "reacher", "--tasks", "2",
-           "--train-paths", "40", "--val-paths", "1", "--workers", "1", "--seed", "0"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "srlfd.cli",
+        "demos",
+        "reacher",
+        "--experiment",
+        "reacher",
+        "--tasks",
+        "2",
+        "--train-paths",
+        "40",
+        "--val-paths",
+        "1",
+        "--workers",
+        "1",
+        "--seed",
+        "0",
+    ]
     final = tmp_path / "minari" / "srlfd" / "reacher-k2-train-v0"
     staging = tmp_path / "minari" / ".srlfd-staging"
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     _kill_when(proc, lambda: staging.exists() and any(staging.rglob("*")))
     assert not final.exists(), "a killed `srlfd demos` left a dataset under the final id"
     rerun = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
@@ -126,11 +179,35 @@ def test_killed_sac_keeps_logs_and_last_agent(tmp_path):
     from stable_baselines3 import SAC
 
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    cmd = [sys.executable, "-m", "srlfd.cli", "transfer", "sac", "--encoder", "ground-truth", "--timesteps", "100000",
-           "--eval-every", "150", "--eval-episodes", "2", "--learning-starts", "50", "--batch-size", "32",
-           "--buffer-size", "5000", "--seed", "0", "--out", str(tmp_path / "runs")]
+    cmd = [
+        sys.executable,
+        "-m",
+        "srlfd.cli",
+        "transfer",
+        "sac",
+        "--encoder",
+        "ground-truth",
+        "--timesteps",
+        "100000",
+        "--eval-every",
+        "150",
+        "--eval-episodes",
+        "2",
+        "--learning-starts",
+        "50",
+        "--batch-size",
+        "32",
+        "--buffer-size",
+        "5000",
+        "--seed",
+        "0",
+        "--out",
+        str(tmp_path / "runs"),
+    ]
     run = tmp_path / "runs" / "transfer" / "reacher" / "ground-truth" / "seed0"
-    proc = subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     _kill_when(proc, lambda: (run / "agent_last.zip").exists())
     events = list(run.rglob("events.out.tfevents.*"))
     assert events and all(e.stat().st_size > 0 for e in events)
@@ -140,8 +217,15 @@ def test_killed_sac_keeps_logs_and_last_agent(tmp_path):
 
 def test_missing_dataset_in_fit_is_one_line_and_writes_nothing(tmp_path, capsys):
     config = REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
-    rc = main(["fit", "--config", str(config), "--data.init_args.dataset=srlfd/reacher-k16-train-v0",
-               f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"])
+    rc = main(
+        [
+            "fit",
+            "--config",
+            str(config),
+            "--data.init_args.dataset=srlfd/reacher-k16-train-v0",
+            f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+        ]
+    )
     assert rc == 2
     err = capsys.readouterr().err
     assert "srlfd demos reacher --experiment reacher --tasks 16" in err
@@ -164,8 +248,12 @@ def test_killed_exports_never_leave_a_broken_entry(tmp_path):
         "for i in range(100000):\n"
         "    save_encoder(enc, f'srlfd-test-s{i}', {'method': 'srlfd', 'experiment': 'test'}, registry=sys.argv[1])\n"
     )
-    proc = subprocess.Popen([sys.executable, "-c", script, str(reg)], stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "OMP_NUM_THREADS": "1"})
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script, str(reg)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )
     _kill_when(proc, lambda: len(list(reg.glob("*.json"))) >= 5)
     cards = list_encoders(registry=reg)
     assert len(cards) >= 5

@@ -14,7 +14,7 @@ def test_bootstrap_mean_brackets_the_mean_and_is_reproducible():
     assert ci.low < np.mean(values) < ci.high
     assert min(values) <= ci.low and ci.high <= max(values)
     assert bootstrap_mean(values) == ci  # seeded
-    assert bootstrap_mean([0.7] * 5) .low == pytest.approx(0.7)  # no spread, no interval
+    assert bootstrap_mean([0.7] * 5).low == pytest.approx(0.7)  # no spread, no interval
 
 
 def test_difference_verdicts():

@@ -86,13 +86,17 @@ def test_encoder_state_equals_encoder_on_two_frames_across_resets():
         for i in range(wrapper.num_envs):
             if dones[i]:  # new episode's o_0 twice; the terminal pair is the old episode's (o_{T-1}, o_T)
                 n_dones += 1
-                np.testing.assert_allclose(out[i], np.concatenate([phi(cur[i:i + 1]), phi(cur[i:i + 1])], 1)[0],
-                                           rtol=1e-5, atol=1e-6)
+                np.testing.assert_allclose(
+                    out[i],
+                    np.concatenate([phi(cur[i : i + 1]), phi(cur[i : i + 1])], 1)[0],
+                    rtol=1e-5,
+                    atol=1e-6,
+                )
                 term = raw_infos[i]["terminal_observation"][None]
-                want = np.concatenate([phi(prev_raw[i:i + 1]), phi(term)], 1)[0]
+                want = np.concatenate([phi(prev_raw[i : i + 1]), phi(term)], 1)[0]
                 np.testing.assert_allclose(w_infos[i]["terminal_observation"], want, rtol=1e-5, atol=1e-6)
             else:
-                want = np.concatenate([phi(prev_raw[i:i + 1]), phi(cur[i:i + 1])], 1)[0]
+                want = np.concatenate([phi(prev_raw[i : i + 1]), phi(cur[i : i + 1])], 1)[0]
                 np.testing.assert_allclose(out[i], want, rtol=1e-5, atol=1e-6)
         prev_raw = cur.copy()
     assert n_dones >= 5, "the rollout should cross several episode boundaries"
@@ -142,8 +146,12 @@ def test_shaped_reward_is_minus_scaled_distance():
 
 def _save(tmp_path, name, experiment, module=None):
     torch.manual_seed(0)
-    save_encoder(module or ConvEncoder(8), name, {"method": name.split("-")[0], "experiment": experiment},
-                 registry=tmp_path)
+    save_encoder(
+        module or ConvEncoder(8),
+        name,
+        {"method": name.split("-")[0], "experiment": experiment},
+        registry=tmp_path,
+    )
 
 
 def test_mismatched_encoders_are_refused_before_training(tmp_path):
@@ -151,8 +159,10 @@ def test_mismatched_encoders_are_refused_before_training(tmp_path):
     _save(tmp_path, "srlfd-reacher-noisy-s16", "reacher-noisy")
     _save(tmp_path, "srlfd-ballistic-s4", "ballistic", LinearRecurrentEncoder(4))
     enc = load_encoder("srlfd-reacher-s16", registry=tmp_path)
-    with pytest.raises(SrlfdError, match="srlfd-reacher-s16 was trained on reacher; use --experiment reacher or "
-                                         "srlfd-reacher-noisy-s16"):
+    with pytest.raises(
+        SrlfdError,
+        match="srlfd-reacher-s16 was trained on reacher; use --experiment reacher or srlfd-reacher-noisy-s16",
+    ):
         sac.check_encoder(enc, "srlfd-reacher-s16", "reacher-noisy", registry=tmp_path)
     rec = load_encoder("srlfd-ballistic-s4", registry=tmp_path)
     with pytest.raises(SrlfdError, match="trained on ballistic"):
@@ -160,8 +170,12 @@ def test_mismatched_encoders_are_refused_before_training(tmp_path):
     rec.card["experiment"] = "reacher"
     with pytest.raises(SrlfdError, match="recurrent"):
         sac.check_encoder(rec, "srlfd-ballistic-s4", "reacher", registry=tmp_path)
-    cfg = sac.SacConfig(encoder="srlfd-reacher-noisy-s16", experiment="reacher", out=str(tmp_path / "runs"),
-                        registry=str(tmp_path))
+    cfg = sac.SacConfig(
+        encoder="srlfd-reacher-noisy-s16",
+        experiment="reacher",
+        out=str(tmp_path / "runs"),
+        registry=str(tmp_path),
+    )
     with pytest.raises(SrlfdError, match="use --experiment reacher-noisy or srlfd-reacher-s16"):
         sac.train(cfg)
     assert not (tmp_path / "runs").exists(), "nothing may be written before the checks pass"
@@ -170,20 +184,36 @@ def test_mismatched_encoders_are_refused_before_training(tmp_path):
 
 
 def _short(tmp_path, encoder, **kw):
-    cfg = sac.SacConfig(encoder=encoder, timesteps=120, learning_starts=60, batch_size=16, buffer_size=500,
-                        eval_every=100, eval_episodes=2, out=str(tmp_path / "runs"), registry=str(tmp_path),
-                        net_arch=[32, 32], seed=3, **kw)
+    cfg = sac.SacConfig(
+        encoder=encoder,
+        timesteps=120,
+        learning_starts=60,
+        batch_size=16,
+        buffer_size=500,
+        eval_every=100,
+        eval_episodes=2,
+        out=str(tmp_path / "runs"),
+        registry=str(tmp_path),
+        net_arch=[32, 32],
+        seed=3,
+        **kw,
+    )
     summary = sac.train(cfg)
     folder = sac.run_dir_for(cfg)
     assert summary["status"] == "done" and summary["timesteps_done"] == 120
     assert [e["timesteps"] for e in summary["eval"]] == [100, 120]
     assert all(0.0 <= e["success_rate"] <= 1.0 for e in summary["eval"])
-    assert json.loads((folder / "summary.json").read_text())["final_success_rate"] == summary["final_success_rate"]
+    assert (
+        json.loads((folder / "summary.json").read_text())["final_success_rate"]
+        == summary["final_success_rate"]
+    )
     assert (folder / "agent.zip").is_file() and (folder / "agent_last.zip").is_file()
     assert list(folder.glob("events.out.tfevents.*")), "TensorBoard events must be written in the run folder"
     with open(folder / "progress.csv") as f:
         rows = list(csv.DictReader(f))
-    assert "eval/success_rate" in rows[0] and "train/actor_loss" in rows[0]  # rollout/ appears every 4 episodes
+    assert (
+        "eval/success_rate" in rows[0] and "train/actor_loss" in rows[0]
+    )  # rollout/ appears every 4 episodes
     with pytest.raises(SrlfdError, match="already holds a finished run; pass --overwrite"):
         sac.train(cfg)
     return summary
@@ -203,7 +233,9 @@ def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
     assert summary["state_dim"] == 8 and summary["replay_buffer_bytes"] < 500 * 2 * 64 * 64 * 3 * 1.01
     from stable_baselines3 import SAC
 
-    folder = sac.run_dir_for(sac.SacConfig(encoder="raw-pixels", seed=3, latent_dim=4, out=str(tmp_path / "runs")))
+    folder = sac.run_dir_for(
+        sac.SacConfig(encoder="raw-pixels", seed=3, latent_dim=4, out=str(tmp_path / "runs"))
+    )
     agent = SAC.load(folder / "agent.zip", device="cpu")
     assert isinstance(agent.replay_buffer, PairFrameReplayBuffer) or agent.replay_buffer is None
     phi = agent.policy.actor.features_extractor.phi
@@ -212,7 +244,9 @@ def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
 
 def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
     _save(tmp_path, "srlfd-reacher-s16", "reacher")
-    before = {k: v.clone() for k, v in load_encoder("srlfd-reacher-s16", registry=tmp_path).state_dict().items()}
+    before = {
+        k: v.clone() for k, v in load_encoder("srlfd-reacher-s16", registry=tmp_path).state_dict().items()
+    }
     seen = {}
     real_build = sac.build
 
@@ -225,7 +259,9 @@ def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
     summary = _short(tmp_path, "srlfd-reacher-s16")
     assert summary["state_dim"] == 16 and summary["encoder_card"]["name"] == "srlfd-reacher-s16"
     after = seen["encoder"].state_dict()
-    assert all(torch.equal(before[k], after[k]) for k in before), "the frozen encoder's weights changed in learn()"
+    assert all(torch.equal(before[k], after[k]) for k in before), (
+        "the frozen encoder's weights changed in learn()"
+    )
     assert not any(p.requires_grad for p in seen["encoder"].parameters())
 
 
@@ -275,7 +311,7 @@ def test_reproduce_reacher_orders_fits_before_their_runs_and_headline_first(tmp_
         if j.needs:
             assert labels.index(j.needs) < labels.index(j.label)
     first_48 = min(i for i, j in enumerate(p.jobs) if j.kind == "sac" and j.size == 48)
-    assert all(j.size != 48 for j in p.jobs[:first_48 - 1])  # every size-16 job before the first size-48 fit
+    assert all(j.size != 48 for j in p.jobs[: first_48 - 1])  # every size-16 job before the first size-48 fit
     assert p.jobs[first_48 - 1].kind == "fit" and p.jobs[first_48 - 1].size == 48
     assert sum(j.kind == "sac" and j.method == "ground-truth" for j in p.jobs) == 2  # clean only
     assert {j.label for j in p.fits} >= {"ae-reacher-noisy-s48", "random-reacher-s48"}  # the whole zoo
@@ -284,8 +320,19 @@ def test_reproduce_reacher_orders_fits_before_their_runs_and_headline_first(tmp_
 def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_path, monkeypatch, capsys):
     _isolated_registry(tmp_path, monkeypatch)
     _save(tmp_path / "reg", "random-reacher-s16", "reacher")  # so oracles, demos and fit are skipped
-    argv = ["--budget", "smoke", "--seeds", "1", "--no-ground-truth", "--runs", "r", "--registry", "reg",
-            "--results", "res"]
+    argv = [
+        "--budget",
+        "smoke",
+        "--seeds",
+        "1",
+        "--no-ground-truth",
+        "--runs",
+        "r",
+        "--registry",
+        "reg",
+        "--results",
+        "res",
+    ]
     assert _reproduce(argv) == 0
     out = capsys.readouterr().out
     assert "demos reacher: skip" in out and "random-reacher-s16: skip, in the registry" in out
@@ -310,9 +357,16 @@ def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_p
 
 
 def _summary(seed, rates, encoder="srlfd-reacher-s16", method="srlfd", experiment="reacher", sha="a" * 64):
-    return {"encoder": encoder, "experiment": experiment, "seed": seed, "state_dim": 16, "status": "done",
-            "timesteps_done": 200, "encoder_card": {"method": method, "sha256": sha} if method != "ground-truth"
-            else None, "eval": [{"timesteps": 100 * (i + 1), "success_rate": r} for i, r in enumerate(rates)]}
+    return {
+        "encoder": encoder,
+        "experiment": experiment,
+        "seed": seed,
+        "state_dim": 16,
+        "status": "done",
+        "timesteps_done": 200,
+        "encoder_card": {"method": method, "sha256": sha} if method != "ground-truth" else None,
+        "eval": [{"timesteps": 100 * (i + 1), "success_rate": r} for i, r in enumerate(rates)],
+    }
 
 
 def test_report_compares_with_bootstrap_intervals(tmp_path):
@@ -320,9 +374,11 @@ def test_report_compares_with_bootstrap_intervals(tmp_path):
 
     res = tmp_path / "res"
     for seed in range(5):
-        for enc, method, rates in (("srlfd-reacher-s16", "srlfd", [0.5, 0.9 + 0.02 * seed]),
-                                   ("pca-reacher-s16", "pca", [0.3, 0.5 + 0.05 * seed]),
-                                   ("vae-reacher-s16", "vae", [0.3, 0.85 + 0.05 * seed])):
+        for enc, method, rates in (
+            ("srlfd-reacher-s16", "srlfd", [0.5, 0.9 + 0.02 * seed]),
+            ("pca-reacher-s16", "pca", [0.3, 0.5 + 0.05 * seed]),
+            ("vae-reacher-s16", "vae", [0.3, 0.85 + 0.05 * seed]),
+        ):
             path = res / "reacher" / enc / f"seed{seed}.json"
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(_summary(seed, rates, enc, method, sha=method[0] * 64)))

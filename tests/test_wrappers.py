@@ -111,7 +111,9 @@ def test_frozen_encoder_states_are_phi_of_the_two_frames_across_terminations_tru
         while not done:
             prev = raw.frames[-1]
             obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-            np.testing.assert_allclose(obs, np.concatenate([_phi(enc, prev), _phi(enc, raw.frames[-1])]), **TOL)
+            np.testing.assert_allclose(
+                obs, np.concatenate([_phi(enc, prev), _phi(enc, raw.frames[-1])]), **TOL
+            )
             ends["terminated"] += terminated
             ends["truncated"] += truncated
             done = terminated or truncated
@@ -122,8 +124,10 @@ def test_frozen_encoder_states_are_phi_of_the_two_frames_across_terminations_tru
 @pytest.mark.filterwarnings("ignore:.*(infinity|unwrapped):UserWarning")  # the state is unbounded; a wrapper
 def test_frozen_encoder_passes_gymnasium_check_env():
     check_env(FrozenEncoder(FakeImageEnv(), _conv()), skip_render_check=True)
-    check_env(FrozenEncoder(FakeBallisticEnv(), LinearRecurrentEncoder(3, seed=0, init_std=0.5)),
-              skip_render_check=True)
+    check_env(
+        FrozenEncoder(FakeBallisticEnv(), LinearRecurrentEncoder(3, seed=0, init_std=0.5)),
+        skip_render_check=True,
+    )
 
 
 def test_recurrent_encoder_state_is_s_t_from_a_fresh_seeded_initial_state():
@@ -140,7 +144,7 @@ def test_recurrent_encoder_state_is_s_t_from_a_fresh_seeded_initial_state():
             states.append(obs)
             done = terminated or truncated
         s0 = enc.initial_state(1, generator=torch.Generator().manual_seed(seed))
-        want = enc.unroll(torch.from_numpy(np.stack(raw.frames[-len(states):]))[None], s0)[0]
+        want = enc.unroll(torch.from_numpy(np.stack(raw.frames[-len(states) :]))[None], s0)[0]
         np.testing.assert_allclose(np.stack(states), want.numpy(), **TOL)
     assert len({tuple(np.round(o, 6)) for o in [env.reset(seed=5)[0], env.reset(seed=5)[0]]}) == 1
 
@@ -184,8 +188,9 @@ def test_batched_vector_wrapper_equals_one_wrapper_per_env(mode):
     assert batched.single_observation_space == per_env.single_observation_space
     assert batched.observation_space.shape == (3, 8)
     n_done = 0
-    for (a, done, info_a), (b, _, info_b) in zip(_rollout_vector(batched, 30), _rollout_vector(per_env, 30),
-                                                 strict=True):
+    for (a, done, info_a), (b, _, info_b) in zip(
+        _rollout_vector(batched, 30), _rollout_vector(per_env, 30), strict=True
+    ):
         np.testing.assert_allclose(a, b, **TOL)
         if done is not None and done.any():
             n_done += int(done.sum())
@@ -208,8 +213,12 @@ def test_vector_wrapper_encodes_each_step_in_one_forward_pass():
 
 def test_vector_wrapper_with_autoreset_disabled_restarts_only_the_masked_envs():
     enc = _conv()
-    batched = FrozenEncoderVector(SyncVectorEnv([FakeImageEnv] * 3, autoreset_mode=AutoresetMode.DISABLED), enc)
-    per_env = SyncVectorEnv([lambda: FrozenEncoder(FakeImageEnv(), enc)] * 3, autoreset_mode=AutoresetMode.DISABLED)
+    batched = FrozenEncoderVector(
+        SyncVectorEnv([FakeImageEnv] * 3, autoreset_mode=AutoresetMode.DISABLED), enc
+    )
+    per_env = SyncVectorEnv(
+        [lambda: FrozenEncoder(FakeImageEnv(), enc)] * 3, autoreset_mode=AutoresetMode.DISABLED
+    )
     a, _ = batched.reset(seed=2)
     b, _ = per_env.reset(seed=2)
     resets = 0
@@ -268,14 +277,20 @@ def test_sb3_features_extractor_is_the_frozen_encoder_on_frame_pairs(tmp_path):
     enc = _conv(seed=4)
     save_encoder(enc, "srlfd-fake-s8", {"method": "srlfd", "experiment": "fake"}, registry=tmp_path)
     env = FrameStackObservation(FakeImageEnv(), 2)  # (o_{t-1}, o_t), the first step (o_0, o_0)
-    kwargs = {"features_extractor_class": FrozenEncoderExtractor,
-              "features_extractor_kwargs": {"encoder": "srlfd-fake-s8", "registry": str(tmp_path)}}
-    model = SAC("MlpPolicy", env, policy_kwargs=kwargs, learning_starts=16, batch_size=16, buffer_size=200, seed=0)
+    kwargs = {
+        "features_extractor_class": FrozenEncoderExtractor,
+        "features_extractor_kwargs": {"encoder": "srlfd-fake-s8", "registry": str(tmp_path)},
+    }
+    model = SAC(
+        "MlpPolicy", env, policy_kwargs=kwargs, learning_starts=16, batch_size=16, buffer_size=200, seed=0
+    )
     before = {k: v.clone() for k, v in model.actor.features_extractor.state_dict().items()}
     model.learn(total_timesteps=40)
     extractor = model.actor.features_extractor
     assert extractor.features_dim == 8 and not extractor.phi.training
-    assert all(torch.equal(before[k], v) for k, v in extractor.state_dict().items()), "the frozen encoder trained"
+    assert all(torch.equal(before[k], v) for k, v in extractor.state_dict().items()), (
+        "the frozen encoder trained"
+    )
     pairs = np.stack([env.reset(seed=s)[0] for s in range(3)])
     feats = extractor(torch.from_numpy(pairs).float())
     torch.testing.assert_close(feats, torch.cat([enc(pairs[:, 0]), enc(pairs[:, 1])], dim=1))
@@ -289,13 +304,17 @@ def test_readme_example_is_the_tested_file_and_runs_with_a_tiny_budget(monkeypat
     assert code in blocks, f"README.md's Python section must show {EXAMPLE.relative_to(ROOT)} verbatim"
     assert len([line for line in code.splitlines() if line.strip()]) <= 12
     assert code.count("total_timesteps=20_000") == 1
-    exec(compile(code.replace("total_timesteps=20_000", "total_timesteps=150"), str(EXAMPLE), "exec"),
-         {"__name__": "__main__"})
+    exec(
+        compile(code.replace("total_timesteps=20_000", "total_timesteps=150"), str(EXAMPLE), "exec"),
+        {"__name__": "__main__"},
+    )
     assert capsys.readouterr().out.strip() in ("reached the goal", "missed the goal")
 
 
 def test_vector_wrapper_on_the_reacher_with_a_zoo_encoder():
-    envs = FrozenEncoderVector(gym.make_vec("srlfd/Reacher-v0", num_envs=2, goal=(0.1, 0.08)), "srlfd-reacher-s16")
+    envs = FrozenEncoderVector(
+        gym.make_vec("srlfd/Reacher-v0", num_envs=2, goal=(0.1, 0.08)), "srlfd-reacher-s16"
+    )
     single = FrozenEncoder(gym.make("srlfd/Reacher-v0", goal=(0.1, 0.08)), load_encoder("srlfd-reacher-s16"))
     obs, _ = envs.reset(seed=0)
     want, _ = single.reset(seed=0)  # make_vec seeds sub-env i with seed + i
@@ -313,11 +332,23 @@ def test_sac_config_takes_a_loaded_encoder_module(tmp_path, monkeypatch):
     from srlfd.transfer import sac
 
     torch.manual_seed(0)
-    save_encoder(ConvEncoder(8), "srlfd-reacher-s16", {"method": "srlfd", "experiment": "reacher"}, registry=tmp_path)
+    save_encoder(
+        ConvEncoder(8), "srlfd-reacher-s16", {"method": "srlfd", "experiment": "reacher"}, registry=tmp_path
+    )
     phi = load_encoder("srlfd-reacher-s16", registry=tmp_path)
     before = {k: v.clone() for k, v in phi.state_dict().items()}
-    cfg = sac.SacConfig(encoder=phi, timesteps=60, learning_starts=30, batch_size=16, buffer_size=200, eval_every=60,
-                        eval_episodes=1, out=str(tmp_path / "runs"), net_arch=[16], seed=3)
+    cfg = sac.SacConfig(
+        encoder=phi,
+        timesteps=60,
+        learning_starts=30,
+        batch_size=16,
+        buffer_size=200,
+        eval_every=60,
+        eval_episodes=1,
+        out=str(tmp_path / "runs"),
+        net_arch=[16],
+        seed=3,
+    )
     assert cfg.encoder == "srlfd-reacher-s16"
     assert sac.run_dir_for(cfg) == tmp_path / "runs" / "transfer" / "reacher" / "srlfd-reacher-s16" / "seed3"
     monkeypatch.setattr(srlfd.registry, "load_encoder", lambda *a, **k: pytest.fail("looked the name up"))
@@ -331,9 +362,11 @@ def test_sac_config_takes_a_loaded_encoder_module(tmp_path, monkeypatch):
 
 # ------------------------------------------------------------------------------------------- picking an encoder
 def test_list_encoders_filters_by_method_experiment_and_state_dim(tmp_path):
-    for name, method, experiment, latent in [("srlfd-reacher-s8", "srlfd", "reacher", 4),
-                                             ("srlfd-reacher-noisy-s8", "srlfd", "reacher-noisy", 4),
-                                             ("pca-reacher-s16", "pca", "reacher", 8)]:
+    for name, method, experiment, latent in [
+        ("srlfd-reacher-s8", "srlfd", "reacher", 4),
+        ("srlfd-reacher-noisy-s8", "srlfd", "reacher-noisy", 4),
+        ("pca-reacher-s16", "pca", "reacher", 8),
+    ]:
         save_encoder(_conv(latent), name, {"method": method, "experiment": experiment}, registry=tmp_path)
 
     def names(**kw):

@@ -20,8 +20,11 @@ CARDS = sorted(ZOO.glob("*.json"))
 #: fields a shipped card needs besides REQUIRED_CARD_FIELDS: how long it trained and the exact setup
 SHIPPED_FIELDS = ("budget", "config")
 #: the ballistic part of the zoo (paper §5): the S_d sweep at K = 6, the K sweep at S_d = 4, the random baseline
-BALLISTIC = ([f"srlfd-ballistic-s{s}-k6" for s in (2, 3, 4, 5, 6, 8, 10, 12, 14, 20)]
-             + [f"srlfd-ballistic-s4-k{k}" for k in (1, 2, 4, 8)] + ["random-ballistic-s4"])
+BALLISTIC = (
+    [f"srlfd-ballistic-s{s}-k6" for s in (2, 3, 4, 5, 6, 8, 10, 12, 14, 20)]
+    + [f"srlfd-ballistic-s4-k{k}" for k in (1, 2, 4, 8)]
+    + ["random-ballistic-s4"]
+)
 
 
 def _observation(card: dict, batch: int) -> torch.Tensor:
@@ -36,7 +39,9 @@ def _observation(card: dict, batch: int) -> torch.Tensor:
 def test_zoo_ships_the_ballistic_entries() -> None:
     names = {c["name"] for c in list_encoders(registry=ZOO)}
     missing = sorted(set(BALLISTIC) - names)
-    assert not missing, f"shipped zoo {ZOO} lacks {missing}; copy them from `srlfd reproduce ballistic`'s registry/seed0"
+    assert not missing, (
+        f"shipped zoo {ZOO} lacks {missing}; copy them from `srlfd reproduce ballistic`'s registry/seed0"
+    )
 
 
 def test_every_card_file_is_listed() -> None:
@@ -48,11 +53,17 @@ def test_every_card_file_is_listed() -> None:
 @pytest.mark.parametrize("card_path", CARDS, ids=[p.stem for p in CARDS])
 def test_shipped_entry(card_path: Path) -> None:
     card = read_card(card_path)
-    missing = [f for f in (*REQUIRED_CARD_FIELDS, *SHIPPED_FIELDS) if card.get(f) in (None, "") and f != "dataset_id"]
-    assert "dataset_id" in card and not missing, f"{card_path.name} lacks {missing}; re-export it with provenance"
+    missing = [
+        f for f in (*REQUIRED_CARD_FIELDS, *SHIPPED_FIELDS) if card.get(f) in (None, "") and f != "dataset_id"
+    ]
+    assert "dataset_id" in card and not missing, (
+        f"{card_path.name} lacks {missing}; re-export it with provenance"
+    )
     assert card["name"] == card_path.stem
     assert card_path.with_suffix(".safetensors").is_file(), f"{card_path.stem}.safetensors is missing"
-    assert str(card["command"]).startswith("srlfd "), f"{card_path.name}: command must be an srlfd command line"
+    assert str(card["command"]).startswith("srlfd "), (
+        f"{card_path.name}: command must be an srlfd command line"
+    )
 
     phi = load_encoder(card["name"], registry=ZOO)  # verifies the sha256 and the tensor shapes
     assert not any(p.requires_grad for p in phi.parameters()) and not phi.training

@@ -73,7 +73,9 @@ class Trajectories:
     dt: Tensor
 
 
-def trajectories(v0: Tensor, alpha0: Tensor, y0: Tensor, n_positions: int = T_POSITIONS, g: float = G) -> Trajectories:
+def trajectories(
+    v0: Tensor, alpha0: Tensor, y0: Tensor, n_positions: int = T_POSITIONS, g: float = G
+) -> Trajectories:
     """Sample ``n_positions`` points of each path, launch to landing (``dt = t_max / (T - 1)``).
 
     Args:
@@ -161,7 +163,9 @@ def kalman_predictions(
     rm = r * torch.eye(2, dtype=torch.float64)
     s = torch.zeros(n, 4, dtype=torch.float64)
     s[:, :2] = pos[:, 0]
-    p = torch.diag(torch.tensor([position_var, position_var, velocity_var, velocity_var], dtype=torch.float64))
+    p = torch.diag(
+        torch.tensor([position_var, position_var, velocity_var, velocity_var], dtype=torch.float64)
+    )
     p = p.repeat(n, 1, 1)
     preds = []
     for t in range(1, n_t):
@@ -174,4 +178,3 @@ def kalman_predictions(
         if t < n_t - 1:
             preds.append((torch.einsum("nij,nj->ni", a, s) + bu)[:, :2])
     return torch.stack(preds, dim=1).to(out_dtype)
-

@@ -205,9 +205,13 @@ class ReacherEnv(gym.Env):
         if obs_mode not in ("pixels", "state", "state+goal"):
             raise ValueError(f"obs_mode={obs_mode!r}: use 'pixels', 'state' or 'state+goal'")
         if image_size < 8:
-            raise ValueError(f"image_size={image_size} is too small: use at least 8 pixels (the paper uses 64)")
+            raise ValueError(
+                f"image_size={image_size} is too small: use at least 8 pixels (the paper uses 64)"
+            )
         if noise_sigma < 0:
-            raise ValueError(f"noise_sigma={noise_sigma} must be >= 0 (0 = no noise, the paper's noisy variant: 10)")
+            raise ValueError(
+                f"noise_sigma={noise_sigma} must be >= 0 (0 = no noise, the paper's noisy variant: 10)"
+            )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode={render_mode!r}: only 'rgb_array' (or None) is supported")
         self.obs_mode = obs_mode
@@ -220,7 +224,9 @@ class ReacherEnv(gym.Env):
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         if obs_mode == "pixels":
-            self.observation_space = spaces.Box(0, 255, shape=(self.image_size, self.image_size, 3), dtype=np.uint8)
+            self.observation_space = spaces.Box(
+                0, 255, shape=(self.image_size, self.image_size, 3), dtype=np.uint8
+            )
         else:
             dim = 4 if obs_mode == "state" else 6
             self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
@@ -246,7 +252,9 @@ class ReacherEnv(gym.Env):
         c.setAdditionalSearchPath(pybullet_data.getDataPath())
         bodies = c.loadMJCF("mjcf/reacher.xml")
         if len(bodies) != 8:
-            raise RuntimeError(f"mjcf/reacher.xml loaded {len(bodies)} bodies, expected 8: pybullet_data changed?")
+            raise RuntimeError(
+                f"mjcf/reacher.xml loaded {len(bodies)} bodies, expected 8: pybullet_data changed?"
+            )
         c.setGravity(0, 0, 0)
         c.setTimeStep(TIMESTEP)
         # Disable the default velocity motors, otherwise they fight the torques we apply.
@@ -263,16 +271,23 @@ class ReacherEnv(gym.Env):
         if self.distractor:
             vis = c.createVisualShape(p.GEOM_SPHERE, radius=_DISTRACTOR_RADIUS, rgbaColor=_DISTRACTOR_RGBA)
             self._ball = c.createMultiBody(baseMass=0, baseVisualShapeIndex=vis, basePosition=[0, 0, 0.01])
-        self._view = c.computeViewMatrix(cameraEyePosition=[0, 0, 0.5], cameraTargetPosition=[0, 0, 0],
-                                         cameraUpVector=[0, 1, 0])
+        self._view = c.computeViewMatrix(
+            cameraEyePosition=[0, 0, 0.5], cameraTargetPosition=[0, 0, 0], cameraUpVector=[0, 1, 0]
+        )
         self._proj = c.computeProjectionMatrixFOV(fov=60, aspect=1.0, nearVal=0.1, farVal=1.0)
 
     def render_frame(self, size: int | None = None) -> np.ndarray:
         """The current clean frame (no pixel noise): uint8 ``(size, size, 3)``, ``size`` defaults to ``image_size``."""
         size = self.image_size if size is None else int(size)
         _, _, rgba, _, _ = self._client.getCameraImage(
-            size, size, self._view, self._proj, renderer=self._p.ER_TINY_RENDERER, shadow=0,
-            flags=self._p.ER_NO_SEGMENTATION_MASK)
+            size,
+            size,
+            self._view,
+            self._proj,
+            renderer=self._p.ER_TINY_RENDERER,
+            shadow=0,
+            flags=self._p.ER_NO_SEGMENTATION_MASK,
+        )
         return np.asarray(rgba, dtype=np.uint8).reshape(size, size, 4)[:, :, :3]
 
     def _joint_state(self) -> np.ndarray:
@@ -297,8 +312,13 @@ class ReacherEnv(gym.Env):
         state = self._joint_state()
         tip = self._fingertip()
         dist = float(np.linalg.norm(tip - self._goal))
-        info = {"state": state.astype(np.float32), "fingertip": tip, "goal": self._goal.copy(),
-                "distance": dist, "is_success": dist < SUCCESS_RADIUS}
+        info = {
+            "state": state.astype(np.float32),
+            "fingertip": tip,
+            "goal": self._goal.copy(),
+            "distance": dist,
+            "is_success": dist < SUCCESS_RADIUS,
+        }
         if self.distractor:
             info["distractor"] = self._ball_pos.copy()
         if self.obs_mode == "pixels":
@@ -348,9 +368,13 @@ class ReacherEnv(gym.Env):
         if a.shape != (2,):
             raise ValueError(f"action has shape {np.shape(action)}: the Reacher takes 2 torques in [-1, 1]")
         if not np.all(np.isfinite(a)):
-            raise ValueError(f"action {a.tolist()} is not finite: check the policy's outputs (NaN/inf torques)")
+            raise ValueError(
+                f"action {a.tolist()} is not finite: check the policy's outputs (NaN/inf torques)"
+            )
         torque = MAX_TORQUE * np.clip(a, -1.0, 1.0)
-        self._client.setJointMotorControlArray(_ARM_BODY, _JOINTS, self._p.TORQUE_CONTROL, forces=torque.tolist())
+        self._client.setJointMotorControlArray(
+            _ARM_BODY, _JOINTS, self._p.TORQUE_CONTROL, forces=torque.tolist()
+        )
         self._client.stepSimulation()
         if self.distractor:
             self._move_ball()

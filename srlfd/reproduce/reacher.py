@@ -50,8 +50,19 @@ from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.stats import bootstrap_diff, bootstrap_mean, verdict
 
-__all__ = ["Budget", "BUDGETS", "PAPER_TABLE1", "Job", "plan", "add_arguments", "run", "load_results", "table1",
-           "comparisons", "report"]
+__all__ = [
+    "Budget",
+    "BUDGETS",
+    "PAPER_TABLE1",
+    "Job",
+    "plan",
+    "add_arguments",
+    "run",
+    "load_results",
+    "table1",
+    "comparisons",
+    "report",
+]
 
 EXPERIMENTS = ("reacher", "reacher-noisy")
 #: Table 1 (mean, std): (method, state size) -> {experiment: (mean, std)}
@@ -68,8 +79,15 @@ PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("random", 16): {"reacher": (0.239, 0.13), "reacher-noisy": (0.0863, 0.037)},
     ("ground-truth", 4): {"reacher": (0.995, 0.0054), "reacher-noisy": (0.995, 0.0054)},
 }
-LABELS = {"srlfd": "SRLfD", "pca": "PCA", "vae": "VAE", "ae": "AE", "raw-pixels": "raw pixels",
-          "random": "random network", "ground-truth": "ground truth"}
+LABELS = {
+    "srlfd": "SRLfD",
+    "pca": "PCA",
+    "vae": "VAE",
+    "ae": "AE",
+    "raw-pixels": "raw pixels",
+    "random": "random network",
+    "ground-truth": "ground truth",
+}
 SPECIAL = ("raw-pixels", "ground-truth")  # SAC states that are not registry encoders
 
 
@@ -109,21 +127,66 @@ class Budget:
         return out + [c for c in self.fit_only if c not in out]
 
 
-_ALL = (("srlfd", 16), ("pca", 16), ("vae", 16), ("random", 16), ("raw-pixels", 16),
-        ("srlfd", 48), ("pca", 48), ("vae", 48), ("random", 48), ("raw-pixels", 48))
+_ALL = (
+    ("srlfd", 16),
+    ("pca", 16),
+    ("vae", 16),
+    ("random", 16),
+    ("raw-pixels", 16),
+    ("srlfd", 48),
+    ("pca", 48),
+    ("vae", 48),
+    ("random", 48),
+    ("raw-pixels", 48),
+)
 BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(("reacher",), (("random", 16),), True, 1, 200, 100, 2, (2, 1), 5,
-                    fit_args={"*": ("--trainer.max_epochs=1", "--data.init_args.steps_per_epoch=2",
-                                    "--trainer.limit_val_batches=2")},
-                    sac_args=("--learning-starts", "50", "--batch-size", "32", "--buffer-size", "1000",
-                              "--net-arch", "32", "32")),
-    "quick": Budget(("reacher",), (("srlfd", 16), ("pca", 16), ("random", 16)), True, 2, 20_000, 2_500, 50,
-                    (238, 60), 100),
-    "zoo": Budget(EXPERIMENTS, (("srlfd", 16), ("pca", 16), ("random", 16), ("vae", 16), ("srlfd", 48),
-                                ("pca", 48), ("vae", 48)), True, 5, 20_000, 2_500, 50, (238, 60), 100,
-                  fit_only=(("ae", 16), ("ae", 48), ("random", 48))),
-    "paper": Budget(EXPERIMENTS, _ALL, True, 8, 100_000, 5_000, 50, (238, 60), 500,
-                    fit_only=(("ae", 16), ("ae", 48))),
+    "smoke": Budget(
+        ("reacher",),
+        (("random", 16),),
+        True,
+        1,
+        200,
+        100,
+        2,
+        (2, 1),
+        5,
+        fit_args={
+            "*": (
+                "--trainer.max_epochs=1",
+                "--data.init_args.steps_per_epoch=2",
+                "--trainer.limit_val_batches=2",
+            )
+        },
+        sac_args=(
+            "--learning-starts",
+            "50",
+            "--batch-size",
+            "32",
+            "--buffer-size",
+            "1000",
+            "--net-arch",
+            "32",
+            "32",
+        ),
+    ),
+    "quick": Budget(
+        ("reacher",), (("srlfd", 16), ("pca", 16), ("random", 16)), True, 2, 20_000, 2_500, 50, (238, 60), 100
+    ),
+    "zoo": Budget(
+        EXPERIMENTS,
+        (("srlfd", 16), ("pca", 16), ("random", 16), ("vae", 16), ("srlfd", 48), ("pca", 48), ("vae", 48)),
+        True,
+        5,
+        20_000,
+        2_500,
+        50,
+        (238, 60),
+        100,
+        fit_only=(("ae", 16), ("ae", 48), ("random", 48)),
+    ),
+    "paper": Budget(
+        EXPERIMENTS, _ALL, True, 8, 100_000, 5_000, 50, (238, 60), 500, fit_only=(("ae", 16), ("ae", 48))
+    ),
 }
 
 
@@ -174,8 +237,10 @@ def _config_path(method: str, experiment: str, size: int) -> Path:
 
     path = Path(srlfd.configs.__file__).parent / "reacher" / f"{method}-{experiment}-s{size}.yaml"
     if not path.is_file():
-        raise SrlfdError(f"no config {path}; write it with `python -m srlfd.configs.reacher.generate` "
-                         "(configs/reacher/{method}-{experiment}-s{S}.yaml)")
+        raise SrlfdError(
+            f"no config {path}; write it with `python -m srlfd.configs.reacher.generate` "
+            "(configs/reacher/{method}-{experiment}-s{S}.yaml)"
+        )
     return path
 
 
@@ -188,7 +253,11 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def _sac_done(summary: dict[str, Any] | None, timesteps: int) -> bool:
-    return bool(summary) and summary.get("status") == "done" and int(summary.get("timesteps_done", 0)) >= timesteps
+    return (
+        bool(summary)
+        and summary.get("status") == "done"
+        and int(summary.get("timesteps_done", 0)) >= timesteps
+    )
 
 
 def _group(method: str, experiment: str, size: int) -> str:
@@ -214,8 +283,15 @@ def _fit_skip(name: str, registry: Path) -> str | None:
     return None
 
 
-def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[str],
-         registry: Path | None = None, results: Path | None = None) -> Plan:
+def plan(
+    budget: Budget,
+    seeds: int,
+    runs: Path,
+    workers: int,
+    extra_fit: list[str],
+    registry: Path | None = None,
+    results: Path | None = None,
+) -> Plan:
     """Every command of the reproduction with the reason each is skipped (``None`` = to run).
 
     Encoders are exported to ``registry`` (default ``<runs>/registry``), never into the shipped zoo.
@@ -236,18 +312,62 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
             # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
             args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
             fit_label[(m, e, s)] = name
-            jobs.append(Job("fit", name, [*_srlfd(), "fit", "--config", str(_config_path(m, e, s)), *args,
-                                          *extra_fit], logs / f"fit-{name}.log", skip, experiment=e, method=m,
-                            size=s, encoder=name, result=results / "pretrain" / f"{name}.csv"))
+            jobs.append(
+                Job(
+                    "fit",
+                    name,
+                    [*_srlfd(), "fit", "--config", str(_config_path(m, e, s)), *args, *extra_fit],
+                    logs / f"fit-{name}.log",
+                    skip,
+                    experiment=e,
+                    method=m,
+                    size=s,
+                    encoder=name,
+                    result=results / "pretrain" / f"{name}.csv",
+                )
+            )
     oracle_log = logs / "oracle-analytic.log"
-    oracle = [("oracle analytic", [*_srlfd(), "oracle", "eval", "--oracle", "analytic", "--experiment",
-                                   budget.experiments[0], "--episodes", str(budget.oracle_episodes)],
-               "checked before" if oracle_log.is_file() else (None if demos_needed else "no demos needed"))]
+    oracle = [
+        (
+            "oracle analytic",
+            [
+                *_srlfd(),
+                "oracle",
+                "eval",
+                "--oracle",
+                "analytic",
+                "--experiment",
+                budget.experiments[0],
+                "--episodes",
+                str(budget.oracle_episodes),
+            ],
+            "checked before" if oracle_log.is_file() else (None if demos_needed else "no demos needed"),
+        )
+    ]
     train_p, val_p = budget.demo_paths
-    demos = [(f"demos {e}", [*_srlfd(), "demos", "reacher", "--experiment", e, "--tasks", "16", "--train-paths",
-                             str(train_p), "--val-paths", str(val_p), "--workers", str(workers), "--no-progress"],
-              None if e in demos_needed else "every encoder of this experiment is trained")
-             for e in budget.experiments]
+    demos = [
+        (
+            f"demos {e}",
+            [
+                *_srlfd(),
+                "demos",
+                "reacher",
+                "--experiment",
+                e,
+                "--tasks",
+                "16",
+                "--train-paths",
+                str(train_p),
+                "--val-paths",
+                str(val_p),
+                "--workers",
+                str(workers),
+                "--no-progress",
+            ],
+            None if e in demos_needed else "every encoder of this experiment is trained",
+        )
+        for e in budget.experiments
+    ]
     # Tier 1: the headline state size (every method at the first configuration's size) and ground truth;
     # tier 2: the rest. Seed-major inside a tier, so an interrupted reproduction has every tier-1 cell at a few
     # seeds before any tier-2 run starts.
@@ -257,8 +377,12 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
         tiers[0 if s == head_size else 1].extend((e, m, s) for e in budget.experiments)
     if budget.ground_truth and "reacher" in budget.experiments:
         tiers[0].insert(min(len(tiers[0]), len(budget.experiments)), ("reacher", "ground-truth", 4))
-    sac: list[Job] = [_sac_job(budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)))
-                      for tier in tiers for seed in range(seeds) for e, m, s in tier]
+    sac: list[Job] = [
+        _sac_job(budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)))
+        for tier in tiers
+        for seed in range(seeds)
+        for e, m, s in tier
+    ]
     # Each fit goes right before the first SAC run that needs it; zoo-only fits come last.
     ordered: list[Job] = []
     fits = {j.label: j for j in jobs}
@@ -269,18 +393,42 @@ def plan(budget: Budget, seeds: int, runs: Path, workers: int, extra_fit: list[s
     return Plan(oracle, demos, [*ordered, *fits.values()])
 
 
-def _sac_job(budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int,
-             needs: str | None) -> Job:
+def _sac_job(
+    budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int, needs: str | None
+) -> Job:
     from srlfd.transfer.sac import SacConfig, run_dir_for
 
     enc = m if m in SPECIAL else f"{m}-{e}-s{s}"
     more = ["--latent-dim", str(s // 2)] if m == "raw-pixels" else []
-    argv = [*_srlfd(), "transfer", "sac", "--encoder", enc, "--experiment", e, "--seed", str(seed),
-            "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every), "--eval-episodes",
-            str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--overwrite", *more,
-            *budget.sac_args]  # --overwrite: only runs not done with this budget's steps get here
-    rd = run_dir_for(SacConfig(encoder=enc, experiment=e, seed=seed, out=str(runs),
-                               latent_dim=s // 2 if m == "raw-pixels" else 8))
+    argv = [
+        *_srlfd(),
+        "transfer",
+        "sac",
+        "--encoder",
+        enc,
+        "--experiment",
+        e,
+        "--seed",
+        str(seed),
+        "--timesteps",
+        str(budget.timesteps),
+        "--eval-every",
+        str(budget.eval_every),
+        "--eval-episodes",
+        str(budget.eval_episodes),
+        "--out",
+        str(runs),
+        "--threads",
+        "1",
+        "--overwrite",
+        *more,
+        *budget.sac_args,
+    ]  # --overwrite: only runs not done with this budget's steps get here
+    rd = run_dir_for(
+        SacConfig(
+            encoder=enc, experiment=e, seed=seed, out=str(runs), latent_dim=s // 2 if m == "raw-pixels" else 8
+        )
+    )
     result = results / e / _group(m, e, s) / f"seed{seed}.json"
     if _sac_done(_read_json(result), budget.timesteps):
         skip: str | None = f"done ({result})"
@@ -289,8 +437,21 @@ def _sac_job(budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, 
     else:
         skip = None
     label = f"sac {enc} {e} seed{seed}"
-    return Job("sac", label, argv, runs / "logs" / f"sac-{e}-{rd.parent.name}-seed{seed}.log", skip, needs, e, m,
-               s, seed, enc, rd, result)
+    return Job(
+        "sac",
+        label,
+        argv,
+        runs / "logs" / f"sac-{e}-{rd.parent.name}-seed{seed}.log",
+        skip,
+        needs,
+        e,
+        m,
+        s,
+        seed,
+        enc,
+        rd,
+        result,
+    )
 
 
 def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
@@ -319,8 +480,10 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
     """The fit's TensorBoard scalars (validation loss, quality, wall time per epoch) as a small CSV result."""
     from srlfd.compare import _read_scalars
 
-    versions = sorted((runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}").glob("version_*"),
-                      key=lambda p: int(p.name.split("_")[-1]) if p.name.split("_")[-1].isdigit() else -1)
+    versions = sorted(
+        (runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}").glob("version_*"),
+        key=lambda p: int(p.name.split("_")[-1]) if p.name.split("_")[-1].isdigit() else -1,
+    )
     if not versions or job.result is None:
         return
     scalars = _read_scalars(versions[-1])
@@ -359,8 +522,9 @@ def _execute(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[
                 running[pool.submit(_run, j.label, j.argv, j.log, registry)] = j
             if not running:
                 if pending:  # nothing can start: a needed fit is not in this plan
-                    errors.extend(f"{j.label}: its encoder {j.needs!r} is neither trained nor planned"
-                                  for j in pending)
+                    errors.extend(
+                        f"{j.label}: its encoder {j.needs!r} is neither trained nor planned" for j in pending
+                    )
                 break
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -417,8 +581,10 @@ def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> 
             cell.encoder_sha256.add(str(card["sha256"]))
         cell.timesteps = min(cell.timesteps, int(s.get("timesteps_done", 0)))
     order = {k: i for i, k in enumerate(PAPER_TABLE1)}
-    return sorted(cells.values(), key=lambda c: (order.get((c.method, c.size), len(order)), c.method, c.size,
-                                                 c.experiment))
+    return sorted(
+        cells.values(),
+        key=lambda c: (order.get((c.method, c.size), len(order)), c.method, c.size, c.experiment),
+    )
 
 
 def _fmt_cell(values: list[float]) -> str:
@@ -481,8 +647,10 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
         return
     gt = [c for c in cells if c.method == "ground-truth"]
     fig, axes = plt.subplots(1, len(exps), figsize=(6.2 * len(exps), 4.2), squeeze=False, sharey=True)
-    keys = sorted({(c.method, c.size) for c in cells}, key=lambda k: list(PAPER_TABLE1).index(k)
-                  if k in PAPER_TABLE1 else 99)
+    keys = sorted(
+        {(c.method, c.size) for c in cells},
+        key=lambda k: list(PAPER_TABLE1).index(k) if k in PAPER_TABLE1 else 99,
+    )
     colors = dict(zip(keys, plt.get_cmap("tab10").colors, strict=False))
     for ax, e in zip(axes[0], exps, strict=True):
         for c in [c for c in cells if c.experiment == e] + (gt if e != "reacher" else []):
@@ -491,8 +659,13 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
             band = [bootstrap_mean(col) for col in y.T]
             label = f"{LABELS.get(c.method, c.method)}" + ("" if c.method == "ground-truth" else f"-{c.size}")
             col = colors[(c.method, c.size)]
-            ax.plot(steps, y.mean(0), color=col, label=f"{label} (n={len(y)})",
-                    ls="--" if c.method == "ground-truth" else "-")
+            ax.plot(
+                steps,
+                y.mean(0),
+                color=col,
+                label=f"{label} (n={len(y)})",
+                ls="--" if c.method == "ground-truth" else "-",
+            )
             ax.fill_between(steps, [b.low for b in band], [b.high for b in band], color=col, alpha=0.15, lw=0)
         ax.set_title(f"SAC on {e}: success rate of the deterministic policy")
         ax.set_xlabel("env steps")
@@ -523,9 +696,12 @@ def plot_pretraining(results: Path, path: Path) -> bool:
             curves.append((f.stem, [r for r in rows if r.get("time/wall_s") and r.get("val/loss")]))
     if not curves:
         return False
-    panels = (("val/loss", "validation loss (log)"), ("quality/knn_probe_r2_cos_theta1", "KNN read-out R², cos θ1"),
-              ("quality/knn_probe_r2_dtheta1", "KNN read-out R², θ̇1"),
-              ("quality/knn_probe_r2_dtheta2", "KNN read-out R², θ̇2"))
+    panels = (
+        ("val/loss", "validation loss (log)"),
+        ("quality/knn_probe_r2_cos_theta1", "KNN read-out R², cos θ1"),
+        ("quality/knn_probe_r2_dtheta1", "KNN read-out R², θ̇1"),
+        ("quality/knn_probe_r2_dtheta2", "KNN read-out R², θ̇2"),
+    )
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6))
     for name, rows in curves:
         for ax, (key, _) in zip(axes, panels, strict=True):
@@ -551,14 +727,20 @@ def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
 
     vals = [cell.finals[s] for s in sorted(cell.finals)]
     ci = bootstrap_mean(vals)
-    return {"sac": {
-        "experiment": cell.experiment, "success_rate": float(np.mean(vals)),
-        "success_rate_std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
-        "success_rate_ci95": [ci.low, ci.high], "per_seed": dict(zip(map(str, sorted(cell.finals)), vals,
-                                                                     strict=True)),
-        "seeds": sorted(cell.finals), "timesteps": cell.timesteps, "eval_episodes": 50, "budget": budget,
-        "command": command,
-    }}
+    return {
+        "sac": {
+            "experiment": cell.experiment,
+            "success_rate": float(np.mean(vals)),
+            "success_rate_std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
+            "success_rate_ci95": [ci.low, ci.high],
+            "per_seed": dict(zip(map(str, sorted(cell.finals)), vals, strict=True)),
+            "seeds": sorted(cell.finals),
+            "timesteps": cell.timesteps,
+            "eval_episodes": 50,
+            "budget": budget,
+            "command": command,
+        }
+    }
 
 
 def update_cards(cells: list[Cell], budget: str, command: str, registries: list[Path]) -> list[str]:
@@ -574,27 +756,41 @@ def update_cards(cells: list[Cell], budget: str, command: str, registries: list[
         for cell in cells:
             for sha in cell.encoder_sha256:
                 if sha in by_sha and len(cell.encoder_sha256) == 1:
-                    update_card(by_sha[sha], {"transfer": transfer_fields(cell, budget, command)}, registry=folder)
+                    update_card(
+                        by_sha[sha], {"transfer": transfer_fields(cell, budget, command)}, registry=folder
+                    )
                     updated.append(by_sha[sha])
     return updated
 
 
-def report(results: Path, out: Path, budget: str, last: int = 1, timesteps: int | None = None,
-           cards: list[Path] | None = None) -> str:
+def report(
+    results: Path,
+    out: Path,
+    budget: str,
+    last: int = 1,
+    timesteps: int | None = None,
+    cards: list[Path] | None = None,
+) -> str:
     """Table 1, the comparisons and the curves from the committed results; returns the Markdown written."""
     cells = load_results(results, last, timesteps)
     if not cells:
-        raise SrlfdError(f"no finished SAC results under {results}; run `srlfd reproduce reacher --budget "
-                         f"{budget}` first (it copies each run's summary there)")
+        raise SrlfdError(
+            f"no finished SAC results under {results}; run `srlfd reproduce reacher --budget "
+            f"{budget}` first (it copies each run's summary there)"
+        )
     steps = sorted({c.timesteps for c in cells})
-    header = (f"Reacher transfer (Table 1 form): final success rate of the deterministic policy over 50 episodes "
-              f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean] (seeds) "
-              f"(budget {budget}; last {last} evaluation(s); from {results})\n\n")
+    header = (
+        f"Reacher transfer (Table 1 form): final success rate of the deterministic policy over 50 episodes "
+        f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean] (seeds) "
+        f"(budget {budget}; last {last} evaluation(s); from {results})\n\n"
+    )
     text = header + table1(cells)
     comp = comparisons(cells)
     if comp:
-        text += "\nSRLfD minus each baseline of the same state size (difference of mean final success rates, 95 % " \
-                "bootstrap interval; holds = interval above 0):\n\n" + comp
+        text += (
+            "\nSRLfD minus each baseline of the same state size (difference of mean final success rates, 95 % "
+            "bootstrap interval; holds = interval above 0):\n\n" + comp
+        )
     out.mkdir(parents=True, exist_ok=True)
     (out / "table1.md").write_text(text)
     plot_curves(cells, out / "curves.png")
@@ -634,40 +830,73 @@ def ship(registry: Path) -> list[str]:
 
 # ----------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--budget", choices=("quick", "zoo", "paper", "smoke"), default="quick",
-                        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
-                             "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
-                             "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing")
-    parser.add_argument("--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)")
-    parser.add_argument("--jobs", type=int, default=max(1, min(2, os.cpu_count() or 1)),
-                        help="fits and SAC runs (and demo workers) side by side, one thread each")
+    parser.add_argument(
+        "--budget",
+        choices=("quick", "zoo", "paper", "smoke"),
+        default="quick",
+        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
+        "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
+        "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing",
+    )
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)"
+    )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=max(1, min(2, os.cpu_count() or 1)),
+        help="fits and SAC runs (and demo workers) side by side, one thread each",
+    )
     parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
-    parser.add_argument("--results", default=None,
-                        help="where each finished run's summary is copied, to commit; runs found there are skipped "
-                             "(default: results/reacher-{budget})")
-    parser.add_argument("--registry", default=None,
-                        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry)")
-    parser.add_argument("--report-only", action="store_true",
-                        help="run nothing: rebuild Table 1, the curves and the cards' transfer fields from --results")
-    parser.add_argument("--cards", nargs="*", default=None,
-                        help="registry folders whose cards get the transfer results (matched by sha256; default: "
-                             "the reproduction's registry, and the shipped zoo for --budget zoo)")
-    parser.add_argument("--ship", action="store_true",
-                        help="maintainers: copy the reproduction's Reacher encoders into the shipped zoo folder "
-                             "(replacing entries of the same name), then write their transfer results")
-    parser.add_argument("--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)")
+    parser.add_argument(
+        "--results",
+        default=None,
+        help="where each finished run's summary is copied, to commit; runs found there are skipped "
+        "(default: results/reacher-{budget})",
+    )
+    parser.add_argument(
+        "--registry",
+        default=None,
+        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry)",
+    )
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: rebuild Table 1, the curves and the cards' transfer fields from --results",
+    )
+    parser.add_argument(
+        "--cards",
+        nargs="*",
+        default=None,
+        help="registry folders whose cards get the transfer results (matched by sha256; default: "
+        "the reproduction's registry, and the shipped zoo for --budget zoo)",
+    )
+    parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="maintainers: copy the reproduction's Reacher encoders into the shipped zoo folder "
+        "(replacing entries of the same name), then write their transfer results",
+    )
+    parser.add_argument(
+        "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)"
+    )
     parser.add_argument("--methods", nargs="+", default=None, help=argparse.SUPPRESS)
     parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument("--no-ground-truth", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string")
+    parser.add_argument(
+        "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
 
 
 def run(args: argparse.Namespace) -> int:
     budget = BUDGETS[args.budget]
     if args.methods:
-        budget = replace(budget, sac=tuple(c for c in budget.sac if c[0] in args.methods),
-                         fit_only=tuple(c for c in budget.fit_only if c[0] in args.methods))
+        budget = replace(
+            budget,
+            sac=tuple(c for c in budget.sac if c[0] in args.methods),
+            fit_only=tuple(c for c in budget.fit_only if c[0] in args.methods),
+        )
     if args.timesteps:
         budget = replace(budget, timesteps=args.timesteps, eval_every=min(budget.eval_every, args.timesteps))
     if args.no_ground_truth:
@@ -686,21 +915,30 @@ def run(args: argparse.Namespace) -> int:
         cards = [registry] + ([shipped_zoo()] if args.budget == "zoo" else [])
     t_start = time.perf_counter()
     if not args.report_only:
-        p = plan(budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry, results=results)
+        p = plan(
+            budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry, results=results
+        )
         logs = runs / "logs"
         for title, items in (("oracles", p.oracle), ("demos", p.demos)):
             print(f"[{title}]", flush=True)
             for label, argv, skip in items:
                 if args.dry_run or skip:
-                    print(f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}", flush=True)
+                    print(
+                        f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}",
+                        flush=True,
+                    )
                     continue
-                log = logs / ("oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log")
+                log = logs / (
+                    "oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log"
+                )
                 _run(label, argv, log, registry)
         todo = [j for j in p.jobs if not j.skip]
         n_fit = sum(j.kind == "fit" for j in todo)
-        print(f"[methods + sac] {len(p.fits)} fits ({n_fit} to run), {len(p.sac)} SAC runs "
-              f"({len(p.sac) - len(todo) + n_fit} done already, {len(todo) - n_fit} to run), {args.jobs} at a time",
-              flush=True)
+        print(
+            f"[methods + sac] {len(p.fits)} fits ({n_fit} to run), {len(p.sac)} SAC runs "
+            f"({len(p.sac) - len(todo) + n_fit} done already, {len(todo) - n_fit} to run), {args.jobs} at a time",
+            flush=True,
+        )
         if args.dry_run:
             for j in p.jobs:
                 print(f"  {j.label}: {'skip, ' + j.skip if j.skip else 'would run'}: {shlex.join(j.argv)}")

@@ -7,7 +7,10 @@ import argparse
 from srlfd import _subcommands
 
 SUBCOMMANDS = {
-    "tracker": ("srlfd.transfer.tracker", "ballistic: train the tracker psi_new on a frozen encoder's states"),
+    "tracker": (
+        "srlfd.transfer.tracker",
+        "ballistic: train the tracker psi_new on a frozen encoder's states",
+    ),
     "sac": ("srlfd.transfer.sac", "Reacher: SB3 SAC on a frozen encoder's state [phi(o_{t-1}), phi(o_t)]"),
 }
 

@@ -77,8 +77,16 @@ class TrackerModule(L.LightningModule):
             same optimiser budget. ``False`` is the paper's setting.
     """
 
-    def __init__(self, states: nn.Module, state_dim: int, lr: float = 1e-4, hidden: int = 32,
-                 val_seed: int = 0, lr_schedule: str = "constant", standardize: bool = False) -> None:
+    def __init__(
+        self,
+        states: nn.Module,
+        state_dim: int,
+        lr: float = 1e-4,
+        hidden: int = 32,
+        val_seed: int = 0,
+        lr_schedule: str = "constant",
+        standardize: bool = False,
+    ) -> None:
         super().__init__()
         if lr_schedule not in LR_SCHEDULES:
             raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {lr_schedule!r}")
@@ -110,7 +118,9 @@ class TrackerModule(L.LightningModule):
     def on_fit_start(self) -> None:
         if self.standardize:
             make = getattr(getattr(self.trainer, "datamodule", None), "standardizer_batch", None)
-            assert make is not None, "standardize=True needs a datamodule with standardizer_batch() (the tracker's)"
+            assert make is not None, (
+                "standardize=True needs a datamodule with standardizer_batch() (the tracker's)"
+            )
             self.fit_standardizer(make(), torch.Generator().manual_seed(self.val_seed + 1))
 
     def _error(self, batch: dict[str, Tensor], generator: torch.Generator | None) -> Tensor:
@@ -120,8 +130,12 @@ class TrackerModule(L.LightningModule):
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
         loss = self._error(batch, None)
-        if log_this_step(self):  # self.log costs about as much as this whole step: only when the logger writes
-            self.log("train/loss", loss.detach(), on_step=True, on_epoch=False, batch_size=batch["obs"].shape[0])
+        if log_this_step(
+            self
+        ):  # self.log costs about as much as this whole step: only when the logger writes
+            self.log(
+                "train/loss", loss.detach(), on_step=True, on_epoch=False, batch_size=batch["obs"].shape[0]
+            )
         return loss
 
     def validation_step(self, batch: dict[str, Tensor], batch_idx: int) -> None:
@@ -133,4 +147,6 @@ class TrackerModule(L.LightningModule):
             self.val_history.append(float(self.trainer.callback_metrics["val/tracking_error"]))
 
     def configure_optimizers(self) -> Any:
-        return adam_with_schedule(self, [p for p in self.parameters() if p.requires_grad], self.lr, self.lr_schedule)
+        return adam_with_schedule(
+            self, [p for p in self.parameters() if p.requires_grad], self.lr, self.lr_schedule
+        )

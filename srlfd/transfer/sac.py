@@ -106,7 +106,9 @@ class SacConfig:
     """Replace a finished run of the same folder (an unfinished one is always replaced)."""
 
     def __post_init__(self) -> None:
-        self._encoder_module: Encoder | None = None  # not a field: asdict() and the summary keep the name only
+        self._encoder_module: Encoder | None = (
+            None  # not a field: asdict() and the summary keep the name only
+        )
         if not isinstance(self.encoder, str):
             name = (getattr(self.encoder, "card", None) or {}).get("name")
             if not isinstance(name, str):
@@ -118,8 +120,18 @@ class SacConfig:
         if self.experiment not in EXPERIMENTS:
             raise SrlfdError(f"unknown experiment {self.experiment!r}: use one of {', '.join(EXPERIMENTS)}")
         if self.reward not in ("sparse", "dense"):
-            raise SrlfdError(f"--reward {self.reward!r}: use 'sparse' (the paper's) or 'dense' (-distance shaping)")
-        for name in ("timesteps", "n_envs", "eval_every", "eval_episodes", "batch_size", "train_freq", "latent_dim"):
+            raise SrlfdError(
+                f"--reward {self.reward!r}: use 'sparse' (the paper's) or 'dense' (-distance shaping)"
+            )
+        for name in (
+            "timesteps",
+            "n_envs",
+            "eval_every",
+            "eval_episodes",
+            "batch_size",
+            "train_freq",
+            "latent_dim",
+        ):
             if int(getattr(self, name)) <= 0:
                 raise SrlfdError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
 
@@ -154,12 +166,20 @@ def check_encoder(encoder: Encoder, name: str, experiment: str, registry: str | 
     card = getattr(encoder, "card", {}) or {}
     trained_on = card.get("experiment")
     if trained_on != experiment:
-        other = name.replace(str(trained_on), experiment, 1) if trained_on and str(trained_on) in name else None
+        other = (
+            name.replace(str(trained_on), experiment, 1) if trained_on and str(trained_on) in name else None
+        )
         names = {c["name"] for c in list_encoders(registry=registry)} if other else set()
-        alt = f" or {other}" if other in names else (f" or an encoder trained on {experiment}" if trained_on else "")
+        alt = (
+            f" or {other}"
+            if other in names
+            else (f" or an encoder trained on {experiment}" if trained_on else "")
+        )
         raise SrlfdError(f"{name} was trained on {trained_on}; use --experiment {trained_on}{alt}")
     if getattr(encoder, "recurrent", False) or card.get("recurrent"):
-        raise SrlfdError(f"{name} is a recurrent encoder (ballistic); SAC on the Reacher needs a frame encoder")
+        raise SrlfdError(
+            f"{name} is a recurrent encoder (ballistic); SAC on the Reacher needs a frame encoder"
+        )
     if str(getattr(encoder, "obs_dtype", card.get("obs_dtype"))) != "uint8" or len(encoder.obs_shape) != 3:
         raise SrlfdError(
             f"{name} reads {card.get('obs_dtype')} observations of shape {list(encoder.obs_shape)}; "
@@ -167,12 +187,20 @@ def check_encoder(encoder: Encoder, name: str, experiment: str, registry: str | 
         )
     h, w, c = encoder.obs_shape
     if h != w or c != 3:
-        raise SrlfdError(f"{name} expects images of shape {list(encoder.obs_shape)}; the Reacher renders square RGB")
+        raise SrlfdError(
+            f"{name} expects images of shape {list(encoder.obs_shape)}; the Reacher renders square RGB"
+        )
 
 
 # ----------------------------------------------------------------------------------------------- SB3 pieces
 def __getattr__(name: str) -> Any:  # `sac.PairFrameReplayBuffer` etc. without importing SB3 at CLI start-up
-    if name in ("PairConvExtractor", "PairFrameReplayBuffer", "SuccessEval", "replay_buffer_bytes", "atomic_save"):
+    if name in (
+        "PairConvExtractor",
+        "PairFrameReplayBuffer",
+        "SuccessEval",
+        "replay_buffer_bytes",
+        "atomic_save",
+    ):
         from srlfd.transfer import sac_parts
 
         return getattr(sac_parts, name)
@@ -180,8 +208,9 @@ def __getattr__(name: str) -> Any:  # `sac.PairFrameReplayBuffer` etc. without i
 
 
 # ----------------------------------------------------------------------------------------------- building
-def make_vec_env(cfg: SacConfig, goal: np.ndarray, n_envs: int, seed: int, train: bool,
-                 encoder: Encoder | None) -> Any:
+def make_vec_env(
+    cfg: SacConfig, goal: np.ndarray, n_envs: int, seed: int, train: bool, encoder: Encoder | None
+) -> Any:
     """The vectorised Reacher for ``cfg.encoder`` (frames wrapped into the encoder's state or frame pairs).
 
     ``Monitor`` sits right on the env, so SB3's ``rollout/ep_rew_mean`` is the sparse return (= success rate) even
@@ -240,16 +269,31 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
     if cfg.encoder == "raw-pixels":
         from srlfd.transfer import sac_parts
 
-        policy_kwargs.update(features_extractor_class=sac_parts.PairConvExtractor,
-                             features_extractor_kwargs={"latent_dim": cfg.latent_dim}, normalize_images=False)
+        policy_kwargs.update(
+            features_extractor_class=sac_parts.PairConvExtractor,
+            features_extractor_kwargs={"latent_dim": cfg.latent_dim},
+            normalize_images=False,
+        )
         kwargs["replay_buffer_class"] = sac_parts.PairFrameReplayBuffer
         buffer_size = buffer_size or 50_000
     model = SAC(
-        "MlpPolicy", train_env, learning_rate=cfg.learning_rate, buffer_size=buffer_size or 1_000_000,
-        learning_starts=cfg.learning_starts, batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma,
-        train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps, ent_coef=_parse_float_or_auto(cfg.ent_coef),
-        target_entropy=_parse_float_or_auto(cfg.target_entropy), policy_kwargs=policy_kwargs, seed=cfg.seed,
-        device=cfg.device, verbose=cfg.verbose, **kwargs,
+        "MlpPolicy",
+        train_env,
+        learning_rate=cfg.learning_rate,
+        buffer_size=buffer_size or 1_000_000,
+        learning_starts=cfg.learning_starts,
+        batch_size=cfg.batch_size,
+        tau=cfg.tau,
+        gamma=cfg.gamma,
+        train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps,
+        ent_coef=_parse_float_or_auto(cfg.ent_coef),
+        target_entropy=_parse_float_or_auto(cfg.target_entropy),
+        policy_kwargs=policy_kwargs,
+        seed=cfg.seed,
+        device=cfg.device,
+        verbose=cfg.verbose,
+        **kwargs,
     )
     return model, train_env, eval_env, encoder
 
@@ -263,7 +307,9 @@ def _check_previous(out: Path, overwrite: bool) -> None:
     except (OSError, json.JSONDecodeError):
         return
     if status == "done" and not overwrite:
-        raise SrlfdError(f"{out} already holds a finished run; pass --overwrite to replace it, or another --seed/--out")
+        raise SrlfdError(
+            f"{out} already holds a finished run; pass --overwrite to replace it, or another --seed/--out"
+        )
 
 
 def _clear_previous(out: Path) -> None:
@@ -288,29 +334,62 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     _clear_previous(out)
     out.mkdir(parents=True, exist_ok=True)
     method, state_dim = _group(cfg)
-    hparams = {k: v for k, v in dataclasses.asdict(cfg).items()
-               if isinstance(v, (int, float, str, bool)) and k not in ("encoder", "experiment", "seed", "out")}
-    model.set_logger(sb3_logger(cfg.out, "transfer", cfg.experiment, method, state_dim=state_dim, seed=cfg.seed,
-                                hparams=hparams, formats=["tensorboard", "csv"] + (["stdout"] if cfg.verbose else [])))
+    hparams = {
+        k: v
+        for k, v in dataclasses.asdict(cfg).items()
+        if isinstance(v, (int, float, str, bool)) and k not in ("encoder", "experiment", "seed", "out")
+    }
+    model.set_logger(
+        sb3_logger(
+            cfg.out,
+            "transfer",
+            cfg.experiment,
+            method,
+            state_dim=state_dim,
+            seed=cfg.seed,
+            hparams=hparams,
+            formats=["tensorboard", "csv"] + (["stdout"] if cfg.verbose else []),
+        )
+    )
     goal = task_goal(cfg.seed)
     t0 = time.perf_counter()
     summary: dict[str, Any] = {
-        "encoder": cfg.encoder, "experiment": cfg.experiment, "seed": cfg.seed, "goal": [float(g) for g in goal],
-        "state": "ground-truth (θ1, θ̇1, θ2, θ̇2)" if cfg.encoder == "ground-truth" else
-        ("frame pair, phi trained end to end" if cfg.encoder == "raw-pixels" else "[phi(o_{t-1}), phi(o_t)] frozen"),
-        "state_dim": int(model.observation_space.shape[0]) if encoder is not None or cfg.encoder == "ground-truth"
+        "encoder": cfg.encoder,
+        "experiment": cfg.experiment,
+        "seed": cfg.seed,
+        "goal": [float(g) for g in goal],
+        "state": "ground-truth (θ1, θ̇1, θ2, θ̇2)"
+        if cfg.encoder == "ground-truth"
+        else (
+            "frame pair, phi trained end to end"
+            if cfg.encoder == "raw-pixels"
+            else "[phi(o_{t-1}), phi(o_t)] frozen"
+        ),
+        "state_dim": int(model.observation_space.shape[0])
+        if encoder is not None or cfg.encoder == "ground-truth"
         else 2 * cfg.latent_dim,
-        "encoder_card": {k: encoder.card.get(k) for k in ("name", "method", "experiment", "dataset_id", "sha256")}
-        if encoder is not None else None,
-        "config": dataclasses.asdict(cfg), "replay_buffer_bytes": sac_parts.replay_buffer_bytes(model.replay_buffer),
-        "git_commit": git_commit(), "status": "running", "eval": [],
+        "encoder_card": {
+            k: encoder.card.get(k) for k in ("name", "method", "experiment", "dataset_id", "sha256")
+        }
+        if encoder is not None
+        else None,
+        "config": dataclasses.asdict(cfg),
+        "replay_buffer_bytes": sac_parts.replay_buffer_bytes(model.replay_buffer),
+        "git_commit": git_commit(),
+        "status": "running",
+        "eval": [],
     }
 
     def write(history: list[dict[str, float]], status: str = "running") -> None:
         wall = time.perf_counter() - t0
-        summary.update(eval=history, status=status, wall_s=wall, timesteps_done=int(model.num_timesteps),
-                       env_steps_per_s=model.num_timesteps / wall if wall > 0 else None,
-                       final_success_rate=history[-1]["success_rate"] if history else None)
+        summary.update(
+            eval=history,
+            status=status,
+            wall_s=wall,
+            timesteps_done=int(model.num_timesteps),
+            env_steps_per_s=model.num_timesteps / wall if wall > 0 else None,
+            final_success_rate=history[-1]["success_rate"] if history else None,
+        )
         tmp = out / ".summary.json.tmp"
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
         os.replace(tmp, out / "summary.json")
@@ -334,9 +413,14 @@ def train(cfg: SacConfig) -> dict[str, Any]:
 # ----------------------------------------------------------------------------------------------- CLI
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     defaults = SacConfig()
-    parser.add_argument("--encoder", required=True,
-                        help="registry name of a frozen image encoder (e.g. srlfd-reacher-s16), or ground-truth | raw-pixels")
-    parser.add_argument("--experiment", choices=EXPERIMENTS, default=defaults.experiment, help=_field_doc("experiment"))
+    parser.add_argument(
+        "--encoder",
+        required=True,
+        help="registry name of a frozen image encoder (e.g. srlfd-reacher-s16), or ground-truth | raw-pixels",
+    )
+    parser.add_argument(
+        "--experiment", choices=EXPERIMENTS, default=defaults.experiment, help=_field_doc("experiment")
+    )
     for name in SacConfig.__dataclass_fields__:
         if name in ("encoder", "experiment", "net_arch"):
             continue
@@ -346,9 +430,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
             continue
         typ = type(default) if default is not None else (int if name == "buffer_size" else str)
         choices = ("sparse", "dense") if name == "reward" else None
-        parser.add_argument(f"--{name.replace('_', '-')}", type=typ, default=default, choices=choices,
-                            help=_field_doc(name))
-    parser.add_argument("--net-arch", type=int, nargs="+", default=defaults.net_arch, help=_field_doc("net_arch"))
+        parser.add_argument(
+            f"--{name.replace('_', '-')}", type=typ, default=default, choices=choices, help=_field_doc(name)
+        )
+    parser.add_argument(
+        "--net-arch", type=int, nargs="+", default=defaults.net_arch, help=_field_doc("net_arch")
+    )
 
 
 def _field_doc(name: str) -> str:
@@ -373,6 +460,8 @@ def run(args: argparse.Namespace) -> int:
     fields = {k: getattr(args, k) for k in SacConfig.__dataclass_fields__ if hasattr(args, k)}
     summary = train(SacConfig(**fields))
     rate = summary["final_success_rate"]
-    print(f"{summary['encoder']} on {summary['experiment']} seed {summary['seed']}: success rate {rate:.3f} after "
-          f"{summary['timesteps_done']} steps ({summary['env_steps_per_s']:.1f} steps/s) -> {run_dir_for(SacConfig(**fields))}")
+    print(
+        f"{summary['encoder']} on {summary['experiment']} seed {summary['seed']}: success rate {rate:.3f} after "
+        f"{summary['timesteps_done']} steps ({summary['env_steps_per_s']:.1f} steps/s) -> {run_dir_for(SacConfig(**fields))}"
+    )
     return 0

@@ -33,6 +33,7 @@ class PairConvExtractor(BaseFeaturesExtractor):
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return self.phi.encode_pair(observations[:, 0], observations[:, 1])
 
+
 class PairFrameReplayBuffer(ReplayBuffer):
     """Replay buffer for frame-pair observations ``(2, H, W, C)`` that stores 2 frames per transition, not 4.
 
@@ -43,30 +44,49 @@ class PairFrameReplayBuffer(ReplayBuffer):
     predecessor was overwritten). Timeouts are handled like SB3's ``ReplayBuffer``.
     """
 
-    def __init__(self, buffer_size: int, observation_space: gym.spaces.Box, action_space: gym.spaces.Space,
-                 device: torch.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True) -> None:
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: gym.spaces.Box,
+        action_space: gym.spaces.Space,
+        device: torch.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+    ) -> None:
         assert len(observation_space.shape) == 4 and observation_space.shape[0] == 2, (
             f"PairFrameReplayBuffer stores (2, H, W, C) frame pairs, got {observation_space.shape}; "
             "wrap the env in srlfd.wrappers.FramePairVecEnv"
         )
-        assert not optimize_memory_usage, "PairFrameReplayBuffer already shares frames: leave optimize_memory_usage off"
+        assert not optimize_memory_usage, (
+            "PairFrameReplayBuffer already shares frames: leave optimize_memory_usage off"
+        )
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
         self.handle_timeout_termination = handle_timeout_termination
         frame = observation_space.shape[1:]
         self.frames = np.zeros((self.buffer_size, n_envs, *frame), dtype=observation_space.dtype)  # o_t
-        self.next_frames = np.zeros((self.buffer_size, n_envs, *frame), dtype=observation_space.dtype)  # o_{t+1}
+        self.next_frames = np.zeros(
+            (self.buffer_size, n_envs, *frame), dtype=observation_space.dtype
+        )  # o_{t+1}
         self.linked = np.zeros((self.buffer_size, n_envs), dtype=bool)  # o_{t-1} is frames[pos - 1]
-        self.actions = np.zeros((self.buffer_size, n_envs, self.action_dim),
-                                dtype=self._maybe_cast_dtype(action_space.dtype))
+        self.actions = np.zeros(
+            (self.buffer_size, n_envs, self.action_dim), dtype=self._maybe_cast_dtype(action_space.dtype)
+        )
         self.rewards = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
         self.dones = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
         self.timeouts = np.zeros((self.buffer_size, n_envs), dtype=np.float32)
 
-    def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-            done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         obs, next_obs = np.asarray(obs), np.asarray(next_obs)
         has_prev = self.full or self.pos > 0
         prev_slot = (self.pos - 1) % self.buffer_size
@@ -110,10 +130,15 @@ class PairFrameReplayBuffer(ReplayBuffer):
         env_inds = np.random.randint(0, high=self.n_envs, size=(len(batch_inds),))  # noqa: NPY002
         obs, next_obs = self.pairs(batch_inds, env_inds)
         not_timeout = 1 - self.timeouts[batch_inds, env_inds]
-        data = (obs, self.actions[batch_inds, env_inds], next_obs,
-                (self.dones[batch_inds, env_inds] * not_timeout).reshape(-1, 1),
-                self.rewards[batch_inds, env_inds].reshape(-1, 1))
+        data = (
+            obs,
+            self.actions[batch_inds, env_inds],
+            next_obs,
+            (self.dones[batch_inds, env_inds] * not_timeout).reshape(-1, 1),
+            self.rewards[batch_inds, env_inds].reshape(-1, 1),
+        )
         return ReplayBufferSamples(*tuple(map(self.to_torch, data)))
+
 
 class SuccessEval(BaseCallback):
     """Every ``every`` env steps and at the end: the deterministic policy's success rate over ``episodes``
@@ -137,12 +162,22 @@ class SuccessEval(BaseCallback):
             if local["done"]:
                 successes.append(bool(local["info"].get("is_success", False)))
 
-        returns, lengths = evaluate_policy(self.model, self.eval_env, n_eval_episodes=self.episodes,
-                                           deterministic=True, return_episode_rewards=True, callback=grab,
-                                           warn=False)
+        returns, lengths = evaluate_policy(
+            self.model,
+            self.eval_env,
+            n_eval_episodes=self.episodes,
+            deterministic=True,
+            return_episode_rewards=True,
+            callback=grab,
+            warn=False,
+        )
         rate = float(np.mean(successes)) if successes else 0.0
-        row = {"timesteps": int(self.num_timesteps), "success_rate": rate,
-               "mean_return": float(np.mean(returns)), "mean_ep_length": float(np.mean(lengths))}
+        row = {
+            "timesteps": int(self.num_timesteps),
+            "success_rate": rate,
+            "mean_return": float(np.mean(returns)),
+            "mean_ep_length": float(np.mean(lengths)),
+        }
         self.history.append(row)
         for k in ("success_rate", "mean_return", "mean_ep_length"):
             self.logger.record(f"eval/{k}", row[k])
@@ -160,7 +195,6 @@ class SuccessEval(BaseCallback):
     def _on_training_end(self) -> None:
         if not self.history or self.history[-1]["timesteps"] != self.num_timesteps:
             self.evaluate()
-
 
 
 def atomic_save(model: Any, path: Path) -> None:

@@ -69,38 +69,70 @@ TRACKER_BUDGETS: dict[str, TrackerBudget] = {
     # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run). The
     # training law is not in the paper; "oracles" is the one under which the position baseline gives the paper's
     # ~3 000e-3 (docs/notes/ballistic.md).
-    "paper": TrackerBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4, train_law="oracles"),
+    "paper": TrackerBudget(
+        iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4, train_law="oracles"
+    ),
     # About a minute per tracker on one core: 24 000 iterations at a larger, decaying learning rate, on standardised
     # states (at 8 000 iterations, or on raw states, the trackers were far from converged: docs/notes/ballistic.md).
-    "quick": TrackerBudget(iterations_per_epoch=250, max_epochs=96, patience=24, lr=3e-2, lr_schedule="cosine",
-                           standardize=True, train_law="oracles"),
+    "quick": TrackerBudget(
+        iterations_per_epoch=250,
+        max_epochs=96,
+        patience=24,
+        lr=3e-2,
+        lr_schedule="cosine",
+        standardize=True,
+        train_law="oracles",
+    ),
     # Seconds: exercises the plumbing only (tests, `--dry-run` checks); its numbers mean nothing.
     "smoke": TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3),
 }
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--encoder", required=True,
-                        help=f"registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: {', '.join(BASELINES)}")
+    parser.add_argument(
+        "--encoder",
+        required=True,
+        help=f"registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: {', '.join(BASELINES)}",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of the tracker's init, data and s_0")
     parser.add_argument("--budget", choices=sorted(TRACKER_BUDGETS), default="quick")
     parser.add_argument("--iterations", type=int, default=None, help="override: iterations per epoch")
     parser.add_argument("--epochs", type=int, default=None, help="override: maximum epochs")
-    parser.add_argument("--patience", type=int, default=None, help="override: early-stopping patience (epochs)")
+    parser.add_argument(
+        "--patience", type=int, default=None, help="override: early-stopping patience (epochs)"
+    )
     parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
-    parser.add_argument("--lr-schedule", choices=("constant", "cosine"), default=None,
-                        help="override: learning-rate schedule (cosine anneals to 0 over the run)")
-    parser.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=None,
-                        help="override: standardise the tracker's input states (quick: on; paper: off)")
-    parser.add_argument("--train-law", choices=TRAIN_LAWS, default=None,
-                        help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
-                             "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)")
+    parser.add_argument(
+        "--lr-schedule",
+        choices=("constant", "cosine"),
+        default=None,
+        help="override: learning-rate schedule (cosine anneals to 0 over the run)",
+    )
+    parser.add_argument(
+        "--standardize",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="override: standardise the tracker's input states (quick: on; paper: off)",
+    )
+    parser.add_argument(
+        "--train-law",
+        choices=TRAIN_LAWS,
+        default=None,
+        help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
+        "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)",
+    )
     parser.add_argument("--hidden", type=int, default=32, help="psi_new's hidden width (paper: 32)")
     parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
-    parser.add_argument("--kalman-position-var", type=float, default=0.0,
-                        help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)")
+    parser.add_argument(
+        "--kalman-position-var",
+        type=float,
+        default=0.0,
+        help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)",
+    )
     parser.add_argument("--registry", default=None, help="look the encoder up in this folder only")
-    parser.add_argument("--out", default="runs", help="runs folder; the run goes to OUT/transfer/EXPERIMENT/...")
+    parser.add_argument(
+        "--out", default="runs", help="runs folder; the run goes to OUT/transfer/EXPERIMENT/..."
+    )
     parser.add_argument("--experiment", default="ballistic", help="experiment folder name under OUT/transfer")
     parser.add_argument("--name", default=None, help="method folder name (default: derived from the encoder)")
 
@@ -110,34 +142,65 @@ def run(args: argparse.Namespace) -> int:
 
     quiet_lightning()
     summary = train_tracker(
-        args.encoder, seed=args.seed, budget=resolve_budget(args.budget, args.iterations, args.epochs,
-                                                            args.patience, args.lr, args.lr_schedule,
-                                                            args.standardize, args.train_law),
-        budget_name=args.budget, state_dim=args.state_dim, hidden=args.hidden,
+        args.encoder,
+        seed=args.seed,
+        budget=resolve_budget(
+            args.budget,
+            args.iterations,
+            args.epochs,
+            args.patience,
+            args.lr,
+            args.lr_schedule,
+            args.standardize,
+            args.train_law,
+        ),
+        budget_name=args.budget,
+        state_dim=args.state_dim,
+        hidden=args.hidden,
         kalman_position_var=args.kalman_position_var,
-        registry=args.registry, out=args.out, experiment=args.experiment, name=args.name,
+        registry=args.registry,
+        out=args.out,
+        experiment=args.experiment,
+        name=args.name,
     )
-    print(f"{summary['method']} seed {summary['seed']}: tracking error {summary['tracking_error']:.6g} m² "
-          f"({summary['tracking_error'] * 1e3:.4g} ×10⁻³) in {summary['duration_s']:.1f} s -> {summary['run_dir']}")
+    print(
+        f"{summary['method']} seed {summary['seed']}: tracking error {summary['tracking_error']:.6g} m² "
+        f"({summary['tracking_error'] * 1e3:.4g} ×10⁻³) in {summary['duration_s']:.1f} s -> {summary['run_dir']}"
+    )
     return 0
 
 
-def resolve_budget(name: str, iterations: int | None = None, epochs: int | None = None,
-                   patience: int | None = None, lr: float | None = None,
-                   lr_schedule: str | None = None, standardize: bool | None = None,
-                   train_law: str | None = None) -> TrackerBudget:
+def resolve_budget(
+    name: str,
+    iterations: int | None = None,
+    epochs: int | None = None,
+    patience: int | None = None,
+    lr: float | None = None,
+    lr_schedule: str | None = None,
+    standardize: bool | None = None,
+    train_law: str | None = None,
+) -> TrackerBudget:
     """The named budget with overrides applied; refuses non-positive values."""
     if name not in TRACKER_BUDGETS:
         raise SrlfdError(f"unknown budget {name!r}; choose one of {', '.join(sorted(TRACKER_BUDGETS))}")
-    numeric: dict[str, Any] = {"iterations_per_epoch": iterations, "max_epochs": epochs, "patience": patience, "lr": lr}
+    numeric: dict[str, Any] = {
+        "iterations_per_epoch": iterations,
+        "max_epochs": epochs,
+        "patience": patience,
+        "lr": lr,
+    }
     for key, value in numeric.items():
         if value is not None and value <= 0:
-            raise SrlfdError(f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}")
+            raise SrlfdError(
+                f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}"
+            )
     overrides = {**numeric, "lr_schedule": lr_schedule, "standardize": standardize, "train_law": train_law}
     return replace(TRACKER_BUDGETS[name], **{k: v for k, v in overrides.items() if v is not None})
 
 
-def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None) -> tuple[str, int | None, int | None]:
+def method_spec(
+    encoder: str, state_dim: int, card: dict[str, Any] | None = None
+) -> tuple[str, int | None, int | None]:
     """``(method, S, K)`` of the run folder ``{method}[-s{S}][-k{K}]`` (:func:`srlfd.runs.group_name`):
     ``ground-truth``, ``position``, ``kalman``, ``random-s4``, ``end-to-end-s4``, or for a registry encoder its
     card's method, state size and number of heads (``srlfd-ballistic-s4-k6`` → ``srlfd-s4-k6``)."""
@@ -147,8 +210,11 @@ def method_spec(encoder: str, state_dim: int, card: dict[str, Any] | None = None
         return encoder, state_dim, None
     assert card is not None
     n_heads = card.get("n_heads")
-    return str(card.get("method", "encoder")), int(card.get("state_dim", card["latent_dim"])), (
-        int(n_heads) if n_heads is not None else None)
+    return (
+        str(card.get("method", "encoder")),
+        int(card.get("state_dim", card["latent_dim"])),
+        (int(n_heads) if n_heads is not None else None),
+    )
 
 
 def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None) -> tuple[Any, int, Any]:
@@ -173,8 +239,10 @@ def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None)
     phi = load_encoder(encoder, registry=registry)  # RegistryError lists close names when unknown
     card = phi.card
     if tuple(card["obs_shape"]) != (2,):
-        raise SrlfdError(f"encoder {encoder!r} takes observations of shape {tuple(card['obs_shape'])}; the tracker "
-                         "feeds (x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')")
+        raise SrlfdError(
+            f"encoder {encoder!r} takes observations of shape {tuple(card['obs_shape'])}; the tracker "
+            "feeds (x, y) positions — pick a ballistic encoder (srlfd zoo list 'srlfd-ballistic-*')"
+        )
     from srlfd.nn import state_dim_of
 
     return EncoderStates(phi, trainable=False), state_dim_of(phi), card
@@ -230,8 +298,13 @@ def train_tracker(
     path = run_dir(out, "transfer", experiment, method, spec_dim, spec_k, seed)
     if path.exists():
         shutil.rmtree(path)  # a re-run replaces its own folder, so the events hold one run only
-    params: dict[str, Any] = {"encoder": encoder, "budget": budget_name, "tracker_state_dim": s_dim,
-                              **asdict(budget), **(hparams or {})}
+    params: dict[str, Any] = {
+        "encoder": encoder,
+        "budget": budget_name,
+        "tracker_state_dim": s_dim,
+        **asdict(budget),
+        **(hparams or {}),
+    }
     if encoder == "kalman":
         params["kalman_position_var"] = kalman_position_var
     elif hidden != 32:
@@ -247,16 +320,25 @@ def train_tracker(
 
         assert states_module is not None
         torch.manual_seed(seed)
-        module = TrackerModule(states_module, s_dim, lr=budget.lr, hidden=hidden, lr_schedule=budget.lr_schedule,
-                               standardize=budget.standardize)
-        data = BallisticTrackerDataModule(iterations_per_epoch=budget.iterations_per_epoch, seed=seed,
-                                          train_law=budget.train_law)
+        module = TrackerModule(
+            states_module,
+            s_dim,
+            lr=budget.lr,
+            hidden=hidden,
+            lr_schedule=budget.lr_schedule,
+            standardize=budget.standardize,
+        )
+        data = BallisticTrackerDataModule(
+            iterations_per_epoch=budget.iterations_per_epoch, seed=seed, train_law=budget.train_law
+        )
         trainer = L.Trainer(
             max_epochs=budget.max_epochs,
             accelerator="cpu",
             devices=1,
             logger=logger,
-            callbacks=[L.pytorch.callbacks.EarlyStopping("val/tracking_error", patience=budget.patience, mode="min")],
+            callbacks=[
+                L.pytorch.callbacks.EarlyStopping("val/tracking_error", patience=budget.patience, mode="min")
+            ],
             enable_checkpointing=False,
             enable_progress_bar=False,
             enable_model_summary=False,
