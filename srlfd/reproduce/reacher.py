@@ -679,6 +679,23 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
     plt.close(fig)
 
 
+def _merge_epoch_rows(rows: list[dict[str, str]]) -> list[dict[str, str]]:
+    """Lightning logs a validation epoch's loss at the last step of the epoch and callbacks log at the next one:
+    join such neighbouring rows, so each epoch is one row with its loss, quality and wall time."""
+    out: list[dict[str, str]] = []
+    for r in rows:
+        prev = out[-1] if out else None
+        if (
+            prev is not None
+            and int(r["step"]) == int(prev["step"]) + 1
+            and not any(prev.get(k) and r.get(k) for k in r if k != "step")
+        ):
+            prev.update({k: v for k, v in r.items() if k != "step" and v})
+        else:
+            out.append(dict(r))
+    return out
+
+
 def plot_pretraining(results: Path, path: Path) -> bool:
     """Pretraining curves from ``{results}/pretrain/*.csv`` against wall time: validation loss, and the
     nearest-neighbour read-out R² of the joint angle θ1 (cos) and of the joint velocities. False if none."""
@@ -691,9 +708,10 @@ def plot_pretraining(results: Path, path: Path) -> bool:
     curves = []
     for f in files:
         with f.open() as fh:
-            rows = list(csv.DictReader(fh))
-        if rows and "time/wall_s" in rows[0] and any(r.get("time/wall_s") for r in rows):
-            curves.append((f.stem, [r for r in rows if r.get("time/wall_s") and r.get("val/loss")]))
+            rows = _merge_epoch_rows(list(csv.DictReader(fh)))
+        rows = [r for r in rows if r.get("time/wall_s") and r.get("val/loss")]
+        if rows:
+            curves.append((f.stem, rows))
     if not curves:
         return False
     panels = (
