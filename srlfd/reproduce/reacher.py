@@ -36,6 +36,7 @@ import argparse
 import csv
 import json
 import os
+import re
 import shlex
 import shutil
 import subprocess
@@ -233,6 +234,8 @@ def _srlfd() -> list[str]:
 
 
 def _config_path(method: str, experiment: str, size: int) -> Path:
+    """The config of (method, experiment, size), relative to the working directory when it is inside it (so the
+    command recorded on the card is the one a clone of the repository runs)."""
     import srlfd.configs
 
     path = Path(srlfd.configs.__file__).parent / "reacher" / f"{method}-{experiment}-s{size}.yaml"
@@ -241,7 +244,10 @@ def _config_path(method: str, experiment: str, size: int) -> Path:
             f"no config {path}; write it with `python -m srlfd.configs.reacher.generate` "
             "(configs/reacher/{method}-{experiment}-s{S}.yaml)"
         )
-    return path
+    try:
+        return path.relative_to(Path.cwd())
+    except ValueError:
+        return path
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -835,6 +841,8 @@ def ship(registry: Path) -> list[str]:
         # An entry caught mid-overwrite names its weights file on the card; the shipped copy is plain.
         weights = registry / str(card.get("weights") or f"{name}.safetensors")
         card = {k: v for k, v in card.items() if k != "weights"}
+        # The command on the card names its config by the repo-relative path a clone has, not the run's checkout.
+        card["command"] = re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", str(card.get("command", "")))
         for src, suffix in ((weights, ".safetensors"), (None, ".json")):
             tmp = zoo / f".{name}{suffix}.tmp"
             if src is None:
