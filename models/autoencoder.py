@@ -16,8 +16,10 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from srlfd.budgets import ReacherPretrain
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
+from srlfd.models.registry import REACHER_EXPERIMENTS, register_method
 from srlfd.nn import ConvEncoder
 
 __all__ = ["ConvDecoder", "AutoEncoder", "VAE"]
@@ -59,6 +61,14 @@ class ConvDecoder(nn.Module):
         return torch.sigmoid(self.deconv(x)).permute(0, 2, 3, 1)
 
 
+@register_method(
+    "ae",
+    experiments=REACHER_EXPERIMENTS,
+    data="images",
+    label="AE",
+    description="Autoencoder baseline: the same φ as encoder, deconvolution decoder, trained on the demonstration "
+    "frames",
+)
 class AutoEncoder(RepresentationModule):
     """Deterministic autoencoder: ``o → φ(o) → decoder → ô``.
 
@@ -72,8 +82,6 @@ class AutoEncoder(RepresentationModule):
         init_seed: seed of the initialisation (``None``: the global RNG).
     """
 
-    method = "ae"
-    monitor = "val/loss"
     prefers_bf16 = True
 
     def __init__(
@@ -101,9 +109,6 @@ class AutoEncoder(RepresentationModule):
 
     def encoder(self) -> nn.Module:
         return self.phi
-
-    def export_name(self) -> str:
-        return f"{self.method}-{self.experiment}-s{self.hparams.state_dim}"
 
     def reconstruct(self, obs: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
         """``obs`` uint8 ``(B, H, W, 3)`` → (reconstruction in [0, 1], extra loss terms)."""
@@ -138,12 +143,14 @@ class AutoEncoder(RepresentationModule):
             "val/reconstructions", grid.clamp(0, 1).cpu(), self.global_step, dataformats="HWC"
         )
 
-    def quality_metrics(self) -> dict[str, Any]:
-        from srlfd.quality import quality_from_module
 
-        return quality_from_module(self)
-
-
+@register_method(
+    "vae",
+    experiments=REACHER_EXPERIMENTS,
+    data="images",
+    label="VAE",
+    description="VAE baseline (β = 1): the same φ gives the posterior mean, which is exported",
+)
 class VAE(AutoEncoder):
     """β-VAE: φ gives the posterior mean, a second linear layer on φ's conv features gives log σ².
 
@@ -153,8 +160,6 @@ class VAE(AutoEncoder):
         beta: weight of the KL term (1 = the VAE of Kingma & Welling; > 1 = β-VAE).
         (others as :class:`AutoEncoder`)
     """
-
-    method = "vae"
 
     def __init__(
         self,
@@ -179,6 +184,13 @@ class VAE(AutoEncoder):
             lr_schedule=lr_schedule,
         )
         self.save_hyperparameters()
+
+    @classmethod
+    def default_init_args(
+        cls, experiment: str, state_dim: int, schedule: ReacherPretrain | None, tasks: int
+    ) -> dict[str, Any]:
+        """The autoencoder's, and ``beta`` (1: the VAE of Kingma & Welling), written out in the config."""
+        return {**super().default_init_args(experiment, state_dim, schedule, tasks), "beta": 1.0}
 
     def _build(self, latent: int, obs_shape: tuple[int, ...]) -> None:
         super()._build(latent, obs_shape)

@@ -1,18 +1,24 @@
 """The base LightningModule every representation method builds on.
 
-A method implements three things:
+A method is one file in ``models/``: a subclass under :func:`srlfd.models.registry.register_method` (which
+declares its name, experiments, data, training, monitor and paper label) that implements three things:
 
-* ``__init__`` (calling ``self.save_hyperparameters()``) building its modules;
+* ``__init__(experiment, state_dim, ...)`` (calling ``self.save_hyperparameters()``) building its modules;
 * ``_shared_step(batch, stage) -> dict[str, Tensor]`` returning named scalars, ``"loss"`` among them in training;
 * ``encoder()`` returning the :mod:`srlfd.nn` encoder to export to the registry.
 
 The base logs every returned scalar as ``{stage}/{name}``, wires Adam (``param_groups()`` lets a method give parts
-of the network their own learning rate), and supplies the card fields the export needs.
+of the network their own learning rate), and supplies what the export needs: the registry name
+(:meth:`~RepresentationModule.export_name`), the card fields and the representation-quality read-outs
+(:meth:`~RepresentationModule.quality_metrics`, chosen by the method's registered data), so a method that
+overrides none of them still exports a complete card. :meth:`~RepresentationModule.default_init_args` gives the
+``model.init_args`` of its generated configs.
 """
 
 from __future__ import annotations
 
-from typing import Any
+import inspect
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import lightning as L
 import torch
@@ -20,21 +26,30 @@ from torch import Tensor, nn
 
 from srlfd.optim import adam_with_schedule
 
+if TYPE_CHECKING:
+    from srlfd.budgets import ReacherPretrain
+    from srlfd.models.registry import MethodSpec
+
 __all__ = ["RepresentationModule"]
 
 
 class RepresentationModule(L.LightningModule):
     """Base of every method in ``srlfd.models``.
 
-    Attributes subclasses set:
-        method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…).
-        experiment: ``"ballistic"``, ``"reacher"`` or ``"reacher-noisy"``.
-        monitor: the validation metric that selects the checkpoint to export (``mode="min"``).
-        prefers_bf16: train under bf16 mixed precision where the hardware supports it (see below).
+    Attributes:
+        method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…); set by
+            ``@register_method``.
+        monitor: the validation metric that selects the checkpoint to export (``mode="min"``); set by
+            ``@register_method``.
+        method_spec: the :class:`~srlfd.models.registry.MethodSpec` of the class (``None`` if unregistered).
+        experiment: ``"ballistic"``, ``"reacher"`` or ``"reacher-noisy"`` (an ``__init__`` argument).
+        prefers_bf16: train under bf16 mixed precision where the hardware supports it (see below; a subclass
+            sets it).
     """
 
-    method: str = "unknown"
-    monitor: str = "val/loss"
+    method: ClassVar[str] = "unknown"
+    monitor: ClassVar[str] = "val/loss"
+    method_spec: ClassVar[MethodSpec | None] = None
     prefers_bf16: bool = False
     """Conv methods set this: ``srlfd fit`` then trains them under bf16 autocast where the CPU (AMX / AVX512-BF16)
     or GPU runs bf16 natively, unless ``--trainer.precision`` is given (the card records the precision used)."""
@@ -51,8 +66,33 @@ class RepresentationModule(L.LightningModule):
     def encoder(self) -> nn.Module:
         raise NotImplementedError
 
+    @classmethod
+    def default_init_args(
+        cls, experiment: str, state_dim: int, schedule: ReacherPretrain | None, tasks: int
+    ) -> dict[str, Any]:
+        """``model.init_args`` of the method's generated config (:meth:`MethodSpec.config
+        <srlfd.models.registry.MethodSpec.config>`).
+
+        Args:
+            experiment: the experiment name.
+            state_dim: S, the size of the exported state.
+            schedule: the Reacher pretraining schedule of a ``steps`` method (``None`` for the others).
+            tasks: K, the number of oracles in the demonstrations.
+
+        Default: ``experiment`` and ``state_dim``, then ``lr`` and ``lr_schedule`` from ``schedule`` where
+        ``__init__`` takes them. Override to map the schedule onto other arguments (e.g. per-part rates).
+        """
+        args: dict[str, Any] = {"experiment": experiment, "state_dim": state_dim}
+        params = inspect.signature(cls.__init__).parameters
+        if schedule is not None:
+            if "lr" in params:
+                args["lr"] = schedule.lr
+            if "lr_schedule" in params:
+                args["lr_schedule"] = schedule.lr_schedule
+        return args
+
     def export_name(self) -> str:
-        """Default registry name: ``<method>-<experiment>-s<state_dim>``."""
+        """Registry name: ``<method>-<experiment>-s<S>``, S the exported state's size (:func:`srlfd.nn.state_dim_of`)."""
         from srlfd.nn import state_dim_of
 
         return f"{self.method}-{self.experiment}-s{state_dim_of(self.encoder())}"
@@ -67,9 +107,25 @@ class RepresentationModule(L.LightningModule):
             "hparams": dict(self.hparams),
         }
 
-    def quality_metrics(self) -> dict[str, float]:
-        """Representation-quality metrics measured at export (methods on images override this)."""
-        return {}
+    def quality_metrics(self) -> dict[str, Any]:
+        """Representation-quality read-outs measured at export, for the card's ``quality``.
+
+        Ballistic methods (registered with ``data="ballistic"``, or a recurrent encoder): linear-probe R² of the
+        state to position and displacement (:func:`srlfd.quality.ballistic_probe_r2`). Reacher methods: probes of
+        the ground-truth state on the trainer's demonstrations (:func:`srlfd.quality.quality_from_module`; ``{}``
+        without a datamodule, e.g. ``srlfd export``). Extend (``super().quality_metrics()``) to add read-outs.
+        """
+        spec = type(self).method_spec
+        ballistic = (
+            spec.data == "ballistic" if spec is not None else getattr(self.encoder(), "recurrent", False)
+        )
+        if ballistic:
+            from srlfd.quality import ballistic_probe_r2
+
+            return dict(ballistic_probe_r2(self.encoder()))
+        from srlfd.quality import quality_from_module
+
+        return quality_from_module(self)
 
     # --- Lightning plumbing ---------------------------------------------------------------------------------
     def training_step(self, batch: Any, batch_idx: int) -> Tensor:
@@ -105,9 +161,10 @@ class RepresentationModule(L.LightningModule):
         obs = batch["obs"] if isinstance(batch, dict) else batch[0]
         phi = self.encoder()
         frames = obs.flatten(0, -4) if obs.dim() > 4 else obs
-        if isinstance(batch, dict) and "prev" in batch and hasattr(phi, "encode_pair"):
+        encode_pair = getattr(phi, "encode_pair", None)
+        if isinstance(batch, dict) and "prev" in batch and callable(encode_pair):
             prev = batch["prev"]
-            return {"state": phi.encode_pair(prev.flatten(0, -4) if prev.dim() > 4 else prev, frames)}
+            return {"state": encode_pair(prev.flatten(0, -4) if prev.dim() > 4 else prev, frames)}
         return {"latent": phi(frames)}
 
     @staticmethod

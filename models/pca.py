@@ -22,6 +22,7 @@ from torch import Tensor, nn
 
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
+from srlfd.models.registry import REACHER_EXPERIMENTS, register_method
 from srlfd.nn import PCAEncoder  # defined in srlfd.nn (no Lightning needed to load it); re-exported here
 
 __all__ = ["PCAEncoder", "PCA", "StreamingPCA"]
@@ -86,6 +87,14 @@ class StreamingPCA:
         return self
 
 
+@register_method(
+    "pca",
+    experiments=REACHER_EXPERIMENTS,
+    data="images",
+    training="one-pass",
+    label="PCA",
+    description="PCA as a layer: IncrementalPCA over one pass of the training frames (bounded memory)",
+)
 class PCA(RepresentationModule):
     """Fits a :class:`PCAEncoder` with ``IncrementalPCA`` (no gradient steps; ``automatic_optimization=False``).
 
@@ -97,9 +106,6 @@ class PCA(RepresentationModule):
     The first training batch must hold at least ``S/2`` frames (a smaller one is skipped). Logged: ``train/explained_variance`` (fraction of the variance the kept components explain, so far)
     and ``val/loss`` = mean squared reconstruction error per pixel value on the validation frames.
     """
-
-    method = "pca"
-    monitor = "val/loss"
 
     def __init__(
         self, experiment: str = "reacher", state_dim: int = 16, obs_shape: Sequence[int] = (64, 64, 3)
@@ -114,9 +120,6 @@ class PCA(RepresentationModule):
 
     def encoder(self) -> nn.Module:
         return self.phi
-
-    def export_name(self) -> str:
-        return f"pca-{self.experiment}-s{self.hparams.state_dim}"
 
     def configure_optimizers(self) -> None:
         return None  # fitted in closed form, batch by batch
@@ -148,9 +151,8 @@ class PCA(RepresentationModule):
         return {"loss": ((recon - x) ** 2).mean()}
 
     def quality_metrics(self) -> dict[str, Any]:
-        from srlfd.quality import quality_from_module
-
-        out = quality_from_module(self)
+        """The base's read-outs and ``explained_variance`` (fraction of the frames' variance kept)."""
+        out = super().quality_metrics()
         if self._ipca is not None and out:
             out["explained_variance"] = float(self._ipca.explained_variance_ratio_.sum())
         return out

@@ -16,6 +16,7 @@ from torch import Tensor
 
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
+from srlfd.models.registry import register_method
 from srlfd.nn import HeadBank, LinearRecurrentEncoder
 from srlfd.optim import LR_SCHEDULES, adam_with_schedule
 
@@ -48,6 +49,14 @@ def supervised_targets(obs: Tensor) -> Tensor:
     return obs[..., 2:, :]
 
 
+@register_method(
+    "srlfd",
+    experiments=("ballistic",),
+    data="ballistic",
+    monitor="val/tracking_error",
+    label="SRLfD",
+    description="Recurrent SRLfD (paper §5): linear recurrent φ, K heads hidden 32 imitate the oracles",
+)
 class RecurrentSRLfD(RepresentationModule):
     """Multi-head SRLfD with a linear recurrent phi.
 
@@ -62,9 +71,6 @@ class RecurrentSRLfD(RepresentationModule):
         experiment: experiment name on the card.
         lr_schedule: ``constant`` (paper) or ``cosine`` (anneal ``lr`` to 0 over the run; the quick budget).
     """
-
-    method = "srlfd"
-    monitor = "val/tracking_error"
 
     def __init__(
         self,
@@ -105,12 +111,6 @@ class RecurrentSRLfD(RepresentationModule):
         if dm is not None and hasattr(dm, "dataset_description"):
             fields["dataset"] = dm.dataset_description()
         return fields
-
-    def quality_metrics(self) -> dict[str, float]:
-        """Linear-probe R² of the state to position and displacement per step (:func:`srlfd.quality.ballistic_probe_r2`)."""
-        from srlfd.quality import ballistic_probe_r2
-
-        return ballistic_probe_r2(self.phi)  # phi is linear: train/eval mode does not change it
 
     def predict_next(self, obs: Tensor, heads: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """Head predictions ``(K', P, T - 2, 2)`` of o_{t+1}, t = 1..T-2, for ``obs (K', P, T, 2)``."""

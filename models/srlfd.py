@@ -14,8 +14,10 @@ import torch
 import torchmetrics
 from torch import Tensor, nn
 
+from srlfd.budgets import ReacherPretrain
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
+from srlfd.models.registry import REACHER_EXPERIMENTS, register_method
 from srlfd.nn import ConvEncoder, HeadBank
 
 __all__ = ["MultiHeadSRLfD", "PerHeadMSE"]
@@ -44,6 +46,14 @@ class PerHeadMSE(torchmetrics.Metric):
         return self.sums / self.counts
 
 
+@register_method(
+    "srlfd",
+    experiments=REACHER_EXPERIMENTS,
+    data="pairs",
+    label="SRLfD",
+    description="Multi-head SRLfD (paper §4): conv φ, K = 16 heads FC 256-256-2, 64 transitions per head per step; "
+    "Adam peak 1e-3 (φ and heads), cosine decay (srlfd.budgets.REACHER_PRETRAIN)",
+)
 class MultiHeadSRLfD(RepresentationModule):
     """SRLfD pretraining on Reacher demonstrations.
 
@@ -60,8 +70,6 @@ class MultiHeadSRLfD(RepresentationModule):
         init_seed: seed of φ's and the heads' initialisation (``None``: the global RNG, i.e. ``seed_everything``).
     """
 
-    method = "srlfd"
-    monitor = "val/loss"
     prefers_bf16 = True
 
     def __init__(
@@ -96,8 +104,15 @@ class MultiHeadSRLfD(RepresentationModule):
     def encoder(self) -> nn.Module:
         return self.phi
 
-    def export_name(self) -> str:
-        return f"srlfd-{self.experiment}-s{self.hparams.state_dim}"
+    @classmethod
+    def default_init_args(
+        cls, experiment: str, state_dim: int, schedule: ReacherPretrain | None, tasks: int
+    ) -> dict[str, Any]:
+        """K heads, and the schedule's rates for φ (``lr_encoder``) and the heads (``lr_heads``)."""
+        args: dict[str, Any] = {"experiment": experiment, "state_dim": state_dim, "tasks": tasks}
+        if schedule is not None:
+            args.update(lr_encoder=schedule.lr, lr_heads=schedule.lr_heads, lr_schedule=schedule.lr_schedule)
+        return args
 
     def param_groups(self) -> list[dict[str, Any]]:
         return [
@@ -149,8 +164,3 @@ class MultiHeadSRLfD(RepresentationModule):
         out = {"val/loss": float(per_head[seen].mean())}
         out.update({f"val/loss_head{k}": float(per_head[k]) for k in range(self.tasks) if seen[k]})
         return out
-
-    def quality_metrics(self) -> dict[str, Any]:
-        from srlfd.quality import quality_from_module
-
-        return quality_from_module(self)

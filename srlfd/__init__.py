@@ -4,6 +4,8 @@ The public entry points are lazy so that ``import srlfd`` (and ``srlfd --help``)
 
 >>> import srlfd
 >>> encoder = srlfd.load_encoder("srlfd-ballistic-s4-k6")   # frozen nn.Module, card in encoder.card
+>>> srlfd.list_methods()                                      # the registered representation methods
+['ae', 'pca', 'random', 'srlfd', 'vae']
 
 ``import srlfd`` also registers the gymnasium ids ``srlfd/Reacher-v0`` and ``srlfd/ReacherNoisy-v0`` (as a
 gymnasium plugin package does), without importing torch or pybullet: at once if gymnasium is already imported,
@@ -20,17 +22,27 @@ import warnings
 from collections.abc import Sequence
 from importlib.machinery import ModuleSpec
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
-__all__ = ["load_encoder", "list_encoders", "__version__"]
+__all__ = ["load_encoder", "list_encoders", "list_methods", "__version__"]
+
+if TYPE_CHECKING:  # what __getattr__ loads on first use, for IDEs and type checkers
+    from srlfd.models.registry import list_methods
+    from srlfd.registry import list_encoders, load_encoder
+
+_LAZY = {
+    "load_encoder": "srlfd.registry",
+    "list_encoders": "srlfd.registry",
+    "list_methods": "srlfd.models.registry",  # imports the methods (torch, Lightning) when it is called
+}
 
 
 def __getattr__(name: str) -> Any:
-    if name in ("load_encoder", "list_encoders"):
-        from srlfd import registry
+    if name in _LAZY:
+        import importlib
 
-        return getattr(registry, name)
+        return getattr(importlib.import_module(_LAZY[name]), name)
     raise AttributeError(f"module 'srlfd' has no attribute {name!r}")
 
 

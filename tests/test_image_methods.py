@@ -29,7 +29,7 @@ def _datamodule(demos, **kw) -> ReacherDemoDataModule:
 def test_config_files_match_generator():
     from srlfd.configs.reacher.generate import all_configs
 
-    expected = all_configs()
+    expected = all_configs()  # the shipped methods only (not the toy one registered below)
     assert len(expected) == 20
     for name, text in expected.items():
         path = CONFIG_DIR / name
@@ -50,33 +50,57 @@ def test_config_parses_alone(name):
     assert cli.datamodule.val_dataset_id == f"srlfd/{experiment}-k16-val-v0"
 
 
-# One config per method (the experiment / size variants only change two numbers, checked above).
-FIT_CONFIGS = [
-    "srlfd-reacher-s16.yaml",
-    "ae-reacher-noisy-s16.yaml",
-    "vae-reacher-s48.yaml",
-    "pca-reacher-s16.yaml",
-    "random-reacher-noisy-s48.yaml",
-]
+def _fit_cases() -> list[tuple[str, str, int]]:
+    """(method, experiment, S): every registered Reacher method once (the toy one of ``toy_method.py`` too), the
+    experiment / size cycling so both experiments and both sizes are fitted (the variants only change two
+    numbers of the config, checked above)."""
+    from srlfd.models.registry import PAPER_STATE_DIMS, REACHER_EXPERIMENTS, method_specs
+
+    combos = [(e, s) for s in PAPER_STATE_DIMS["reacher"] for e in REACHER_EXPERIMENTS]
+    specs = [s for s in method_specs() if set(s.experiments) & set(REACHER_EXPERIMENTS)]
+    return [(spec.name, *combos[i % len(combos)]) for i, spec in enumerate(specs)]
 
 
-@pytest.mark.parametrize("name", FIT_CONFIGS)
-def test_config_fits_and_exports(name, demos, tmp_path, monkeypatch):
+import toy_method  # noqa: E402,F401  (registers the toy method, so the parametrised tests below cover it)
+
+FIT_CASES = _fit_cases()
+
+
+def test_fit_cases_cover_every_method():
+    from srlfd.models.registry import list_methods
+
+    assert (
+        {m for m, _, _ in FIT_CASES}
+        == set(list_methods("reacher"))
+        >= {"srlfd", "ae", "vae", "pca", "random"}
+    )
+    assert "toy" in {m for m, _, _ in FIT_CASES}
+
+
+@pytest.mark.parametrize(("method", "experiment", "state_dim"), FIT_CASES)
+def test_config_fits_and_exports(method, experiment, state_dim, demos, tmp_path, monkeypatch):
+    """The method's generated config (the file under configs/reacher/ for a shipped method) fits a few steps on
+    synthetic demonstrations and exports an encoder whose card has the validation loss and quality read-outs."""
+    from srlfd.configs.reacher.generate import render
     from srlfd.lightning_cli import SrlfdCLI
+    from srlfd.models.registry import get_method
 
     torch.set_num_threads(1)
+    spec = get_method(method, experiment)
+    config = tmp_path / f"{method}-{experiment}-s{state_dim}.yaml"
+    config.write_text(render(spec, experiment, state_dim))
     registry = tmp_path / "zoo"
     monkeypatch.setenv("SRLFD_REGISTRY", str(registry))
     args = [
         "--config",
-        str(CONFIG_DIR / name),
+        str(config),
         f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
         "--trainer.accelerator=cpu",
         "--trainer.devices=1",
     ]
-    if not name.startswith("random"):
+    if spec.training != "none":
         args += ["--trainer.max_epochs=1"]
-    if name.startswith("srlfd"):
+    if "tasks" in spec.config(experiment, state_dim)["model"]["init_args"]:
         args += [f"--model.init_args.tasks={TASKS}"]
     cli = SrlfdCLI(args=args, run=False)
     dm = _datamodule(
@@ -90,23 +114,25 @@ def test_config_fits_and_exports(name, demos, tmp_path, monkeypatch):
     cli.trainer.fit(cli.model, datamodule=dm)
     module = cli.model
     exported = module.export_name()
+    assert exported == f"{method}-{experiment}-s{state_dim}"
     card_path = registry / f"{exported}.json"
     assert card_path.is_file(), f"ExportEncoder did not write {card_path}"
 
     enc = load_encoder(exported)
     card = enc.card
-    assert card["method"] == module.method and card["dataset_id"] == "synthetic/reacher-k2-train-v0"
-    assert card["state_dim"] == int(name.rsplit("-s", 1)[1].removesuffix(".yaml"))
+    assert card["method"] == module.method == method
+    assert card["dataset_id"] == "synthetic/reacher-k2-train-v0"
+    assert card["state_dim"] == state_dim
     for key in ("linear_probe_r2", "knn_mse", "gt_correlation"):
         assert isinstance(card["quality"][key], float), f"{key} missing from the card's quality"
-    if not name.startswith("random"):
+    if spec.training != "none":
         assert "val/loss" in card["metrics"]
-    if name.startswith(("srlfd", "ae", "vae")):
+    if spec.training == "steps":
         assert card["global_step"] == 2
-    if name.startswith("pca"):  # fitted (global_step counts optimiser steps; PCA has none)
+    if method == "pca":  # fitted (global_step counts optimiser steps; PCA has none)
         assert 0 < card["quality"]["explained_variance"] <= 1
         assert float(enc.components.abs().sum()) > 0
-    if name.startswith(("ae", "vae")):  # a grid of originals vs reconstructions went to TensorBoard
+    if method in ("ae", "vae"):  # a grid of originals vs reconstructions went to TensorBoard
         from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
         events = EventAccumulator(str(cli.trainer.logger.log_dir))

@@ -1,9 +1,11 @@
-"""Writes ``configs/reacher/{method}-{experiment}-s{S}.yaml`` (20 files): ``python -m srlfd.configs.reacher.generate``.
+"""Writes ``configs/reacher/{method}-{experiment}-s{S}.yaml``: ``python -m srlfd.configs.reacher.generate [FOLDER]``.
 
-The files are generated so the 20 method × experiment × state-size combinations cannot drift apart; each one is a
-complete LightningCLI config that parses alone. ``tests/test_image_methods.py`` checks the files on disk match.
-Budgets (epochs, steps, learning rates, schedule) come from :data:`srlfd.budgets.REACHER_PRETRAIN`, the one place
-they are defined; the paper does not state its Reacher pretraining length.
+One file per registered Reacher method (:func:`srlfd.models.registry.method_specs`) × experiment × state size
+(20 files for the 5 shipped methods), so the combinations cannot drift apart; each one is a complete LightningCLI
+config that parses alone. ``tests/test_image_methods.py`` checks the files on disk match. The config itself is
+the method's :meth:`~srlfd.models.registry.MethodSpec.config`, whose budgets (epochs, steps, learning rates,
+schedule) come from :data:`srlfd.budgets.REACHER_PRETRAIN`, the one place they are defined; the paper does not
+state its Reacher pretraining length.
 """
 
 from __future__ import annotations
@@ -13,100 +15,46 @@ from pathlib import Path
 
 import yaml
 
-from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME
+from srlfd.models.registry import PAPER_STATE_DIMS, REACHER_EXPERIMENTS, MethodSpec, get_method, method_specs
 
-METHODS = ("srlfd", "ae", "vae", "pca", "random")
-EXPERIMENTS = ("reacher", "reacher-noisy")
-STATE_DIMS = (16, 48)
-TASKS = 16
-
-MODEL_CLASS = {
-    "srlfd": "srlfd.models.srlfd.MultiHeadSRLfD",
-    "ae": "srlfd.models.autoencoder.AutoEncoder",
-    "vae": "srlfd.models.autoencoder.VAE",
-    "pca": "srlfd.models.pca.PCA",
-    "random": "srlfd.models.random_net.RandomNetwork",
-}
-HEADER = {
-    "srlfd": "Multi-head SRLfD (paper §4): conv φ, K = 16 heads FC 256-256-2, 64 transitions per head per step; "
-    "Adam peak 1e-3 (φ and heads), cosine decay (srlfd.budgets.REACHER_PRETRAIN)",
-    "ae": "Autoencoder baseline: the same φ as encoder, deconvolution decoder, trained on the demonstration frames",
-    "vae": "VAE baseline (β = 1): the same φ gives the posterior mean, which is exported",
-    "pca": "PCA as a layer: IncrementalPCA over one pass of the training frames (bounded memory)",
-    "random": "Random network: φ with frozen weights ~ N(0, 0.02); max_steps 0, the export runs at fit end",
-}
+EXPERIMENTS = REACHER_EXPERIMENTS
+STATE_DIMS = PAPER_STATE_DIMS["reacher"]
 
 
-def config(method: str, experiment: str, state_dim: int) -> dict:
-    model_args: dict = {"experiment": experiment, "state_dim": state_dim}
-    data_args: dict = {"dataset": f"srlfd/{experiment}-k{TASKS}-train-v0", "tasks": TASKS, "seed": 0}
-    trainer: dict = {"log_every_n_steps": 50, "enable_progress_bar": False}
-    best = {
-        "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
-        "init_args": {"monitor": "val/loss", "mode": "min", "filename": "best"},
-    }
-    if method in REACHER_PRETRAIN:
-        b = REACHER_PRETRAIN[method]
-        if method == "srlfd":
-            model_args.update(tasks=TASKS, lr_encoder=b.lr, lr_heads=b.lr_heads, lr_schedule=b.lr_schedule)
-            data_args.update(mode="pairs", batch_per_task=64, steps_per_epoch=b.steps_per_epoch)
-        else:
-            model_args.update(lr=b.lr, lr_schedule=b.lr_schedule)
-            if method == "vae":
-                model_args.update(beta=1.0)
-            data_args.update(mode="images", image_batch_size=256, steps_per_epoch=b.steps_per_epoch)
-        # A fixed cosine budget, no early stopping: the schedule itself ends the run on the plateau.
-        trainer.update(max_epochs=b.max_epochs)
-        callbacks = [best]
-    elif method == "pca":
-        data_args.update(mode="images", image_batch_size=512)
-        trainer.update(max_epochs=1)  # one pass over the frames; no early stopping to do
-        callbacks = [best]
-    else:
-        data_args.update(mode="images")
-        # Nothing to train or select: no ModelCheckpoint (it would never save), the final weights are exported.
-        trainer.update(max_steps=0, num_sanity_val_steps=0)
-        callbacks = []
-    callbacks = [
-        *callbacks,
-        {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": REACHER_PRETRAIN_NAME}},
-    ]
-    trainer["logger"] = {
-        "class_path": "lightning.pytorch.loggers.TensorBoardLogger",
-        "init_args": {
-            "save_dir": "runs/pretrain",
-            "name": f"{experiment}/{method}-s{state_dim}",
-            "default_hp_metric": False,
-        },
-    }
-    trainer["callbacks"] = callbacks
-    return {
-        "seed_everything": 0,
-        "model": {"class_path": MODEL_CLASS[method], "init_args": model_args},
-        "data": {"class_path": "srlfd.datamodules.reacher.ReacherDemoDataModule", "init_args": data_args},
-        "trainer": trainer,
-    }
+def shipped_methods() -> list[MethodSpec]:
+    """The package's Reacher methods (a method registered from another module has no file here)."""
+    return [s for s in method_specs() if s.shipped and set(EXPERIMENTS) & set(s.experiments)]
 
 
-def render(method: str, experiment: str, state_dim: int) -> str:
-    name = f"{method}-{experiment}-s{state_dim}"
+def render(method: str | MethodSpec, experiment: str, state_dim: int) -> str:
+    """The YAML text of ``method``'s config (a name or a :class:`MethodSpec`), with its header comment."""
+    spec = method if isinstance(method, MethodSpec) else get_method(method, experiment)
+    name = f"{spec.name}-{experiment}-s{state_dim}"
     head = (
-        f"# {HEADER[method]}.\n# Experiment {experiment}, state size {state_dim}; exports `{name}`.\n"
+        f"# {spec.description}.\n# Experiment {experiment}, state size {state_dim}; exports `{name}`.\n"
         f"# Generated by `python -m srlfd.configs.reacher.generate`; run: srlfd fit --config configs/reacher/{name}.yaml\n"
     )
-    return head + yaml.safe_dump(config(method, experiment, state_dim), sort_keys=False)
+    return head + yaml.safe_dump(spec.config(experiment, state_dim), sort_keys=False)
 
 
-def all_configs() -> dict[str, str]:
-    """File name → YAML text, for every combination."""
-    return {f"{m}-{e}-s{s}.yaml": render(m, e, s) for m in METHODS for e in EXPERIMENTS for s in STATE_DIMS}
+def all_configs(methods: list[MethodSpec] | None = None) -> dict[str, str]:
+    """File name → YAML text, for every combination of ``methods`` (default: :func:`shipped_methods`)."""
+    specs = shipped_methods() if methods is None else methods
+    return {
+        f"{s.name}-{e}-s{d}.yaml": render(s, e, d)
+        for s in specs
+        for e in EXPERIMENTS
+        if e in s.experiments
+        for d in STATE_DIMS
+    }
 
 
 def main(folder: str | None = None) -> int:
     out = Path(folder) if folder else Path(__file__).parent
-    for name, text in all_configs().items():
+    configs = all_configs()
+    for name, text in configs.items():
         (out / name).write_text(text)
-    print(f"wrote {len(all_configs())} configs to {out}")
+    print(f"wrote {len(configs)} configs to {out}")
     return 0
 
 

@@ -219,11 +219,13 @@ def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dic
     Recorded on the card so the setup is readable in one place; ``srlfd fit --config`` on it trains the same
     model on the same data with the same budget (the card's ``command`` is what produced the weights).
     """
+    from srlfd.models.registry import get_method
+
     budget = PRETRAIN_BUDGETS[budget_name]
     return {
         "seed_everything": seed,
         "model": {
-            "class_path": "srlfd.models.recurrent.RecurrentSRLfD",
+            "class_path": get_method("srlfd", "ballistic").class_path,
             "init_args": {
                 "n_heads": n_heads,
                 "state_dim": state_dim,
@@ -287,7 +289,7 @@ def pretrain_srlfd(
 
     from srlfd.callbacks import ExportEncoder
     from srlfd.datamodules.ballistic import BallisticDataModule
-    from srlfd.models.recurrent import RecurrentSRLfD
+    from srlfd.models.registry import get_method
     from srlfd.runs import make_logger, run_dir
 
     budget = PRETRAIN_BUDGETS[budget_name]
@@ -297,7 +299,8 @@ def pretrain_srlfd(
         shutil.rmtree(path)  # one run per folder, so re-runs give the same events and checkpoint
     L.seed_everything(seed, workers=True, verbose=False)
     data = BallisticDataModule(n_oracles=n_heads, iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
-    model = RecurrentSRLfD(n_heads=n_heads, state_dim=state_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
+    method: Any = get_method("srlfd", "ballistic").cls  # RecurrentSRLfD (its own arguments)
+    model = method(n_heads=n_heads, state_dim=state_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
     logger = make_logger(
         out,
         "pretrain",
