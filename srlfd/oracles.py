@@ -72,7 +72,7 @@ class AnalyticOracle:
     joint acceleration is the PD law ``kp·e − kd·θ̇`` whose gains place both poles of the discretised double
     integrator (semi-implicit Euler, as Bullet integrates) at ``pole``; the torque is ``M(θ2)·θ̈* + h(θ, θ̇)``
     (Coriolis/centrifugal terms included) scaled to the action unit and clipped to [−1, 1]. The arm is so light
-    (see DESIGN.md: pybullet ignores the MJCF armature and damping) that a plain hand-tuned PD either crawls or
+    (pybullet ignores the MJCF armature and damping: ``docs/notes/environment.md``) that a plain hand-tuned PD either crawls or
     oscillates; with the inertia model the same gains work everywhere.
     """
 

@@ -336,7 +336,7 @@ class ShapedReward(gym.Wrapper):
     """Dense TRAINING reward ``-distance / scale + success_bonus * is_success`` (the env's ``info["distance"]``, m).
 
     The paper's reward is sparse (1 on success, which also ends the episode); with the light, fast pybullet arm
-    that is a hard exploration problem (DESIGN.md), so training may use this shaping. Termination is unchanged,
+    that is a hard exploration problem (``docs/notes/environment.md``), so training may use this shaping. Termination is unchanged,
     so a negative per-step reward also rewards finishing early. Evaluation never uses it.
 
     Args:

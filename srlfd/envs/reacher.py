@@ -14,7 +14,7 @@ shoulder to the fingertip) torque-controlled at both joints. Following the autho
 ``ReacherNoisy`` adds Gaussian pixel noise (σ = 10 on the 0–255 scale) and a ball distractor that starts at a
 random position (the goal's radius law) with a random velocity and bounces inside a disc of radius 0.25 m.
 
-Note (see DESIGN.md): pybullet does not apply the MJCF ``armature``/``damping``, so the arm is light and fast
+Note (``docs/notes/environment.md``): pybullet does not apply the MJCF ``armature``/``damping``, so the arm is light and fast
 (its mass matrix is ~1e-3 kg·m²; full torque reaches pybullet's 100 rad/s joint-velocity cap within a second).
 :func:`mass_matrix` gives the exact inertia the analytic oracle needs.
 

@@ -70,7 +70,8 @@ class SacConfig:
     """Look the encoder up only in this folder (default: the registry search path)."""
     reward: str = "dense"
     """Training reward: ``sparse`` (the paper's: 1 on success) or ``dense`` (``-distance/0.1 m + 1`` on success;
-    DESIGN.md measured sparse SAC at 0/30 after 30k steps). Evaluation is always sparse."""
+    sparse SAC on the ground truth had 0/30 successes after 30 000 steps: docs/notes/environment.md). Evaluation
+    is always sparse."""
     learning_rate: float = 1e-3
     """Adam learning rate of policy, critics and entropy coefficient (the paper: 1e-3)."""
     net_arch: list[int] = field(default_factory=lambda: [256, 256])
