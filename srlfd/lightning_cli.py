@@ -134,7 +134,7 @@ class SrlfdCLI(LightningCLI):
         if not predictions:
             return
         folder = Path(self.trainer.log_dir or self.trainer.default_root_dir)
-        path = save_predictions(predictions, folder / PREDICTIONS_FILE)  # type: ignore[arg-type]
+        path = save_predictions(predictions, folder / PREDICTIONS_FILE)
         print(f"wrote predictions to {path}")
 
 

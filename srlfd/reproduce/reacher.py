@@ -259,11 +259,9 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 
 def _sac_done(summary: dict[str, Any] | None, timesteps: int) -> bool:
-    return (
-        bool(summary)
-        and summary.get("status") == "done"
-        and int(summary.get("timesteps_done", 0)) >= timesteps
-    )
+    if not summary:
+        return False
+    return summary.get("status") == "done" and int(summary.get("timesteps_done", 0)) >= timesteps
 
 
 def _group(method: str, experiment: str, size: int) -> str:
@@ -657,7 +655,7 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
         {(c.method, c.size) for c in cells},
         key=lambda k: list(PAPER_TABLE1).index(k) if k in PAPER_TABLE1 else 99,
     )
-    colors = dict(zip(keys, plt.get_cmap("tab10").colors, strict=False))
+    colors = {k: plt.get_cmap("tab10")(i % 10) for i, k in enumerate(keys)}
     for ax, e in zip(axes[0], exps, strict=True):
         for c in [c for c in cells if c.experiment == e] + (gt if e != "reacher" else []):
             steps = sorted(set.intersection(*(set(x) for x, _ in c.curves.values())))
