@@ -93,14 +93,13 @@ def test_every_zoo_entry_belongs_to_a_registered_method():
 
 
 def test_every_paper_table_row_belongs_to_a_registered_method():
-    from srlfd.reproduce.reacher import LABELS, PAPER_TABLE1, SPECIAL
+    from srlfd.reproduce.reacher import PAPER_TABLE1, SPECIAL, labels
 
     methods = {m for m, _ in PAPER_TABLE1 if m not in SPECIAL}
     assert methods <= set(list_methods("reacher"))
-    labels = method_labels()
-    assert {m: LABELS[m] for m in methods} == {
-        m: labels[m] for m in methods
-    }  # the reproduction's labels agree
+    assert all(
+        labels()[m] == method_labels()[m] for m in methods
+    )  # the reproduction's labels are the registry's
 
 
 def _module_class():

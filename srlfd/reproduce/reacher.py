@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import os
 import re
@@ -55,6 +56,7 @@ __all__ = [
     "Budget",
     "BUDGETS",
     "PAPER_TABLE1",
+    "labels",
     "Job",
     "plan",
     "add_arguments",
@@ -80,16 +82,18 @@ PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("random", 16): {"reacher": (0.239, 0.13), "reacher-noisy": (0.0863, 0.037)},
     ("ground-truth", 4): {"reacher": (0.995, 0.0054), "reacher-noisy": (0.995, 0.0054)},
 }
-LABELS = {
-    "srlfd": "SRLfD",
-    "pca": "PCA",
-    "vae": "VAE",
-    "ae": "AE",
-    "raw-pixels": "raw pixels",
-    "random": "random network",
-    "ground-truth": "ground truth",
-}
 SPECIAL = ("raw-pixels", "ground-truth")  # SAC states that are not registry encoders
+_SPECIAL_LABELS = {"raw-pixels": "raw pixels", "ground-truth": "ground truth"}
+
+
+@functools.cache
+def labels() -> dict[str, str]:
+    """Table label of every registered method (``srlfd.models.registry``) and of the two special SAC states.
+
+    A function, not a constant: the registry imports the models (torch, Lightning), which ``--help`` must not."""
+    from srlfd.models.registry import method_labels
+
+    return {**method_labels(), **_SPECIAL_LABELS}
 
 
 @dataclass(frozen=True)
@@ -608,7 +612,7 @@ def table1(cells: list[Cell]) -> str:
         rows.setdefault((c.method, c.size), {})[c.experiment] = c
     for (method, size), by_exp in rows.items():
         paper = PAPER_TABLE1.get((method, size), {})
-        row = [LABELS.get(method, method), str(size)]
+        row = [labels().get(method, method), str(size)]
         for e in EXPERIMENTS:
             if method == "ground-truth" and e == "reacher-noisy":
                 row.append("= clean (no pixels)")
@@ -633,7 +637,9 @@ def comparisons(cells: list[Cell]) -> str:
         if ours is None:
             continue
         d = bootstrap_diff(list(ours.finals.values()), list(c.finals.values()))
-        lines.append(f"| {c.experiment} | {LABELS.get(c.method, c.method)} | {c.size} | {d} | {verdict(d)} |")
+        lines.append(
+            f"| {c.experiment} | {labels().get(c.method, c.method)} | {c.size} | {d} | {verdict(d)} |"
+        )
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
@@ -661,7 +667,9 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
             steps = sorted(set.intersection(*(set(x) for x, _ in c.curves.values())))
             y = np.array([[dict(zip(x, r, strict=True))[s] for s in steps] for x, r in c.curves.values()])
             band = [bootstrap_mean(col) for col in y.T]
-            label = f"{LABELS.get(c.method, c.method)}" + ("" if c.method == "ground-truth" else f"-{c.size}")
+            label = f"{labels().get(c.method, c.method)}" + (
+                "" if c.method == "ground-truth" else f"-{c.size}"
+            )
             col = colors[(c.method, c.size)]
             ax.plot(
                 steps,
