@@ -1,9 +1,12 @@
-"""Few-seed statistics as RL papers report them: bootstrap confidence intervals of a mean and of a difference.
+"""Few-seed statistics as RL papers report them (Agarwal et al., 2021): the interquartile mean (IQM) and
+bootstrap confidence intervals of a mean and of a difference of means.
 
-Percentile bootstrap (Efron): resample the seeds with replacement, recompute the statistic, take the
-``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles. With 5 seeds the interval is wide, which is the point: a
-difference is called a win only when its whole interval is above 0. Resampling is seeded, so a report is
-reproducible digit for digit.
+Intervals are ``scipy.stats.bootstrap`` percentile intervals: resample the seeds with replacement (each group on
+its own for a difference), recompute the statistic, take the ``(1 - level) / 2`` and ``(1 + level) / 2``
+quantiles. With 5 seeds the interval is wide, which is the point: a difference is called a win only when its whole
+interval is above 0. Resampling is seeded, so a report is reproducible digit for digit. (rliable, the field's
+library, computes the same intervals for one task; it does not import on this stack: its ``arch`` dependency
+breaks under pandas 3.)
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Interval", "bootstrap_mean", "bootstrap_diff", "verdict"]
+__all__ = ["Interval", "iqm", "bootstrap_mean", "bootstrap_diff", "verdict"]
 
 N_RESAMPLES = 10_000
 
@@ -31,30 +34,59 @@ class Interval:
         return f"{self.estimate:.3f} [{self.low:.3f}, {self.high:.3f}]"
 
 
-def _resampled_means(values: Sequence[float], rng: np.random.Generator, n: int) -> np.ndarray:
-    x = np.asarray(values, dtype=np.float64)
-    if x.size == 0:
+def iqm(values: Sequence[float]) -> float:
+    """Interquartile mean: the mean of the middle 50 % of ``values`` (robust to one outlying seed)."""
+    from scipy.stats import trim_mean
+
+    return float(trim_mean(np.asarray(values, dtype=np.float64), 0.25))
+
+
+def _interval(
+    samples: tuple[np.ndarray, ...], statistic: object, level: float, seed: int, n: int
+) -> tuple[float, float]:
+    from scipy.stats import bootstrap
+
+    if any(x.size == 0 for x in samples):
         raise ValueError("bootstrap needs at least one value")
-    return x[rng.integers(0, x.size, size=(n, x.size))].mean(axis=1)
+    if all(np.ptp(x) == 0 for x in samples):  # no spread: every resample gives the same statistic
+        value = float(statistic(*samples))  # type: ignore[operator]
+        return value, value
+    res = bootstrap(
+        samples,
+        statistic,
+        n_resamples=n,
+        confidence_level=level,
+        method="percentile",
+        vectorized=True,
+        random_state=np.random.default_rng(seed),
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _mean(x: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(x, axis=axis)
+
+
+def _diff_of_means(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
+    return np.mean(a, axis=axis) - np.mean(b, axis=axis)
 
 
 def bootstrap_mean(
     values: Sequence[float], level: float = 0.95, seed: int = 0, n: int = N_RESAMPLES
 ) -> Interval:
     """Mean of ``values`` (one per seed) with its percentile-bootstrap interval."""
-    means = _resampled_means(values, np.random.default_rng(seed), n)
-    lo, hi = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
-    return Interval(float(np.mean(values)), float(lo), float(hi), level)
+    x = np.asarray(values, dtype=np.float64)
+    lo, hi = _interval((x,), _mean, level, seed, n)
+    return Interval(float(np.mean(x)), lo, hi, level)
 
 
 def bootstrap_diff(
     a: Sequence[float], b: Sequence[float], level: float = 0.95, seed: int = 0, n: int = N_RESAMPLES
 ) -> Interval:
     """``mean(a) - mean(b)`` for two independent groups of seeds, each resampled on its own."""
-    rng = np.random.default_rng(seed)
-    d = _resampled_means(a, rng, n) - _resampled_means(b, rng, n)
-    lo, hi = np.quantile(d, [(1 - level) / 2, (1 + level) / 2])
-    return Interval(float(np.mean(a) - np.mean(b)), float(lo), float(hi), level)
+    x, y = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    lo, hi = _interval((x, y), _diff_of_means, level, seed, n)
+    return Interval(float(np.mean(x) - np.mean(y)), lo, hi, level)
 
 
 def verdict(diff: Interval) -> str:

@@ -23,3 +23,9 @@ def test_difference_verdicts():
     assert verdict(bootstrap_diff([0.2, 0.9, 0.5], [0.3, 0.8, 0.6])) == "tie"
     with pytest.raises(ValueError, match="at least one value"):
         bootstrap_mean([])
+
+
+def test_iqm_ignores_the_outer_quartiles():
+    from srlfd.stats import iqm
+
+    assert iqm([0.0, 0.5, 0.6, 0.7, 1.0, 0.55, 0.65, 0.0]) == pytest.approx(np.mean([0.5, 0.55, 0.6, 0.65]))

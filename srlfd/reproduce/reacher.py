@@ -50,7 +50,7 @@ from typing import Any
 
 from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.errors import RegistryError, SrlfdError
-from srlfd.stats import bootstrap_diff, bootstrap_mean, verdict
+from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
 
 __all__ = [
     "Budget",
@@ -600,11 +600,12 @@ def _fmt_cell(values: list[float]) -> str:
 
     m, sd = float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
     ci = bootstrap_mean(values)
-    return f"{m:.3f} ± {sd:.3f} [{ci.low:.2f}, {ci.high:.2f}] (n={len(values)})"
+    return f"{m:.3f} ± {sd:.3f} [{ci.low:.2f}, {ci.high:.2f}] IQM {iqm(values):.2f} (n={len(values)})"
 
 
 def table1(cells: list[Cell]) -> str:
-    """Table 1's form: one row per (method, size), ours (mean ± std [95 % bootstrap CI] (n)) and the paper's."""
+    """Table 1's form: one row per (method, size), ours (mean ± std [95 % bootstrap CI of the mean], interquartile
+    mean, seeds) and the paper's (mean ± std over its 8 seeds)."""
     head = "| SAC + | dim | " + " | ".join(f"{e} (ours) | {e} (paper)" for e in EXPERIMENTS) + " |"
     lines = [head, "|" + "---|" * (2 + 2 * len(EXPERIMENTS))]
     rows: dict[tuple[str, int], dict[str, Cell]] = {}
@@ -811,7 +812,7 @@ def report(
     steps = sorted({c.timesteps for c in cells})
     header = (
         f"Reacher transfer (Table 1 form): final success rate of the deterministic policy over 50 episodes "
-        f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean] (seeds) "
+        f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean], IQM (seeds) "
         f"(budget {budget}; last {last} evaluation(s); from {results})\n\n"
     )
     text = header + table1(cells)
