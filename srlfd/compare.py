@@ -7,8 +7,11 @@ relative to ``RUNDIR`` without the ``seed{N}`` folder (the layout of :mod:`srlfd
 ``N`` evaluations (``--last``; the paper uses the last 5 epochs), times ``--scale``. Written to ``--out``:
 
 - ``table.md`` / ``table.csv`` — per group: number of seeds, mean ± **sample** standard deviation over seeds
-  (``ddof=1``, the usual "± std over runs"; undefined for a single seed), the paper's value where ``--paper``
-  gives one; the CSV adds median, min, max, the step range and the per-seed values;
+  (``ddof=1``, the usual "± std over runs"; undefined for a single seed), the 95 % percentile-bootstrap
+  confidence interval of the mean and the interquartile mean (IQM) as few-seed RL papers report them
+  (Agarwal et al., 2021; computed by :mod:`srlfd.stats` with ``scipy.stats.bootstrap``: with one task the
+  stratified bootstrap is the plain bootstrap over seeds), the paper's value where ``--paper`` gives one; the
+  CSV adds median, min, max, the step range and the per-seed values;
 - ``curves.png`` — learning curves: mean over seeds with a shaded ± std band (the paper's Figure 3);
 - ``boxplot.png`` — the distribution of the final values over seeds, one box per group (the paper's Figure 4).
 
@@ -58,13 +61,20 @@ class Run:
 
 @dataclass
 class GroupStats:
-    """Aggregate over the seeds of one group; ``std`` is the sample std (ddof=1), NaN for one seed."""
+    """Aggregate over the seeds of one group; ``std`` is the sample std (ddof=1), NaN for one seed.
+
+    ``ci_low``/``ci_high``: the 95 % percentile-bootstrap interval of the mean over seeds (NaN for one seed);
+    ``iqm``: the interquartile mean of the seeds' final values (:func:`srlfd.stats.iqm`).
+    """
 
     group: str
     runs: list[Run]
     mean: float
     std: float
     paper: tuple[float, float | None] | None = None  # (value, std or None)
+    iqm: float = math.nan
+    ci_low: float = math.nan
+    ci_high: float = math.nan
 
     @property
     def finals(self) -> np.ndarray:
@@ -266,8 +276,15 @@ def _load_paper(paper: Mapping[str, Any] | str | Path | None) -> dict[str, tuple
     return {str(k): _paper_entry(v, str(k)) for k, v in paper.items()}
 
 
+CI_LEVEL = 0.95
+"""Confidence level of the bootstrap intervals in the tables."""
+
+
 def aggregate(runs: Sequence[Run], paper: Mapping[str, Any] | str | Path | None = None) -> list[GroupStats]:
-    """Group runs by ``Run.group``: mean and sample std (ddof=1) of the final values; groups in natural order."""
+    """Group runs by ``Run.group``: mean, sample std (ddof=1), IQM and the 95 % bootstrap interval of the mean of
+    the final values (seeded: the same runs give the same digits); groups in natural order."""
+    from srlfd.stats import bootstrap_mean, iqm
+
     papers = _load_paper(paper)
     by_group: dict[str, list[Run]] = {}
     for r in runs:
@@ -277,7 +294,13 @@ def aggregate(runs: Sequence[Run], paper: Mapping[str, Any] | str | Path | None 
         rs = sorted(by_group[g], key=lambda r: (r.seed is None, r.seed or 0, r.path))
         finals = np.array([r.final for r in rs])
         std = float(np.std(finals, ddof=1)) if len(finals) > 1 else math.nan
-        out.append(GroupStats(g, rs, float(np.mean(finals)), std, papers.get(g)))
+        lo = hi = math.nan
+        if len(finals) > 1:  # one seed has no interval
+            ci = bootstrap_mean(finals.tolist(), level=CI_LEVEL)
+            lo, hi = ci.low, ci.high
+        out.append(
+            GroupStats(g, rs, float(np.mean(finals)), std, papers.get(g), iqm(finals.tolist()), lo, hi)
+        )
     return out
 
 
@@ -295,6 +318,10 @@ def _fmt(x: float | None) -> str:
 
 def _pm(mean: float, std: float | None) -> str:
     return _fmt(mean) if std is None or not math.isfinite(std) else f"{_fmt(mean)} ± {_fmt(std)}"
+
+
+def _ci(low: float, high: float) -> str:
+    return "–" if not (math.isfinite(low) and math.isfinite(high)) else f"[{_fmt(low)}, {_fmt(high)}]"
 
 
 def _value_label(metric: str, scale: float, unit: str | None) -> str:
@@ -317,12 +344,19 @@ def markdown_table(
 ) -> str:
     """The table as GitHub markdown, with a caption stating the final-value and std conventions."""
     has_paper = any(s.paper is not None for s in stats)
-    head = ["group", "seeds", f"{_value_label(metric, scale, unit)}, mean ± std"] + (
-        ["paper"] if has_paper else []
-    )
-    lines = ["| " + " | ".join(head) + " |", "| --- | ---: | ---: |" + (" ---: |" if has_paper else "")]
+    head = [
+        "group",
+        "seeds",
+        f"{_value_label(metric, scale, unit)}, mean ± std",
+        f"{CI_LEVEL:.0%} CI of the mean",
+        "IQM",
+    ] + (["paper"] if has_paper else [])
+    lines = [
+        "| " + " | ".join(head) + " |",
+        "| --- | ---: | ---: | ---: | ---: |" + (" ---: |" if has_paper else ""),
+    ]
     for s in stats:
-        row = [f"`{s.group}`", str(len(s.runs)), _pm(s.mean, s.std)]
+        row = [f"`{s.group}`", str(len(s.runs)), _pm(s.mean, s.std), _ci(s.ci_low, s.ci_high), _fmt(s.iqm)]
         if has_paper:
             row.append(_pm(*s.paper) if s.paper else "")
         lines.append("| " + " | ".join(row) + " |")
@@ -331,7 +365,9 @@ def markdown_table(
         "",
         f"Final value of a run: mean of its last {last} evaluation{'s' if last > 1 else ''} of "
         f"`{metric}`{scaled}. Mean ± sample standard deviation (ddof = 1) over seeds; "
-        "no std for a single seed.",
+        f"{CI_LEVEL:.0%} percentile-bootstrap confidence interval of the mean over seeds (10 000 resamples, "
+        "seeded); IQM: interquartile mean of the seeds (Agarwal et al., 2021); no std or interval for a "
+        "single seed.",
     ]
     notes = [(r.path, n) for s in stats for r in s.runs for n in r.notes]
     if notes:
@@ -349,6 +385,9 @@ def write_csv(path: Path, stats: Sequence[GroupStats], metric: str, last: int, s
         "n_seeds",
         "mean",
         "std",
+        "iqm",
+        "ci_low",
+        "ci_high",
         "median",
         "min",
         "max",
@@ -374,6 +413,9 @@ def write_csv(path: Path, stats: Sequence[GroupStats], metric: str, last: int, s
                     len(f),
                     repr(s.mean),
                     "" if math.isnan(s.std) else repr(s.std),
+                    repr(s.iqm),
+                    "" if math.isnan(s.ci_low) else repr(s.ci_low),
+                    "" if math.isnan(s.ci_high) else repr(s.ci_high),
                     repr(float(np.median(f))),
                     repr(float(f.min())),
                     repr(float(f.max())),

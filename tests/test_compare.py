@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from srlfd.cli import main
-from srlfd.compare import Run, align_curves, load_runs, report
+from srlfd.compare import Run, _fmt, align_curves, load_runs, report
 from srlfd.errors import SrlfdError
 from srlfd.runs import group_name, make_logger, run_dir, sb3_logger, summary_writer
 
@@ -86,8 +86,8 @@ def test_table_numbers_grouping_and_last(runs_root: Path, tmp_path: Path) -> Non
     assert float(rnd["mean"]) == 6.25 and float(rnd["std"]) == pytest.approx(statistics.stdev([6.5, 6.0]))
     assert int(rnd["last_step_min"]) == 30 and int(rnd["last_step_max"]) == 31
     # the markdown table carries the same numbers, 3 significant figures, and the paper column
-    assert "| `ballistic/srlfd-s4-k6` | 3 | 1.21 ± 0.439 | 1.00 ± 0.500 |" in md
-    assert "| `ballistic/random-s4` | 2 | 6.25 ± 0.354 |  |" in md
+    assert "| `ballistic/srlfd-s4-k6` | 3 | 1.21 ± 0.439 | [0.750, 1.62] | 1.21 | 1.00 ± 0.500 |" in md
+    assert "| `ballistic/random-s4` | 2 | 6.25 ± 0.354 | [6.00, 6.50] | 6.25 |  |" in md
     assert "ddof = 1" in md and (out / "table.md").read_text() == md
 
     # --last 1: the last evaluation only; scale multiplies everything
@@ -179,6 +179,29 @@ def test_unknown_metric_lists_tags(runs_root: Path, tmp_path: Path) -> None:
     assert "`transfer/ballistic/pca-s4/seed0`: no scalar 'val/tracking_error'; its tags: other/tag" in md
 
 
+def test_table_gives_iqm_and_bootstrap_interval(tmp_path: Path) -> None:
+    """IQM and the 95 % bootstrap CI of the mean sit beside mean ± std (rliable's few-seed statistics)."""
+    from srlfd.stats import bootstrap_mean, iqm
+
+    root = tmp_path / "runs"
+    finals = [1.0, 1.0, 1.0, 2.0, 100.0]  # one outlying seed: the IQM ignores it, the mean does not
+    for seed, v in enumerate(finals):
+        _write(root, "srlfd", 4, 6, seed, [v])
+    _write(root, "kalman", 4, None, 0, [0.25])
+    out = tmp_path / "out"
+    md = report(root / "transfer", out, metric=METRIC, paper={"ballistic/srlfd-s4-k6": [17.1, 7.46]})
+    row = _csv(out)["ballistic/srlfd-s4-k6"]
+    ci = bootstrap_mean(finals)
+    assert float(row["iqm"]) == pytest.approx(iqm(finals)) == pytest.approx(4 / 3)  # mean of 1, 1, 2
+    assert float(row["ci_low"]) == pytest.approx(ci.low) and float(row["ci_high"]) == pytest.approx(ci.high)
+    assert ci.low < float(row["mean"]) < ci.high and float(row["mean"]) == pytest.approx(21.0)
+    assert f"| 5 | 21.0 ± 44.2 | [{_fmt(ci.low)}, {_fmt(ci.high)}] | 1.33 | 17.1 ± 7.46 |" in md
+    one = _csv(out)["ballistic/kalman-s4"]  # one seed: no interval, the IQM is the value
+    assert one["ci_low"] == one["ci_high"] == "" and float(one["iqm"]) == 0.25
+    assert "| `ballistic/kalman-s4` | 1 | 0.250 | – | 0.250 |" in md
+    assert "percentile-bootstrap" in md and "interquartile mean" in md
+
+
 def test_cli(runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     paper = tmp_path / "paper.json"
     paper.write_text('{"ballistic/random-s4": 6.0, "ballistic/nope": 1}')
@@ -195,7 +218,8 @@ def test_cli(runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
         ]
     )
     out = capsys.readouterr().out
-    assert rc == 0 and "| `ballistic/random-s4` | 2 | 6.25 ± 0.354 | 6.00 |" in out
+    assert rc == 0 and "| `ballistic/random-s4` | 2 | 6.25 ± 0.354 | [6.00, 6.50] | 6.25 | 6.00 |" in out
+    assert "95% CI of the mean | IQM | paper |" in out
     assert "Paper values matching no group: `ballistic/nope`" in out
     assert main(["compare", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
