@@ -30,15 +30,24 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
+from srlfd.demos import PAPER_PATHS, parse_dataset_id
 from srlfd.errors import SrlfdError
 
-__all__ = ["ReacherDemoDataModule", "val_dataset_id", "demos_command", "synthetic_demos", "SyntheticDemos"]
+__all__ = [
+    "ReacherDemoDataModule",
+    "val_dataset_id",
+    "demos_command",
+    "check_dataset_metadata",
+    "synthetic_demos",
+    "SyntheticDemos",
+]
 
 MODES = ("pairs", "images")
 
 
 def val_dataset_id(train_id: str) -> str:
-    """``srlfd/reacher-k16-train-v0`` → ``srlfd/reacher-k16-val-v0``."""
+    """``srlfd/reacher-k16-train-v0`` → ``srlfd/reacher-k16-val-v0`` (``…-k16-p2v1-train-v0`` →
+    ``…-k16-p2v1-val-v0``)."""
     if "-train-" not in train_id:
         raise SrlfdError(
             f"cannot derive the validation dataset from {train_id!r} (no '-train-' in it); "
@@ -48,15 +57,41 @@ def val_dataset_id(train_id: str) -> str:
 
 
 def demos_command(dataset_id: str) -> str:
-    """The ``srlfd demos`` command that creates ``dataset_id`` (``srlfd/{experiment}-k{K}-{split}-v0``)."""
-    stem = dataset_id.split("/", 1)[-1]
-    parts = stem.split("-")
-    try:
-        k_pos = next(i for i, p in enumerate(parts) if p.startswith("k") and p[1:].isdigit())
-        experiment, tasks = "-".join(parts[:k_pos]), int(parts[k_pos][1:])
-    except StopIteration:
+    """The ``srlfd demos`` command that creates ``dataset_id`` (``srlfd/{experiment}-k{K}[-p{T}v{V}]-{split}-v0``;
+    without ``-p{T}v{V}``, the paper's 238 + 60 paths per task, the command's defaults)."""
+    spec = parse_dataset_id(dataset_id)
+    if spec is None:
         return "srlfd demos reacher --help"
-    return f"srlfd demos reacher --experiment {experiment} --tasks {tasks}"
+    cmd = f"srlfd demos reacher --experiment {spec['experiment']} --tasks {spec['tasks']}"
+    if (spec["train_paths"], spec["val_paths"]) != PAPER_PATHS:
+        cmd += f" --train-paths {spec['train_paths']} --val-paths {spec['val_paths']}"
+    return cmd
+
+
+def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
+    """Refuse a dataset whose ``srlfd`` metadata (experiment, tasks, split, paths per task) is not what its id
+    ``did`` promises (e.g. a 2-path smoke dataset written under the paper's id by an older srlfd). Ids that are not
+    ``srlfd demos`` ids, and datasets without that metadata (in-memory arrays), are not checked."""
+    spec = parse_dataset_id(did)
+    if spec is None or not metadata or "paths_per_task" not in metadata:
+        return
+    promised = {
+        "experiment": spec["experiment"],
+        "tasks": spec["tasks"],
+        "split": spec["split"],
+        "paths_per_task": spec[f"{spec['split']}_paths"],
+    }
+    wrong = {k: v for k, v in promised.items() if k in metadata and metadata[k] != v}
+    if wrong:
+        label = {"paths_per_task": "paths per task"}
+        found = ", ".join(f"{metadata[k]!r} {label.get(k, k)}" for k in wrong)
+        expected = ", ".join(f"{v!r}" for v in wrong.values())
+        paper = " (the paper's 238 + 60)" if (spec["train_paths"], spec["val_paths"]) == PAPER_PATHS else ""
+        raise SrlfdError(
+            f"dataset {did!r} holds {found} but its id promises {expected}{paper}, so it was written under the "
+            f"wrong id (by an older srlfd): regenerate it with `{demos_command(did)} --overwrite` (datasets of "
+            "other sizes now get ids of their own, srlfd/<experiment>-k<K>-p<T>v<V>-<split>-v0)"
+        )
 
 
 @dataclass
@@ -240,7 +275,9 @@ class ReacherDemoDataModule(L.LightningDataModule):
     """Reacher demonstrations (``srlfd demos reacher``) loaded once into memory as uint8 tensors.
 
     Args:
-        dataset: training dataset id, ``srlfd/{experiment}-k{K}-train-v0`` (Minari, see ``srlfd demos``).
+        dataset: training dataset id, ``srlfd/{experiment}-k{K}-train-v0`` (Minari, see ``srlfd demos``; smaller
+            datasets than the paper's 238 + 60 paths per task: ``srlfd/{experiment}-k{K}-p{T}v{V}-train-v0``). The
+            datasets' metadata (experiment, tasks, split, paths per task) must be what the id promises.
         val_dataset: validation dataset id; default: ``dataset`` with ``-train-`` replaced by ``-val-``.
         tasks: K, the number of oracles / heads; must match the dataset.
         batch_per_task: transitions per head in every pairs-mode step (paper: 64).
@@ -324,6 +361,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
             ) from None
 
     def _check(self, arrays: Any, name: str) -> None:
+        check_dataset_metadata(name, getattr(arrays, "metadata", None))
         shape = tuple(np.asarray(arrays.pixels).shape[1:])
         if shape != self.image_shape:
             raise SrlfdError(

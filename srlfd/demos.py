@@ -4,9 +4,11 @@ K tasks = K goals drawn from the goal law with a seeded generator; for every tas
 ``train_paths`` + ``val_paths`` episodes (at most 50 steps, ending early on success) from random starts. Each
 split is one Minari dataset::
 
-    srlfd/{experiment}-k{K}-train-v0      srlfd/{experiment}-k{K}-val-v0
+    srlfd/{experiment}-k{K}-train-v0      srlfd/{experiment}-k{K}-val-v0                 (the paper's 238 + 60)
+    srlfd/{experiment}-k{K}-p{T}v{V}-train-v0   srlfd/{experiment}-k{K}-p{T}v{V}-val-v0   (any other T + V)
 
-(e.g. ``srlfd/reacher-k16-train-v0``), under ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``). Every
+(e.g. ``srlfd/reacher-k16-train-v0``; a smoke run's 2 + 1 paths per task are ``srlfd/reacher-k16-p2v1-train-v0``,
+so a small dataset never sits under the paper's id), under ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``). Every
 step's observation is a ``Dict`` of ``pixels`` (uint8 H×W×3, stored losslessly: no JPEG), ``state`` (float32
 (θ1, θ̇1, θ2, θ̇2)), ``goal`` (float32 (x, y) m) and ``task`` (int64 id in [0, K)); actions are the oracle's
 float32 torques in [−1, 1]. The dataset metadata (``metadata["srlfd"]``) records the oracle, the seeds, the task
@@ -55,12 +57,19 @@ __all__ = [
     "add_arguments",
     "run",
     "SPLITS",
+    "PAPER_PATHS",
+    "parse_dataset_id",
 ]
 
 SPLITS = ("train", "val")
 NAMESPACE = "srlfd"
 EXPERIMENTS = ("reacher", "reacher-noisy")
-_ID_RE = re.compile(r"^srlfd/(?P<experiment>reacher(?:-noisy)?)-k(?P<tasks>\d+)-(?P<split>train|val)-v0$")
+#: paths per task (train, val) of the paper's datasets, the only sizes stored under the plain ids
+PAPER_PATHS = (238, 60)
+_ID_RE = re.compile(
+    r"srlfd/(?P<experiment>reacher(?:-noisy)?)-k(?P<tasks>[0-9]+)"
+    r"(?:-p(?P<train>[0-9]+)v(?P<val>[0-9]+))?-(?P<split>train|val)-v0"
+)
 _STAGING = ".srlfd-staging"  # hidden: Minari's listing skips dot-folders
 
 
@@ -105,15 +114,44 @@ class DemoArrays:
 
 
 # ---------------------------------------------------------------------------------------------- names
-def dataset_id(experiment: str, tasks: int, split: str) -> str:
-    """``srlfd/{experiment}-k{tasks}-{split}-v0``, the Minari id of one split."""
+def dataset_id(
+    experiment: str,
+    tasks: int,
+    split: str,
+    train_paths: int = PAPER_PATHS[0],
+    val_paths: int = PAPER_PATHS[1],
+) -> str:
+    """The Minari id of one split: ``srlfd/{experiment}-k{tasks}-{split}-v0`` for the paper's 238 + 60 paths per
+    task, ``srlfd/{experiment}-k{tasks}-p{train_paths}v{val_paths}-{split}-v0`` for any other sizes (both splits
+    carry both sizes, so the validation id follows from the training one)."""
     if experiment not in EXPERIMENTS:
         raise SrlfdError(f"unknown experiment {experiment!r}: demonstrations exist for {list(EXPERIMENTS)}")
     if split not in SPLITS:
         raise SrlfdError(f"unknown split {split!r}: use one of {list(SPLITS)}")
     if int(tasks) < 1:
         raise SrlfdError(f"tasks={tasks}: need at least one task (the paper uses 16)")
-    return f"{NAMESPACE}/{experiment}-k{int(tasks)}-{split}-v0"
+    if int(train_paths) < 0 or int(val_paths) < 0:
+        raise SrlfdError(f"paths per task must be >= 0, got {train_paths} + {val_paths}")
+    size = (
+        "" if (int(train_paths), int(val_paths)) == PAPER_PATHS else f"-p{int(train_paths)}v{int(val_paths)}"
+    )
+    return f"{NAMESPACE}/{experiment}-k{int(tasks)}{size}-{split}-v0"
+
+
+def parse_dataset_id(did: str) -> dict[str, Any] | None:
+    """What a demonstration id promises: ``{"experiment", "tasks", "train_paths", "val_paths", "split"}``, or
+    None if ``did`` is not an ``srlfd demos`` id (the inverse of :func:`dataset_id`)."""
+    m = _ID_RE.fullmatch(did)
+    if m is None:
+        return None
+    sized = m["train"] is not None
+    return {
+        "experiment": m["experiment"],
+        "tasks": int(m["tasks"]),
+        "train_paths": int(m["train"]) if sized else PAPER_PATHS[0],
+        "val_paths": int(m["val"]) if sized else PAPER_PATHS[1],
+        "split": m["split"],
+    }
 
 
 def demo_command(
@@ -155,14 +193,14 @@ def _dataset_dir(did: str, root: Path | None = None) -> Path:
 
 
 def _missing_message(did: str) -> str:
-    m = _ID_RE.match(did)
+    m = parse_dataset_id(did)
     where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
     if m:
-        cmd = demo_command(m["experiment"], int(m["tasks"]))
+        cmd = demo_command(m["experiment"], m["tasks"], m["train_paths"], m["val_paths"])
         return f"no demonstration dataset {did!r} under {where}: create it with `{cmd}`"
     return (
-        f"no dataset {did!r} under {where}; demonstration ids read srlfd/<experiment>-k<K>-<train|val>-v0, "
-        f"created by `{demo_command()}`"
+        f"no dataset {did!r} under {where}; demonstration ids read "
+        f"srlfd/<experiment>-k<K>[-p<T>v<V>]-<train|val>-v0, created by `{demo_command()}`"
     )
 
 
@@ -421,7 +459,8 @@ def generate_demos(
     progress: bool = False,
     command: str | None = None,
 ) -> list[str]:
-    """Generate (or finish generating) the train and val datasets of ``experiment``; returns their ids.
+    """Generate (or finish generating) the train and val datasets of ``experiment``; returns their ids
+    (:func:`dataset_id`: the plain ids for the paper's 238 + 60 paths per task, ``-p{T}v{V}`` ids otherwise).
 
     Args:
         experiment: ``"reacher"`` or ``"reacher-noisy"`` (pixel noise σ = 10 and the ball distractor).
@@ -456,7 +495,7 @@ def generate_demos(
     for split, n_paths in (("train", train_paths), ("val", val_paths)):
         if n_paths == 0:
             continue
-        did = dataset_id(experiment, tasks, split)
+        did = dataset_id(experiment, tasks, split, train_paths, val_paths)
         meta = {
             "experiment": experiment,
             "split": split,
@@ -534,7 +573,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     info = sub.add_parser("info", help="print a demonstration dataset's metadata as JSON")
-    info.add_argument("dataset", help="e.g. srlfd/reacher-k16-train-v0")
+    info.add_argument("dataset", help="e.g. srlfd/reacher-k16-train-v0 or srlfd/reacher-k16-p2v1-val-v0")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -70,7 +70,7 @@ def test_image_srlfd_under_ddp(tmp_path, monkeypatch):
     _fit_ddp(
         tmp_path,
         REPO / "configs" / "reacher" / "srlfd-reacher-s16.yaml",
-        "--data.init_args.dataset=srlfd/reacher-k2-train-v0",
+        "--data.init_args.dataset=srlfd/reacher-k2-p2v1-train-v0",
         "--data.init_args.tasks=2",
         "--data.init_args.batch_per_task=4",
         "--data.init_args.steps_per_epoch=3",

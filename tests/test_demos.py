@@ -24,9 +24,10 @@ def small(minari_root):
 
 
 def test_ids_and_layout(small, minari_root):
-    assert small == ["srlfd/reacher-k4-train-v0", "srlfd/reacher-k4-val-v0"]
+    assert small == ["srlfd/reacher-k4-p3v2-train-v0", "srlfd/reacher-k4-p3v2-val-v0"]  # not the paper's size
     assert demos.dataset_id("reacher-noisy", 16, "val") == "srlfd/reacher-noisy-k16-val-v0"
-    assert (minari_root / "srlfd" / "reacher-k4-train-v0" / "data").is_dir()
+    assert demos.dataset_id("reacher-noisy", 16, "val", 238, 60) == "srlfd/reacher-noisy-k16-val-v0"
+    assert (minari_root / "srlfd" / "reacher-k4-p3v2-train-v0" / "data").is_dir()
     assert not (minari_root / ".srlfd-staging").exists()  # nothing left behind
 
 
@@ -72,14 +73,16 @@ def test_val_split_same_goals_other_starts(small):
 
 
 def test_rerun_is_a_no_op_and_other_args_need_overwrite(small, minari_root):
-    data = minari_root / "srlfd" / "reacher-k4-train-v0" / "data" / "main_data.hdf5"
+    data = minari_root / "srlfd" / "reacher-k4-p3v2-train-v0" / "data" / "main_data.hdf5"
     before = data.stat().st_mtime_ns
     assert demos.generate_demos("reacher", 4, 3, 2, seed=0) == small
     assert data.stat().st_mtime_ns == before
     with pytest.raises(SrlfdError, match="--overwrite"):
-        demos.generate_demos("reacher", 4, 2, 2, seed=0)
-    demos.generate_demos("reacher", 4, 2, 0, seed=0, overwrite=True)
-    assert demos.load_demos(small[0]).n_paths == 8
+        demos.generate_demos("reacher", 4, 3, 2, seed=1)
+    demos.generate_demos("reacher", 4, 3, 0, seed=1, overwrite=True)  # 3 + 0 paths: another id
+    assert demos.load_demos(small[0]).metadata["seed"] == 0
+    demos.generate_demos("reacher", 4, 3, 2, seed=1, overwrite=True)
+    assert demos.load_demos(small[0]).metadata["seed"] == 1 and demos.load_demos(small[0]).n_paths == 12
 
 
 def test_interrupted_run_leaves_nothing_and_rerun_finishes(minari_root, monkeypatch):
@@ -94,7 +97,7 @@ def test_interrupted_run_leaves_nothing_and_rerun_finishes(minari_root, monkeypa
     monkeypatch.setattr(demos, "_rollout", flaky)
     with pytest.raises(KeyboardInterrupt):
         demos.generate_demos("reacher", 2, 2, 1, seed=1)
-    assert not (minari_root / "srlfd" / "reacher-k2-train-v0").exists()
+    assert not (minari_root / "srlfd" / "reacher-k2-p2v1-train-v0").exists()
     assert not (minari_root / ".srlfd-staging").exists()
     monkeypatch.setattr(demos, "_rollout", real)
     ids = demos.generate_demos("reacher", 2, 2, 1, seed=1)
@@ -104,6 +107,8 @@ def test_interrupted_run_leaves_nothing_and_rerun_finishes(minari_root, monkeypa
 def test_missing_dataset_names_the_command(minari_root):
     with pytest.raises(SrlfdError, match=r"srlfd demos reacher --experiment reacher-noisy --tasks 16"):
         demos.load_demos("srlfd/reacher-noisy-k16-train-v0")
+    with pytest.raises(SrlfdError, match=r"--tasks 16 --train-paths 2 --val-paths 1 "):
+        demos.load_demos("srlfd/reacher-k16-p2v1-val-v0")
     with pytest.raises(SrlfdError, match="srlfd demos"):
         demos.load_demos("someone/else-v0")
 
@@ -123,8 +128,11 @@ def test_cli_generates_and_reports(minari_root, capsys):
         main(["demos", "reacher", "--tasks", "2", "--train-paths", "1", "--val-paths", "1", "--no-progress"])
         == 0
     )
-    assert capsys.readouterr().out.split() == ["srlfd/reacher-k2-train-v0", "srlfd/reacher-k2-val-v0"]
-    assert main(["demos", "info", "srlfd/reacher-k2-val-v0"]) == 0
+    assert capsys.readouterr().out.split() == [
+        "srlfd/reacher-k2-p1v1-train-v0",
+        "srlfd/reacher-k2-p1v1-val-v0",
+    ]
+    assert main(["demos", "info", "srlfd/reacher-k2-p1v1-val-v0"]) == 0
     assert '"split": "val"' in capsys.readouterr().out
     assert main(["demos", "info", "srlfd/reacher-k3-val-v0"]) == 2  # missing: one-line error, exit 2
 
@@ -151,3 +159,72 @@ def test_sac_oracle_demos_from_registry(minari_root, tmp_path):
         arrays.state[arrays.has_action], arrays.goal[arrays.has_action]
     )
     np.testing.assert_allclose(arrays.actions[arrays.has_action], acts, atol=1e-6)
+
+
+def test_ids_round_trip_and_only_the_paper_size_is_plain():
+    for args in (
+        ("reacher", 16, "train", 238, 60),
+        ("reacher-noisy", 4, "val", 2, 1),
+        ("reacher", 2, "train", 40, 0),
+    ):
+        did = demos.dataset_id(*args)
+        assert demos.parse_dataset_id(did) == dict(
+            zip(("experiment", "tasks", "split", "train_paths", "val_paths"), args, strict=True)
+        )
+    assert demos.dataset_id("reacher", 16, "train", 2, 1) == "srlfd/reacher-k16-p2v1-train-v0"
+    assert demos.dataset_id("reacher", 16, "train", 238, 59) == "srlfd/reacher-k16-p238v59-train-v0"
+    for bad in ("srlfd/reacher-k16-train-v0\n", "srlfd/reacher-k16-p2-train-v0", "x/reacher-k16-train-v0"):
+        assert demos.parse_dataset_id(bad) is None
+
+
+def test_smoke_reproduction_trains_on_its_own_small_dataset(tmp_path):
+    """Issue 16 item 4: the smoke budget's 2 + 1 paths per task land under their own id, and its fits read that id."""
+    from srlfd.reproduce.reacher import BUDGETS, plan
+
+    smoke = BUDGETS["smoke"]
+    expected = demos.dataset_id("reacher", 16, "train", *smoke.demo_paths)
+    assert expected == "srlfd/reacher-k16-p2v1-train-v0"
+    assert f"--data.init_args.dataset={expected}" in smoke.fit_args["*"]
+    p = plan(smoke, 1, tmp_path / "r", 1, [], registry=tmp_path / "reg")
+    (_, argv, _), *_ = p.demos
+    assert argv[argv.index("--train-paths") + 1 :][:3] == ["2", "--val-paths", "1"]
+    assert all(f"--data.init_args.dataset={expected}" in j.argv for j in p.fits)
+    for name in ("quick", "zoo", "paper"):  # the paper's sizes: the configs' plain ids
+        assert BUDGETS[name].demo_paths == demos.PAPER_PATHS
+        assert not any("--data.init_args.dataset" in a for v in BUDGETS[name].fit_args.values() for a in v)
+
+
+def test_fit_refuses_a_small_dataset_under_the_paper_id(minari_root, tmp_path, monkeypatch, capsys):
+    """Issue 16 item 4: a 2-path dataset an older srlfd wrote under ``srlfd/reacher-k2-train-v0`` (the id of
+    238 paths per task) is refused by `srlfd fit` in one line naming the fix, before any training."""
+    from pathlib import Path
+
+    from srlfd.cli import main
+
+    real = demos.dataset_id
+    monkeypatch.setattr(demos, "dataset_id", lambda e, k, s, *sizes: real(e, k, s))  # the old ids
+    assert demos.generate_demos("reacher", 2, 2, 1, seed=0) == [
+        "srlfd/reacher-k2-train-v0",
+        "srlfd/reacher-k2-val-v0",
+    ]
+    monkeypatch.setattr(demos, "dataset_id", real)
+    config = Path(__file__).resolve().parent.parent / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
+    argv = [
+        "fit",
+        "--config",
+        str(config),
+        "--data.init_args.dataset=srlfd/reacher-k2-train-v0",
+        "--data.init_args.tasks=2",
+        "--data.init_args.batch_per_task=4",
+        "--data.init_args.steps_per_epoch=1",
+        "--model.init_args.tasks=2",
+        "--trainer.max_epochs=1",
+        "--trainer.accelerator=cpu",
+        f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}",
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "holds 2 paths per task but its id promises 238" in err
+    assert "srlfd demos reacher --experiment reacher --tasks 2 --overwrite" in err
+    assert "Traceback" not in err
+    assert not list((tmp_path / "runs").rglob("*.ckpt"))

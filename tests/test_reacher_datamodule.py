@@ -118,6 +118,36 @@ def test_errors_name_the_fix(demos):
     )
 
 
+def test_dataset_metadata_must_match_what_its_id_promises(demos):
+    """Issue 16 item 4: the paths per task (and experiment, tasks, split) in a dataset's metadata are checked
+    against its id: the plain id promises the paper's 238 + 60, a ``-p{T}v{V}`` id its own sizes."""
+    train, val = demos  # 2 training and 1 validation path per task
+
+    def meta(arrays, split, paths):
+        return dataclasses.replace(
+            arrays,
+            metadata={"experiment": "reacher", "tasks": K, "split": split, "paths_per_task": paths},
+        )
+
+    def dm(did, tr, va):
+        return ReacherDemoDataModule.from_arrays(
+            tr, va, dataset=did, val_dataset=val_dataset_id(did), tasks=K, image_shape=(32, 32, 3)
+        )
+
+    small = f"srlfd/reacher-k{K}-p2v1-train-v0"
+    dm(small, meta(train, "train", 2), meta(val, "val", 1)).setup("fit")  # what the id promises
+    with pytest.raises(SrlfdError, match=r"holds 2 paths per task but its id promises 238 \(the paper's"):
+        dm(f"srlfd/reacher-k{K}-train-v0", meta(train, "train", 2), meta(val, "val", 1)).setup("fit")
+    with pytest.raises(SrlfdError, match=r"p2v1-val-v0' holds 3 paths per task but its id promises 1"):
+        dm(small, meta(train, "train", 2), meta(val, "val", 3)).setup("fit")
+    with pytest.raises(SrlfdError, match=r"holds 'val' split but its id promises 'train'"):
+        dm(small, meta(train, "val", 2), meta(val, "val", 1)).setup("fit")
+    assert demos_command(small) == (
+        f"srlfd demos reacher --experiment reacher --tasks {K} --train-paths 2 --val-paths 1"
+    )
+    assert val_dataset_id(small) == f"srlfd/reacher-k{K}-p2v1-val-v0"
+
+
 def test_missing_dataset_names_the_demos_command(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     dm = ReacherDemoDataModule(dataset="srlfd/reacher-noisy-k5-train-v0", tasks=5)
@@ -136,14 +166,14 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "zoo"))
     ids = generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
-    assert ids == ["srlfd/reacher-k2-train-v0", "srlfd/reacher-k2-val-v0"]
+    assert ids == ["srlfd/reacher-k2-p2v1-train-v0", "srlfd/reacher-k2-p2v1-val-v0"]
     config = Path(__file__).resolve().parent.parent / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
     rc = main(
         [
             "fit",
             "--config",
             str(config),
-            "--data.init_args.dataset=srlfd/reacher-k2-train-v0",
+            "--data.init_args.dataset=srlfd/reacher-k2-p2v1-train-v0",
             "--data.init_args.tasks=2",
             "--data.init_args.batch_per_task=4",
             "--data.init_args.steps_per_epoch=2",
@@ -155,9 +185,9 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
     )
     assert rc == 0
     enc = load_encoder("srlfd-reacher-s16")
-    assert enc.card["dataset_id"] == "srlfd/reacher-k2-train-v0"
+    assert enc.card["dataset_id"] == "srlfd/reacher-k2-p2v1-train-v0"
     assert "MultiHeadSRLfD" in enc.card["config"]
     assert set(enc.card["quality"]) >= {"linear_probe_r2", "knn_mse", "gt_correlation"}
-    val = load_demos("srlfd/reacher-k2-val-v0")
+    val = load_demos("srlfd/reacher-k2-p2v1-val-v0")
     z = enc(torch.from_numpy(val.pixels[:3]))
     assert z.shape == (3, 8) and torch.isfinite(z).all()

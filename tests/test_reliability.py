@@ -162,7 +162,7 @@ def test_killed_demos_leave_no_dataset_and_rerun_finishes(tmp_path):
         "--seed",
         "0",
     ]
-    final = tmp_path / "minari" / "srlfd" / "reacher-k2-train-v0"
+    final = tmp_path / "minari" / "srlfd" / "reacher-k2-p40v1-train-v0"
     staging = tmp_path / "minari" / ".srlfd-staging"
     proc = subprocess.Popen(
         cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
@@ -171,7 +171,7 @@ def test_killed_demos_leave_no_dataset_and_rerun_finishes(tmp_path):
     assert not final.exists(), "a killed `srlfd demos` left a dataset under the final id"
     rerun = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert rerun.returncode == 0, rerun.stderr[-3000:]
-    assert load_demos("srlfd/reacher-k2-train-v0").n_paths == 80
+    assert load_demos("srlfd/reacher-k2-p40v1-train-v0").n_paths == 80
 
 
 def test_killed_sac_keeps_logs_and_last_agent(tmp_path):

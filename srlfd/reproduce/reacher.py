@@ -157,6 +157,7 @@ BUDGETS: dict[str, Budget] = {
         5,
         fit_args={
             "*": (
+                "--data.init_args.dataset=srlfd/reacher-k16-p2v1-train-v0",  # demo_paths (2, 1): its own id
                 "--trainer.max_epochs=1",
                 "--data.init_args.steps_per_epoch=2",
                 "--trainer.limit_val_batches=2",
