@@ -31,6 +31,7 @@ import fnmatch
 import hashlib
 import importlib
 import json
+import math
 import os
 import re
 import stat
@@ -366,6 +367,99 @@ def _import_class(class_path: str, trust_class_path: bool, base: type[nn.Module]
 
 #: largest weights file read, bytes
 MAX_WEIGHTS_BYTES = 4 << 30
+#: largest latent / state / observation size a card may ask for (shipped cards: at most 24 and 64x64x3)
+MAX_CARD_DIM = 1 << 16
+#: largest number of values in one observation a card may ask for (a 64x64x3 frame holds 12 288)
+MAX_CARD_OBS_VALUES = 1 << 24
+#: ``init_args`` keys holding a size (an int, or a list of ints for ``obs_shape``), capped like the card fields
+_SIZE_KEYS = ("latent_dim", "state_dim", "obs_dim", "act_dim", "obs_shape", "hidden", "n_components")
+
+
+def _check_card_sizes(name: str, card: Mapping[str, Any]) -> None:
+    """Refuse sizes no encoder needs (``latent_dim`` 10⁹…) before anything is built from the card."""
+    sizes: list[tuple[str, Any]] = [("latent_dim", card["latent_dim"]), ("state_dim", card["state_dim"])]
+    sizes += [(f"obs_shape[{i}]", v) for i, v in enumerate(card["obs_shape"])]
+    init_args = card["init_args"]
+    for key in _SIZE_KEYS:
+        value = init_args.get(key)
+        if isinstance(value, (list, tuple)):
+            sizes += [(f"init_args.{key}[{i}]", v) for i, v in enumerate(value)]
+        elif value is not None:
+            sizes.append((f"init_args.{key}", value))
+    for label, value in sizes:
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 < value <= MAX_CARD_DIM:
+            raise RegistryError(
+                f"entry {name!r}: {label} = {value!r} is not a size in [1, {MAX_CARD_DIM}]; the card is "
+                "corrupt or not an srlfd export: re-export the entry"
+            )
+    for label, shape in (
+        ("obs_shape", card["obs_shape"]),
+        ("init_args.obs_shape", init_args.get("obs_shape")),
+    ):
+        if isinstance(shape, (list, tuple)) and math.prod(shape) > MAX_CARD_OBS_VALUES:
+            raise RegistryError(
+                f"entry {name!r}: {label} {list(shape)} holds more than {MAX_CARD_OBS_VALUES} values; the card is "
+                "corrupt or not an srlfd export: re-export the entry"
+            )
+
+
+def _header_shapes(name: str, blob: bytes, weights_path: Path) -> dict[str, tuple[int, ...]]:
+    """Tensor name → shape from a safetensors file's JSON header, read without loading any tensor."""
+    try:
+        n = int.from_bytes(blob[:8], "little")
+        if len(blob) < 8 or n > len(blob) - 8:
+            raise ValueError("header length beyond the end of the file")
+        header = json.loads(blob[8 : 8 + n].decode("utf-8"))
+        if not isinstance(header, dict):
+            raise ValueError("header is not a JSON object")
+        shapes = {}
+        for key, info in header.items():
+            if key == "__metadata__":
+                continue
+            shape = info["shape"]
+            if not isinstance(shape, list) or not all(isinstance(d, int) and d >= 0 for d in shape):
+                raise ValueError(f"tensor {key!r} has shape {shape!r}")
+            shapes[key] = tuple(shape)
+        return shapes
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, RecursionError) as e:
+        raise RegistryError(f"entry {name!r}: weights file {weights_path} is unreadable ({e})") from None
+
+
+def _expected_shapes(
+    name: str, cls: type[nn.Module], card: Mapping[str, Any]
+) -> dict[str, tuple[int, ...]] | None:
+    """The state dict shapes of ``cls(**init_args)``, built on the ``meta`` device (no memory is allocated), or
+    None when the class cannot be built there (then it is built for real, after the size caps)."""
+    try:
+        with torch.device("meta"):
+            probe = cls(**card["init_args"])
+    except (TypeError, ValueError, AssertionError) as e:
+        raise RegistryError(
+            f"entry {name!r}: cannot build {card['class_path']} from the card's init_args ({e})"
+        ) from None
+    except (NotImplementedError, RuntimeError):
+        return None
+    return {k: tuple(v.shape) for k, v in probe.state_dict().items()}
+
+
+def _compare_shapes(
+    name: str,
+    card: Mapping[str, Any],
+    found: Mapping[str, tuple[int, ...]],
+    expected: Mapping[str, tuple[int, ...]],
+) -> None:
+    if set(found) != set(expected):
+        raise RegistryError(
+            f"entry {name!r}: weights hold {sorted(set(found) ^ set(expected))[:5]} that do not match "
+            f"{card['class_path']}; the card and weights disagree"
+        )
+    bad = [k for k in found if tuple(found[k]) != tuple(expected[k])]
+    if bad:
+        k = bad[0]
+        raise RegistryError(
+            f"entry {name!r}: tensor {k!r} has shape {tuple(found[k])}, the card's module expects "
+            f"{tuple(expected[k])}"
+        )
 
 
 def _versioned_weights_name(name: str, sha256: str) -> str:
@@ -423,9 +517,16 @@ def load_encoder(
             "the weights were modified or truncated — re-export or re-download the entry"
         )
     cls: type[Encoder] = _import_class(card["class_path"], trust_class_path, base=Encoder)
+    # Sizes first, then the shapes of the module the card describes (built on the meta device) against the
+    # safetensors header: an untrusted card cannot make us allocate more than its (bounded) weights file.
+    _check_card_sizes(name, card)
+    header = _header_shapes(name, blob, weights_path)
+    expected = _expected_shapes(name, cls, card)
+    if expected is not None:
+        _compare_shapes(name, card, header, expected)
     try:
         module = cls(**card["init_args"])
-    except TypeError as e:
+    except (TypeError, ValueError, AssertionError) as e:
         raise RegistryError(
             f"entry {name!r}: cannot build {card['class_path']} from the card's init_args ({e})"
         ) from None
@@ -433,19 +534,12 @@ def load_encoder(
         state = st_load(blob)
     except (SafetensorError, ValueError, OSError) as e:
         raise RegistryError(f"entry {name!r}: weights file {weights_path} is unreadable ({e})") from None
-    expected = module.state_dict()
-    if set(state) != set(expected):
-        raise RegistryError(
-            f"entry {name!r}: weights hold {sorted(set(state) ^ set(expected))[:5]} that do not match "
-            f"{card['class_path']}; the card and weights disagree"
-        )
-    bad = [k for k in state if tuple(state[k].shape) != tuple(expected[k].shape)]
-    if bad:
-        k = bad[0]
-        raise RegistryError(
-            f"entry {name!r}: tensor {k!r} has shape {tuple(state[k].shape)}, the card's module expects "
-            f"{tuple(expected[k].shape)}"
-        )
+    _compare_shapes(
+        name,
+        card,
+        {k: tuple(v.shape) for k, v in state.items()},
+        {k: tuple(v.shape) for k, v in module.state_dict().items()},
+    )
     module.load_state_dict(state, strict=True)
     if int(module.latent_dim) != int(card["latent_dim"]) or list(module.obs_shape) != list(card["obs_shape"]):
         raise RegistryError(

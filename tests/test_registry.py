@@ -552,3 +552,60 @@ def test_a_rerun_removes_what_a_killed_writer_left(tmp_path):
         "srlfd-test-s8.json",
         "srlfd-test-s8.safetensors",
     ]
+
+
+def _edit_init_args(path, **init_args):
+    card = json.loads(path.read_text())
+    card["init_args"].update(init_args)
+    if "latent_dim" in init_args:
+        card["latent_dim"], card["state_dim"] = init_args["latent_dim"], 2 * init_args["latent_dim"]
+    path.write_text(json.dumps(card))
+
+
+def _record_real_builds(monkeypatch):
+    """Every ConvEncoder built off the meta device (a real allocation) while loading."""
+    real_builds: list[dict] = []
+    init = ConvEncoder.__init__
+
+    def spy(self, *args, **kwargs):
+        if torch.empty(0).device.type != "meta":
+            real_builds.append(kwargs)
+        init(self, *args, **kwargs)
+
+    monkeypatch.setattr(ConvEncoder, "__init__", spy)
+    return real_builds
+
+
+@pytest.mark.parametrize(
+    "init_args, match",
+    [
+        ({"latent_dim": 10**9}, r"latent_dim = 1000000000 is not a size in \[1, 65536\]"),
+        ({"obs_shape": [4096, 4096, 3]}, "holds more than 16777216 values"),
+        ({"latent_dim": 20_000}, r"tensor 'fc.bias' has shape \(4,\), the card's module expects \(20000,\)"),
+        ({"latent_dim": -3}, r"latent_dim = -3 is not a size"),
+        ({"latent_dim": True}, r"latent_dim"),  # refused by the card types or the size caps
+    ],
+)
+def test_card_sizes_are_checked_before_the_module_is_built(tmp_path, monkeypatch, init_args, match):
+    """Issue 16 item 10: an untrusted card's init_args (latent_dim 10⁹…) are capped and checked against the
+    safetensors header before any real module is built (latent_dim 20 000 took 1.7 GB and 8 s before refusal)."""
+    _, path = _save(tmp_path)
+    _edit_init_args(path, **init_args)
+    real_builds = _record_real_builds(monkeypatch)
+    with pytest.raises(RegistryError, match=match):
+        load_encoder("srlfd-test-s8")
+    assert real_builds == []
+
+
+def test_a_card_init_args_the_class_refuses_is_one_registry_error(tmp_path):
+    _, path = _save(tmp_path)
+    _edit_init_args(path, obs_shape=[36, 36])  # ConvEncoder asserts (H, W, C)
+    with pytest.raises(RegistryError, match="cannot build srlfd.nn.ConvEncoder"):
+        load_encoder("srlfd-test-s8")
+
+
+def test_a_good_card_is_built_once_for_real(tmp_path, monkeypatch):
+    _save(tmp_path)
+    real_builds = _record_real_builds(monkeypatch)
+    assert load_encoder("srlfd-test-s8").latent_dim == 4
+    assert len(real_builds) == 1
