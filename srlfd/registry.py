@@ -7,7 +7,8 @@ is checked against the card, the state dict is loaded strictly and the module co
 
 Search path: the user registry — ``$SRLFD_REGISTRY`` (``os.pathsep``-separated folders) if set, else the per-user
 folder :func:`user_registry` — then ``./checkpoints``, then the zoo shipped inside the package. The first folder
-holding a name wins. Writes go to ``registry`` if given, else the first folder of the user registry: never into
+holding a name wins; an entry that hides a shipped zoo entry of the same name (with other weights) is loaded
+with a :class:`ShadowedEntryWarning`, and its card's ``shadows`` field names the shipped card. Writes go to ``registry`` if given, else the first folder of the user registry: never into
 ``./checkpoints`` or the shipped zoo unless a caller names that folder.
 
 Writes are safe against crashes, full disks and concurrent writers:
@@ -38,6 +39,7 @@ import stat
 import subprocess
 import sys
 import tempfile
+import warnings
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
@@ -67,6 +69,7 @@ __all__ = [
     "find_entry",
     "git_commit",
     "update_card",
+    "ShadowedEntryWarning",
 ]
 
 SCHEMA_VERSION = 1
@@ -483,6 +486,22 @@ def weights_file(card_path: Path, card: Mapping[str, Any]) -> Path:
     return card_path.parent / ref
 
 
+class ShadowedEntryWarning(UserWarning):
+    """A user registry (or ``./checkpoints``) entry hides the shipped zoo entry of the same name."""
+
+
+def _shadowed_zoo_card(name: str, card_path: Path, card: Mapping[str, Any]) -> Path | None:
+    """The shipped zoo's card of ``name`` if ``card_path`` is another folder's entry with other weights."""
+    zoo = shipped_zoo()
+    shipped = zoo / f"{name}.json"
+    try:
+        if card_path.parent.resolve() == zoo.resolve() or not shipped.is_file():
+            return None
+        return None if read_card(shipped).get("sha256") == card.get("sha256") else shipped
+    except (OSError, RegistryError):
+        return shipped
+
+
 def load_encoder(
     name: str,
     registry: str | Path | None = None,
@@ -550,6 +569,15 @@ def load_encoder(
     module.eval()
     module.to(device)
     card["path"] = str(card_path)
+    shadowed = _shadowed_zoo_card(name, card_path, card) if registry is None else None
+    if shadowed is not None:
+        card["shadows"] = str(shadowed)
+        warnings.warn(
+            f"encoder {name!r} loaded from {card_path} (sha256 {card['sha256'][:12]}…), which shadows the "
+            f"shipped zoo entry {shadowed}; rename or remove yours to use the shipped one",
+            ShadowedEntryWarning,
+            stacklevel=2,
+        )
     module.card = card
     return module
 

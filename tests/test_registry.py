@@ -609,3 +609,27 @@ def test_a_good_card_is_built_once_for_real(tmp_path, monkeypatch):
     real_builds = _record_real_builds(monkeypatch)
     assert load_encoder("srlfd-test-s8").latent_dim == 4
     assert len(real_builds) == 1
+
+
+def test_a_user_entry_shadowing_a_shipped_name_warns_and_says_which_file(tmp_path):
+    """Issue 16 item 11: a user entry named like a shipped zoo entry (other weights) wins the search path, but
+    loading it warns and the card records the file loaded (path, sha256) and the shipped one it hides."""
+    import shutil
+    import warnings
+
+    from srlfd.registry import ShadowedEntryWarning, shipped_zoo
+
+    name = "srlfd-ballistic-s4-k6"
+    torch.manual_seed(0)
+    path = save_encoder(LinearRecurrentEncoder(4), name, {"method": "srlfd", "experiment": "ballistic"})
+    with pytest.warns(ShadowedEntryWarning, match=rf"loaded from {path} .*shadows the shipped zoo entry"):
+        enc = load_encoder(name)
+    assert enc.card["path"] == str(path) and enc.card["shadows"] == str(shipped_zoo() / f"{name}.json")
+    assert len(enc.card["sha256"]) == 64
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert "shadows" not in load_encoder(name, registry=path.parent).card  # asked for that folder
+        assert "shadows" not in load_encoder("srlfd-ballistic-s4-k1", registry=shipped_zoo()).card
+        for suffix in (".json", ".safetensors"):  # an exact copy of the shipped entry hides nothing
+            shutil.copyfile(shipped_zoo() / f"{name}{suffix}", path.with_suffix(suffix))
+        assert load_encoder(name).card["path"] == str(path)
