@@ -112,17 +112,41 @@ def test_tracker_on_every_baseline(encoder: str, registry: Path, tmp_path: Path)
         assert again["val_history"] == summary["val_history"]
 
 
-def test_tracker_frozen_encoders_stay_frozen(registry: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("encoder", ["random", "srlfd-ballistic-s4-k3"])
+def test_tracker_frozen_encoders_stay_frozen(
+    encoder: str, registry: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The phi that train_tracker itself builds (spied on, not a local copy) keeps its weights, and the optimiser
+    holds psi_new's parameters only."""
     from srlfd.nn import LinearRecurrentEncoder
-    from srlfd.transfer._tracker_impl import EncoderStates, TrackerModule
+    from srlfd.registry import save_encoder
+    from srlfd.transfer import _tracker_impl
 
-    phi = LinearRecurrentEncoder(4, init_std=0.02, seed=0)
-    before = {k: v.clone() for k, v in phi.state_dict().items()}
-    module = TrackerModule(EncoderStates(phi, trainable=False), 4, lr=1e-2)
-    params = module.configure_optimizers().param_groups[0]["params"]
-    assert all(p.requires_grad for p in params) and len(params) == 4  # psi only: 2 weights + 2 biases
-    train_tracker("random", seed=0, budget=TINY, out=tmp_path / "runs")
+    if encoder == "random":
+        reference = LinearRecurrentEncoder(4, init_std=0.02, seed=0)  # what the baseline builds for seed 0
+    else:
+        torch.manual_seed(0)
+        reference = LinearRecurrentEncoder(4)
+        save_encoder(reference, encoder, {"method": "srlfd", "experiment": "ballistic", "n_heads": 2})
+    before = {k: v.clone() for k, v in reference.state_dict().items()}
+    used: list = []
+    real = _tracker_impl.TrackerModule
+
+    class Spy(real):  # type: ignore[misc, valid-type]
+        def __init__(self, *args, **kwargs) -> None:
+            super().__init__(*args, **kwargs)
+            used.append(self)
+
+    monkeypatch.setattr(_tracker_impl, "TrackerModule", Spy)
+    train_tracker(encoder, seed=0, budget=TINY, out=tmp_path / "runs")
+    (module,) = used
+    phi = module.states.encoder
+    assert phi.state_dict().keys() == before.keys()
     assert all(torch.equal(before[k], v) for k, v in phi.state_dict().items())
+    assert not any(p.requires_grad for p in phi.parameters())
+    optimised = {id(p) for g in module.optimizers().optimizer.param_groups for p in g["params"]}
+    assert optimised and not optimised & {id(p) for p in phi.parameters()}
+    assert len(optimised) == 4  # psi_new: 2 weights + 2 biases
 
 
 def test_tracker_cli_validates_inputs(registry: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -323,3 +347,90 @@ def test_quiet_lightning_silences_trainer_banners_in_a_fresh_process() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert "GPU available" not in out.stdout + out.stderr
+
+
+@pytest.mark.parametrize(
+    "flags, match",
+    [
+        (["--seed", "-1"], r"--seed must be an integer in \[0, 2147483647\], got -1"),
+        (["--seed", str(2**40)], "--seed must be an integer"),
+        (["--seed", str(2**64)], "--seed must be an integer"),
+        (["--lr", "nan"], "--lr must be positive .*got nan"),
+        (["--lr", "inf"], "--lr must be positive .*got inf"),
+        (["--lr", "1e30"], "--lr must be at most 1.0"),
+        (["--iterations", "0"], "--iterations must be positive"),
+        (["--epochs", str(10**12)], "--epochs must be at most"),
+        (
+            ["--encoder", "kalman", "--kalman-position-var", "-1"],
+            "--kalman-position-var must be non-negative",
+        ),
+        (
+            ["--encoder", "kalman", "--kalman-position-var", "nan"],
+            "--kalman-position-var must be non-negative",
+        ),
+        (["--hidden", "0"], "--hidden must be positive"),
+    ],
+)
+def test_tracker_flags_are_refused_before_anything_is_written(
+    flags: list[str], match: str, registry: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 16 item 13 and "tests that cannot catch what they claim": a bad flag is one line and exit 2, and the
+    run folder of an earlier run is left as it was (the tracker used to delete it and write events first)."""
+    import re
+
+    encoder = flags[flags.index("--encoder") + 1] if "--encoder" in flags else "random"
+    flags = [f for i, f in enumerate(flags) if f != "--encoder" and (i == 0 or flags[i - 1] != "--encoder")]
+    folder = "kalman" if encoder == "kalman" else "random-s4"
+    earlier = tmp_path / "runs" / "transfer" / "ballistic" / folder / "seed0" / "summary.json"
+    earlier.parent.mkdir(parents=True)
+    earlier.write_text("{}")
+    argv = ["transfer", "tracker", "--encoder", encoder, "--budget", "smoke", "--out", str(tmp_path / "runs")]
+    assert main([*argv, *flags]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    files = sorted(p.relative_to(tmp_path / "runs") for p in (tmp_path / "runs").rglob("*") if p.is_file())
+    assert files == [earlier.relative_to(tmp_path / "runs")] and earlier.read_text() == "{}"
+
+
+def test_a_diverged_tracker_writes_strict_json_and_fails(
+    registry: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 16 item 13: a non-finite tracking error is null in summary.json (NaN is not JSON), and the CLI says
+    the run diverged in one line instead of exiting 0 with "tracking error nan"."""
+    from srlfd.transfer import tracker
+
+    monkeypatch.setattr(tracker, "_kalman_error", lambda var: float("nan"))
+    out = tmp_path / "runs"
+    assert main(["transfer", "tracker", "--encoder", "kalman", "--out", str(out)]) == 2
+    assert "training diverged" in capsys.readouterr().err
+    text = (out / "transfer" / "ballistic" / "kalman" / "seed0" / "summary.json").read_text()
+
+    def refuse(name: str) -> float:
+        raise AssertionError(f"{name} in summary.json")
+
+    summary = json.loads(text, parse_constant=refuse)
+    assert summary["tracking_error"] is None and summary["diverged"] is True
+    assert summary["val_history"] == [None] and summary["tracking_error_best"] is None
+
+
+def test_tracker_summary_says_which_encoder_file_was_loaded(registry: Path, tmp_path: Path) -> None:
+    """Issue 16 item 11: a run on a registry encoder records the card's path and sha256, and the shipped entry it
+    shadows, if any (a shadowed srlfd-ballistic-s4-k6 gave 1545 m² and the summary named only the encoder)."""
+    from srlfd.nn import LinearRecurrentEncoder
+    from srlfd.registry import ShadowedEntryWarning, save_encoder, shipped_zoo
+
+    name = "srlfd-ballistic-s4-k6"
+    path = save_encoder(
+        LinearRecurrentEncoder(4), name, {"method": "srlfd", "experiment": "ballistic", "n_heads": 6}
+    )
+    with pytest.warns(ShadowedEntryWarning):
+        summary = train_tracker(name, seed=0, budget=TINY, out=tmp_path / "runs")
+    card = json.loads(path.read_text())
+    on_disk = json.loads((Path(summary["run_dir"]) / "summary.json").read_text())
+    assert (
+        on_disk["encoder_card"]["path"] == str(path) and on_disk["encoder_card"]["sha256"] == card["sha256"]
+    )
+    assert on_disk["encoder_card"]["shadows"] == str(shipped_zoo() / f"{name}.json")
+    shipped = train_tracker(name, seed=0, budget=TINY, out=tmp_path / "zoo-runs", registry=str(shipped_zoo()))
+    assert shipped["encoder_card"]["path"] == str(shipped_zoo() / f"{name}.json")
+    assert "shadows" not in shipped["encoder_card"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import gymnasium as gym
 import numpy as np
@@ -183,6 +184,49 @@ def test_mismatched_encoders_are_refused_before_training(tmp_path):
         sac.SacConfig(experiment="ballistic")
 
 
+@pytest.mark.parametrize(
+    "flags, match",
+    [
+        (["--seed", "-1"], r"--seed must be an integer in \[0, 2147483647\], got -1"),
+        (["--seed", str(2**40)], "--seed must be an integer"),
+        (["--seed", str(2**64)], "--seed must be an integer"),
+        (["--learning-rate", "nan"], r"--learning-rate must be in \(0, 1\], got nan"),
+        (["--learning-rate", "inf"], r"--learning-rate must be in \(0, 1\]"),
+        (["--gamma", "2"], r"--gamma must be in \[0, 1\], got 2.0"),
+        (["--tau", "0"], r"--tau must be in \(0, 1\]"),
+        (["--timesteps", str(10**20)], r"--timesteps must be an integer in \[1, 1000000000\]"),
+        (["--timesteps", "1e20"], r"--timesteps must be an integer in \[1, 1000000000\]"),
+        (["--buffer-size", "-5"], "--buffer-size must be an integer in"),
+        (["--ent-coef", "nan"], "--ent-coef must be auto or a finite number"),
+    ],
+)
+def test_sac_flags_are_refused_before_anything_is_written(tmp_path, capsys, flags, match):
+    """Issue 16 item 13: one line, exit 2, and no run folder."""
+    from srlfd.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["transfer", "sac", "--encoder", "ground-truth", "--out", str(out), *flags]) == 2
+    err = capsys.readouterr().err
+    assert re.search(match, err) and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_ballistic_encoder_is_refused_without_suggesting_a_ballistic_experiment(tmp_path, capsys):
+    """Issue 16 item 13: `--experiment ballistic` is not a choice of `transfer sac`, so it is never suggested."""
+    from srlfd.cli import main
+
+    out = tmp_path / "runs"
+    assert main(["transfer", "sac", "--encoder", "srlfd-ballistic-s4-k6", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "srlfd-ballistic-s4-k6 is a recurrent encoder trained on ballistic" in err
+    assert "--experiment" not in err and "srlfd-reacher-s16" in err and not out.exists()
+    _save(tmp_path, "pca-test-s16", "test")  # a frame encoder of a non-Reacher experiment
+    enc = load_encoder("pca-test-s16", registry=tmp_path)
+    with pytest.raises(SrlfdError, match="trained on test, not on a Reacher experiment") as e:
+        sac.check_encoder(enc, "pca-test-s16", "reacher-noisy", registry=tmp_path)
+    assert "--experiment" not in str(e.value)
+
+
 def _short(tmp_path, encoder, **kw):
     cfg = sac.SacConfig(
         encoder=encoder,
@@ -202,7 +246,7 @@ def _short(tmp_path, encoder, **kw):
     folder = sac.run_dir_for(cfg)
     assert summary["status"] == "done" and summary["timesteps_done"] == 120
     assert [e["timesteps"] for e in summary["eval"]] == [100, 120]
-    assert all(0.0 <= e["success_rate"] <= 1.0 for e in summary["eval"])
+    assert all(e["success_rate"] in (0.0, 0.5, 1.0) for e in summary["eval"])  # k successes of 2 episodes
     assert (
         json.loads((folder / "summary.json").read_text())["final_success_rate"]
         == summary["final_success_rate"]
@@ -237,7 +281,7 @@ def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
         sac.SacConfig(encoder="raw-pixels", seed=3, latent_dim=4, out=str(tmp_path / "runs"))
     )
     agent = SAC.load(folder / "agent.zip", device="cpu")
-    assert isinstance(agent.replay_buffer, PairFrameReplayBuffer) or agent.replay_buffer is None
+    assert isinstance(agent.replay_buffer, PairFrameReplayBuffer)
     phi = agent.policy.actor.features_extractor.phi
     assert isinstance(phi, ConvEncoder) and phi.fc.weight.requires_grad
 
@@ -258,6 +302,10 @@ def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
     monkeypatch.setattr(sac, "build", spy)
     summary = _short(tmp_path, "srlfd-reacher-s16")
     assert summary["state_dim"] == 16 and summary["encoder_card"]["name"] == "srlfd-reacher-s16"
+    # which file was loaded (issue 16 item 11): the card's path and the sha256 of its weights
+    card_path = tmp_path / "srlfd-reacher-s16.json"
+    assert summary["encoder_card"]["path"] == str(card_path)
+    assert summary["encoder_card"]["sha256"] == json.loads(card_path.read_text())["sha256"]
     after = seen["encoder"].state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before), (
         "the frozen encoder's weights changed in learn()"
@@ -388,3 +436,20 @@ def test_report_compares_with_bootstrap_intervals(tmp_path):
     assert rows["VAE"].rstrip(" |").endswith("tie")  # 0.94 vs 0.95: the interval contains 0
     assert "0.940 ± 0.032" in text  # SRLfD's mean ± sample std of the final evaluations
     assert (tmp_path / "out" / "curves.png").is_file()
+
+
+def test_report_gives_no_interval_or_verdict_below_three_seeds(tmp_path):
+    from srlfd.reproduce.reacher import report
+
+    res = tmp_path / "res"
+    for seed in range(2):
+        for enc, method, rates in (
+            ("srlfd-reacher-s16", "srlfd", [0.5, 0.9]),
+            ("pca-reacher-s16", "pca", [0.3, 0.5]),
+        ):
+            path = res / "reacher" / enc / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(_summary(seed, rates, enc, method, sha=method[0] * 64)))
+    text = report(res, tmp_path / "out", "zoo", timesteps=200)
+    assert "| 0.900 ± 0.000 (n=2) |" in text and "IQM 0" not in text
+    assert "too few seeds (2 vs 2" in text and "holds" not in text

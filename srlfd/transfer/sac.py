@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -42,6 +43,10 @@ __all__ = ["SacConfig", "train", "run_dir_for", "check_encoder", "task_goal", "a
 
 SPECIAL_ENCODERS = ("ground-truth", "raw-pixels")
 EXPERIMENTS = ("reacher", "reacher-noisy")
+#: largest step count, buffer or batch size accepted (the paper's runs: 10⁵ steps, a 10⁶ buffer)
+MAX_COUNT = 10**9
+#: seeds are in [0, MAX_SEED] (SB3 seeds numpy, which takes 32-bit seeds; the eval envs add 1 000 003)
+MAX_SEED = 2**31 - 1
 
 
 @dataclass
@@ -132,9 +137,31 @@ class SacConfig:
             "batch_size",
             "train_freq",
             "latent_dim",
+            "gradient_steps",
+            "threads",
         ):
-            if int(getattr(self, name)) <= 0:
-                raise SrlfdError(f"--{name.replace('_', '-')} must be positive, got {getattr(self, name)}")
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not 0 < value <= MAX_COUNT:
+                raise SrlfdError(
+                    f"--{name.replace('_', '-')} must be an integer in [1, {MAX_COUNT}], got {value}"
+                )
+        for name, value in (("learning-starts", self.learning_starts), ("buffer-size", self.buffer_size)):
+            if value is not None and not 0 <= int(value) <= MAX_COUNT:
+                raise SrlfdError(f"--{name} must be an integer in [0, {MAX_COUNT}], got {value}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or not 0 <= self.seed <= MAX_SEED:
+            raise SrlfdError(f"--seed must be an integer in [0, {MAX_SEED}], got {self.seed}")
+        for name, value, low, high, open_low in (
+            ("learning-rate", self.learning_rate, 0.0, 1.0, True),
+            ("gamma", self.gamma, 0.0, 1.0, False),
+            ("tau", self.tau, 0.0, 1.0, True),
+        ):
+            if not (math.isfinite(value) and (low < value if open_low else low <= value) and value <= high):
+                interval = f"{'(' if open_low else '['}{low:g}, {high:g}]"
+                raise SrlfdError(f"--{name} must be in {interval}, got {value}")
+        for name, text in (("ent-coef", self.ent_coef), ("target-entropy", self.target_entropy)):
+            number = _parse_float_or_auto(str(text).removeprefix("auto_"))
+            if isinstance(number, float) and not math.isfinite(number):
+                raise SrlfdError(f"--{name} must be auto or a finite number, got {text}")
 
 
 def run_dir_for(cfg: SacConfig) -> Path:
@@ -166,21 +193,21 @@ def check_encoder(encoder: Encoder, name: str, experiment: str, registry: str | 
 
     card = getattr(encoder, "card", {}) or {}
     trained_on = card.get("experiment")
-    if trained_on != experiment:
-        other = (
-            name.replace(str(trained_on), experiment, 1) if trained_on and str(trained_on) in name else None
-        )
-        names = {c["name"] for c in list_encoders(registry=registry)} if other else set()
-        alt = (
-            f" or {other}"
-            if other in names
-            else (f" or an encoder trained on {experiment}" if trained_on else "")
-        )
-        raise SrlfdError(f"{name} was trained on {trained_on}; use --experiment {trained_on}{alt}")
     if getattr(encoder, "recurrent", False) or card.get("recurrent"):
         raise SrlfdError(
-            f"{name} is a recurrent encoder (ballistic); SAC on the Reacher needs a frame encoder"
+            f"{name} is a recurrent encoder trained on {trained_on}; SAC on the Reacher needs a frame encoder, "
+            f"e.g. srlfd-{experiment}-s16 (`srlfd zoo list '*-{experiment}-*'`)"
         )
+    if trained_on != experiment:
+        if trained_on not in EXPERIMENTS:  # --experiment takes the Reacher experiments only
+            raise SrlfdError(
+                f"{name} was trained on {trained_on}, not on a Reacher experiment; use an encoder trained on "
+                f"{experiment}, e.g. srlfd-{experiment}-s16 (`srlfd zoo list '*-{experiment}-*'`)"
+            )
+        other = name.replace(str(trained_on), experiment, 1) if str(trained_on) in name else None
+        names = {c["name"] for c in list_encoders(registry=registry)} if other else set()
+        alt = f" or {other}" if other in names else f" or an encoder trained on {experiment}"
+        raise SrlfdError(f"{name} was trained on {trained_on}; use --experiment {trained_on}{alt}")
     if str(getattr(encoder, "obs_dtype", card.get("obs_dtype"))) != "uint8" or len(encoder.obs_shape) != 3:
         raise SrlfdError(
             f"{name} reads {card.get('obs_dtype')} observations of shape {list(encoder.obs_shape)}; "
@@ -370,7 +397,9 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         if encoder is not None or cfg.encoder == "ground-truth"
         else 2 * cfg.latent_dim,
         "encoder_card": {
-            k: encoder.card.get(k) for k in ("name", "method", "experiment", "dataset_id", "sha256")
+            k: encoder.card.get(k)
+            for k in ("name", "method", "experiment", "dataset_id", "sha256", "path", "shadows")
+            if k in encoder.card or k not in ("path", "shadows")  # path: the file loaded (with sha256)
         }
         if encoder is not None
         else None,
@@ -429,7 +458,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         if isinstance(default, bool):
             parser.add_argument(f"--{name.replace('_', '-')}", action="store_true", help=_field_doc(name))
             continue
-        typ = type(default) if default is not None else (int if name == "buffer_size" else str)
+        typ: Any = type(default) if default is not None else (int if name == "buffer_size" else str)
+        typ = _count if typ is int else typ
         choices = ("sparse", "dense") if name == "reward" else None
         parser.add_argument(
             f"--{name.replace('_', '-')}", type=typ, default=default, choices=choices, help=_field_doc(name)
@@ -437,6 +467,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--net-arch", type=int, nargs="+", default=defaults.net_arch, help=_field_doc("net_arch")
     )
+
+
+def _count(text: str) -> int:
+    """An integer flag; ``1e5`` style is accepted when it is a whole number (range checks: :class:`SacConfig`)."""
+    try:
+        return int(text)
+    except ValueError:
+        pass
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"invalid integer {text!r}") from None
+    if not (math.isfinite(value) and value == int(value)):
+        raise argparse.ArgumentTypeError(f"invalid integer {text!r}")
+    return int(value)
 
 
 def _field_doc(name: str) -> str:

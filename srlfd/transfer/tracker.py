@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -29,6 +30,9 @@ from typing import Any
 
 from srlfd.errors import SrlfdError
 
+ENCODER_CARD_KEYS = ("name", "method", "experiment", "dataset_id", "sha256", "path", "shadows")
+"""Card fields a run's summary records about a registry encoder: which file was loaded (``path``, ``sha256``) and
+the shipped entry it hides, if any (``shadows``, see :func:`srlfd.registry.load_encoder`)."""
 BASELINES = ("ground-truth", "position", "random", "end-to-end", "kalman")
 """Names ``--encoder`` accepts besides registry entries."""
 LAST_EPOCHS = 5
@@ -163,6 +167,11 @@ def run(args: argparse.Namespace) -> int:
         experiment=args.experiment,
         name=args.name,
     )
+    if summary["diverged"]:
+        raise SrlfdError(
+            f"{summary['method']} seed {summary['seed']}: training diverged (tracking error not finite, "
+            f"summary in {summary['run_dir']}); lower --lr (was {summary['lr']})"
+        )
     print(
         f"{summary['method']} seed {summary['seed']}: tracking error {summary['tracking_error']:.6g} m² "
         f"({summary['tracking_error'] * 1e3:.4g} ×10⁻³) in {summary['duration_s']:.1f} s -> {summary['run_dir']}"
@@ -190,12 +199,53 @@ def resolve_budget(
         "lr": lr,
     }
     for key, value in numeric.items():
-        if value is not None and value <= 0:
-            raise SrlfdError(
-                f"--{key.replace('_per_epoch', '').replace('max_', '')} must be positive, got {value}"
-            )
+        flag = f"--{key.replace('_per_epoch', '').replace('max_', '')}"
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise SrlfdError(f"{flag} must be positive (and finite), got {value}")
+        if value is not None and key != "lr" and value > MAX_COUNT:
+            raise SrlfdError(f"{flag} must be at most {MAX_COUNT}, got {value}")
+    if lr is not None and lr > MAX_LR:
+        raise SrlfdError(f"--lr must be at most {MAX_LR} (an Adam step that large diverges), got {lr}")
     overrides = {**numeric, "lr_schedule": lr_schedule, "standardize": standardize, "train_law": train_law}
     return replace(TRACKER_BUDGETS[name], **{k: v for k, v in overrides.items() if v is not None})
+
+
+#: largest --lr accepted (Adam; the budgets use 1e-4 to 3e-2)
+MAX_LR = 1.0
+#: largest --iterations / --epochs / --patience accepted
+MAX_COUNT = 10**9
+#: seeds are in [0, MAX_SEED] (Lightning's and numpy's seeding take 32-bit seeds)
+MAX_SEED = 2**31 - 1
+
+
+def check_inputs(
+    seed: int,
+    budget: TrackerBudget,
+    state_dim: int = 4,
+    hidden: int = 32,
+    kalman_position_var: float = 0.0,
+) -> None:
+    """Refuse, before anything is written, the values a run cannot use (one :class:`SrlfdError` naming the flag)."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise SrlfdError(f"--seed must be an integer in [0, {MAX_SEED}], got {seed}")
+    if not 0 < hidden <= MAX_COUNT:
+        raise SrlfdError(f"--hidden must be positive, got {hidden}")
+    if not 0 < state_dim <= 1 << 16:
+        raise SrlfdError(f"--state-dim must be positive (at most {1 << 16}), got {state_dim}")
+    if not (math.isfinite(kalman_position_var) and kalman_position_var >= 0):
+        raise SrlfdError(f"--kalman-position-var must be non-negative, got {kalman_position_var}")
+    resolve_budget(
+        "smoke",
+        budget.iterations_per_epoch,
+        budget.max_epochs,
+        budget.patience,
+        budget.lr,
+    )  # the same checks as the CLI's overrides, on the budget used
+
+
+def _finite_or_none(value: float) -> float | None:
+    """``value``, or None where it is NaN or infinite (``summary.json`` stays strict JSON)."""
+    return value if math.isfinite(value) else None
 
 
 def method_spec(
@@ -286,8 +336,8 @@ def train_tracker(
     from srlfd.runs import make_logger, run_dir
 
     budget = budget or resolve_budget(budget_name)
-    if hidden <= 0:
-        raise SrlfdError(f"--hidden must be positive, got {hidden}")
+    needs_state_dim = encoder in ("random", "end-to-end")
+    check_inputs(seed, budget, state_dim if needs_state_dim else 4, hidden, kalman_position_var)
     t0 = time.perf_counter()
     L.seed_everything(seed, workers=True, verbose=False)
     if encoder == "kalman":
@@ -352,20 +402,23 @@ def train_tracker(
     value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
     duration = time.perf_counter() - t0
     logger.finalize("success")
+    finite = [h for h in history if math.isfinite(h)]
     summary = {
         "method": path.parent.name,
         "seed": seed,
         **params,
-        "tracking_error": value,
-        "tracking_error_best": min(history),
-        "val_history": history,
+        "tracking_error": _finite_or_none(value),
+        "tracking_error_best": min(finite) if finite else None,
+        "val_history": [_finite_or_none(h) for h in history],
+        "diverged": not math.isfinite(value),
         "epochs": epochs,
         "duration_s": duration,
         "run_dir": str(path),
-        "metric": f"mean of val/tracking_error over the last {LAST_EPOCHS} epochs, m²",
+        "metric": f"mean of val/tracking_error over the last {LAST_EPOCHS} epochs, m² (null: diverged)",
+        "encoder_card": {k: card.get(k) for k in ENCODER_CARD_KEYS if k in card} if card else None,
     }
     path.mkdir(parents=True, exist_ok=True)
-    (path / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (path / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
     return summary
 
 
