@@ -6,7 +6,8 @@ the gymnasium wrappers of :mod:`srlfd.wrappers`. The rest comes with extras (``p
 * ``envs``: pybullet — the Reacher (``srlfd/Reacher-v0``);
 * ``rl``: stable-baselines3, tensorboard — the SB3 wrappers (:mod:`srlfd.sb3`), ``srlfd transfer sac``, oracles;
 * ``data``: minari[hdf5], tqdm — ``srlfd demos``, the Reacher datamodule;
-* ``train``: lightning, jsonargparse, torchmetrics, scikit-learn, tensorboard — ``srlfd fit | export | reproduce``;
+* ``train``: lightning, jsonargparse, torchmetrics, scikit-learn, tensorboard, submitit — ``srlfd fit | export |
+  reproduce`` (submitit: ``reproduce … --launcher local|slurm``, :mod:`srlfd.launch`);
 * ``reports``: matplotlib, scipy, tensorboard — ``srlfd compare``, plots;
 * ``all``: every extra above (the README's commands); ``dev``: ``all`` + pytest, ruff, mypy (the test suite, CI).
 
@@ -38,6 +39,7 @@ EXTRAS: dict[str, str] = {
     "jsonargparse": "train",
     "torchmetrics": "train",
     "sklearn": "train",
+    "submitit": "train",
     "yaml": "train",
     "matplotlib": "reports",
     "PIL": "reports",

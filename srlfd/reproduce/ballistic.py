@@ -10,9 +10,13 @@ tracker on it, and run the five baselines (ground truth, Kalman, position, end-t
     <out>/transfer/ballistic-sweep-k/srlfd-s4-k<K>/seed<N>/ Table 2b
     <out>/transfer/ballistic-sweep-sd/srlfd-s<S>-k6/seed<N>/ Table 2c
 
-and the tables (mean ± std over seeds, ×10⁻³ m², paper column beside) and box plots are written by
+and the tables (mean ± std, 95 % bootstrap CI and IQM over seeds, ×10⁻³ m², paper column beside) and box plots are written by
 :func:`srlfd.compare.report` under ``--report``. ``--jobs N`` runs independent jobs as N processes with one torch
-thread each; every job seeds itself, so the numbers do not depend on N or on scheduling.
+thread each; every job seeds itself, so the numbers do not depend on N or on scheduling. ``--launcher local|slurm``
+submits the same jobs (the ``--job I`` lines of ``--dry-run``) through submitit (:func:`srlfd.launch.launch`):
+processes on this machine or a SLURM array (``--jobs`` at once), then writes the tables here. Each ``--job I`` run
+leaves its summaries in ``<out>/jobs/job<I>.json``, which ``--report-only`` and the launcher gather into
+``summaries.json``.
 
 Import-light: torch and Lightning are imported inside the functions.
 """
@@ -147,6 +151,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="run nothing: write the tables and plots from the runs already under --out",
     )
+    from srlfd.launch import LAUNCHERS
+
+    parser.add_argument(
+        "--launcher",
+        choices=LAUNCHERS,
+        default=None,
+        help="submit the --job I commands through submitit instead of a process pool: local (processes on "
+        "this machine) or slurm (a SLURM array, --jobs tasks at once); then write the tables",
+    )
+    parser.add_argument(
+        "--launch-folder",
+        default=None,
+        help="submitit's folder (job pickles, one log per job); default <out>/launch/ballistic",
+    )
+    parser.add_argument(
+        "--timeout-min", type=int, default=24 * 60, help="--launcher: wall-clock limit of one job (minutes)"
+    )
+    parser.add_argument(
+        "--slurm",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="--launcher slurm: a submitit SLURM parameter without its slurm_ prefix, e.g. partition=cpu, "
+        "account=abc, qos=normal (repeat the flag for several)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -160,6 +189,16 @@ def run(args: argparse.Namespace) -> int:
         raise SrlfdError(f"--jobs must be positive, got {args.jobs}")
     if args.kalman_position_var < 0:
         raise SrlfdError(f"--kalman-position-var must be non-negative, got {args.kalman_position_var}")
+    if args.launcher and (args.dry_run or args.job is not None or args.report_only):
+        raise SrlfdError(
+            "--launcher runs the whole plan: it does not go with --dry-run, --job or --report-only"
+        )
+    slurm: dict[str, str] = {}
+    for item in args.slurm:
+        key, eq, value = item.partition("=")
+        if not eq or not key:
+            raise SrlfdError(f"--slurm takes KEY=VALUE (e.g. partition=cpu), got {item!r}")
+        slurm[key.removeprefix("slurm_")] = value
     reproduce(
         args.budget,
         seeds,
@@ -171,6 +210,10 @@ def run(args: argparse.Namespace) -> int:
         dry_run=args.dry_run,
         only_job=args.job,
         report_only=args.report_only,
+        launcher=args.launcher,
+        launch_folder=args.launch_folder,
+        timeout_min=args.timeout_min,
+        slurm=slurm,
     )
     return 0
 
@@ -535,6 +578,66 @@ def _describe(job: dict[str, Any]) -> str:
     return f"{job['experiment']}: {job.get('name', job['encoder'])} seed {job['seed']}"
 
 
+JOB_SUMMARY = "jobs/job{i}.json"
+"""Where ``--job I`` writes the summaries of its runs, under ``--out``."""
+
+
+def _write_job_summary(
+    out: Path, i: int, command: str, job: dict[str, Any], res: list[dict[str, Any]]
+) -> None:
+    path = out / JOB_SUMMARY.format(i=i)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"command": command, "job": job, "runs": res}, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def _gather_job_summaries(out: Path, jobs: list[dict[str, Any]], command: str) -> list[dict[str, Any]]:
+    """The runs recorded by ``--job I`` for this plan (same command and job), in plan order; others ignored."""
+    results: list[dict[str, Any]] = []
+    for i, job in enumerate(jobs):
+        path = out / JOB_SUMMARY.format(i=i)
+        try:
+            rec = json.loads(path.read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            continue
+        if rec.get("command") == command and rec.get("job") == job:
+            results.extend(rec.get("runs", []))
+    return results
+
+
+def _launch(
+    jobs: list[dict[str, Any]],
+    command: str,
+    out: Path,
+    launcher: str,
+    folder: Path,
+    parallel: int,
+    timeout_min: int,
+    slurm: dict[str, Any] | None,
+) -> list[dict[str, Any]]:
+    """Every ``--job I`` line through submitit (:func:`srlfd.launch.launch`); the runs they recorded."""
+    import shlex
+
+    from srlfd.launch import launch, python_command
+
+    args = shlex.split(command)[1:]  # drop "srlfd": the jobs run `python -m srlfd.cli` of this interpreter
+    commands = [python_command(*args, "--out", str(out), "--job", str(i)) for i in range(len(jobs))]
+    for i in range(len(jobs)):  # no stale record of an earlier run may stand in for a job of this one
+        (out / JOB_SUMMARY.format(i=i)).unlink(missing_ok=True)
+    launch(
+        commands,
+        folder,
+        launcher,
+        parallel=parallel,
+        name="srlfd-ballistic",
+        timeout_min=timeout_min,
+        env={"OMP_NUM_THREADS": "1"},
+        slurm=slurm,
+    )
+    return _gather_job_summaries(out, jobs, command)
+
+
 def reproduce(
     budget_name: str,
     seeds: int,
@@ -546,11 +649,17 @@ def reproduce(
     dry_run: bool = False,
     only_job: int | None = None,
     report_only: bool = False,
+    launcher: str | None = None,
+    launch_folder: str | Path | None = None,
+    timeout_min: int = 24 * 60,
+    slurm: dict[str, Any] | None = None,
 ) -> dict[str, str]:
     """Run every job, then write and print the three tables; returns table name -> markdown.
 
     ``dry_run`` prints the plan as independent commands (``--job I`` each, then ``--report-only``) for a cluster
     scheduler; ``only_job`` runs one of them; ``report_only`` only writes the tables from existing runs.
+    ``launcher`` (``local`` or ``slurm``) submits the ``--job I`` commands through submitit, ``n_jobs`` at once,
+    with its files under ``launch_folder`` (default ``<out>/launch/ballistic``), instead of a process pool.
 
     Every encoder is exported to ``<out>/registry/seed<N>/`` with the command, its config and the error its
     tracker reached on the card (``transfer.tracker``); ``srlfd zoo`` entries are copies of seed 0's.
@@ -574,17 +683,23 @@ def reproduce(
     if only_job is not None:
         if not 0 <= only_job < len(jobs):
             raise SrlfdError(f"--job must be in [0, {len(jobs)}) for this plan; `--dry-run` lists the jobs")
-        run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command)
+        res = run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command)
+        _write_job_summary(out, only_job, command, jobs[only_job], res)
         return {}
+    where = f"submitit {launcher} jobs" if launcher else f"process{'es' if n_jobs > 1 else ''}"
     print(
         f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}), "
-        f"{len(jobs)} jobs on {n_jobs} process{'es' if n_jobs > 1 else ''}",
+        f"{len(jobs)} jobs on {n_jobs} {where}",
         flush=True,
     )
     t0 = time.perf_counter()
-    results = (
-        [] if report_only else _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
-    )
+    if report_only:
+        results = _gather_job_summaries(out, jobs, command)
+    elif launcher:
+        folder = Path(launch_folder) if launch_folder else out / "launch" / "ballistic"
+        results = _launch(jobs, command, out, launcher, folder, n_jobs, timeout_min, slurm)
+    else:
+        results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
     duration = time.perf_counter() - t0
     if sweep_seeds:
         _copy_main_point(out, sweep_seeds)
@@ -606,7 +721,7 @@ def reproduce(
             unit="10⁻³ m²",
             title=title,
         )
-        print(f"\n## {title} (tracking error ×10⁻³ m², mean ± std over seeds)\n\n{tables[key]}")
+        print(f"\n## {title} (tracking error ×10⁻³ m² over seeds: mean ± std, 95 % CI, IQM)\n\n{tables[key]}")
     report.mkdir(parents=True, exist_ok=True)
     (report / "summaries.json").write_text(
         json.dumps(
@@ -615,6 +730,7 @@ def reproduce(
                 "seeds": seeds,
                 "sweep_seeds": sweep_seeds,
                 "jobs": n_jobs,
+                "launcher": launcher,
                 "duration_s": duration,
                 "runs": results,
             },
