@@ -452,4 +452,4 @@ def test_report_gives_no_interval_or_verdict_below_three_seeds(tmp_path):
             path.write_text(json.dumps(_summary(seed, rates, enc, method, sha=method[0] * 64)))
     text = report(res, tmp_path / "out", "zoo", timesteps=200)
     assert "| 0.900 ± 0.000 (n=2) |" in text and "IQM 0" not in text
-    assert "too few seeds (2 vs 2" in text and "holds" not in text
+    assert "too few seeds (2 vs 2" in text and "| holds |" not in text

@@ -83,6 +83,8 @@ PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("ground-truth", 4): {"reacher": (0.995, 0.0054), "reacher-noisy": (0.995, 0.0054)},
 }
 SPECIAL = ("raw-pixels", "ground-truth")  # SAC states that are not registry encoders
+MIN_SEEDS_FOR_INTERVALS = 3
+"""Fewer seeds than this get no bootstrap interval and no verdict: 1 or 2 values resample to a meaningless band."""
 _SPECIAL_LABELS = {"raw-pixels": "raw pixels", "ground-truth": "ground truth"}
 
 
@@ -600,6 +602,8 @@ def _fmt_cell(values: list[float]) -> str:
     import numpy as np
 
     m, sd = float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+    if len(values) < MIN_SEEDS_FOR_INTERVALS:
+        return f"{m:.3f} ± {sd:.3f} (n={len(values)})" if len(values) > 1 else f"{m:.3f} (n=1)"
     ci = bootstrap_mean(values)
     return f"{m:.3f} ± {sd:.3f} [{ci.low:.2f}, {ci.high:.2f}] IQM {iqm(values):.2f} (n={len(values)})"
 
@@ -638,10 +642,17 @@ def comparisons(cells: list[Cell]) -> str:
         ours = by_key.get((c.experiment, "srlfd", c.size))
         if ours is None:
             continue
-        d = bootstrap_diff(list(ours.finals.values()), list(c.finals.values()))
-        lines.append(
-            f"| {c.experiment} | {labels().get(c.method, c.method)} | {c.size} | {d} | {verdict(d)} |"
-        )
+        a, b = list(ours.finals.values()), list(c.finals.values())
+        label = labels().get(c.method, c.method)
+        if min(len(a), len(b)) < MIN_SEEDS_FOR_INTERVALS:
+            diff = sum(a) / len(a) - sum(b) / len(b)
+            lines.append(
+                f"| {c.experiment} | {label} | {c.size} | {diff:.3f} | too few seeds ({len(a)} vs {len(b)}; "
+                f"a verdict needs {MIN_SEEDS_FOR_INTERVALS} each) |"
+            )
+            continue
+        d = bootstrap_diff(a, b)
+        lines.append(f"| {c.experiment} | {label} | {c.size} | {d} | {verdict(d)} |")
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 

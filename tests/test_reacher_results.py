@@ -1,0 +1,48 @@
+"""The README's Reacher Table 1 is exactly what `srlfd reproduce reacher --report-only` rebuilds from the committed
+results, and the committed results are well-formed."""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from pathlib import Path
+
+import pytest
+
+from srlfd.reproduce.reacher import BUDGETS, load_results, report
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "reacher-zoo"
+MARK = re.compile(r"<!-- table1:zoo -->\n(.*?)<!-- /table1:zoo -->", re.S)
+
+
+def _summaries() -> list[Path]:
+    return sorted(RESULTS.glob("*/*/seed*.json"))
+
+
+@pytest.mark.skipif(not _summaries(), reason="no committed Reacher results")
+def test_readme_table1_is_the_report_of_the_committed_results(tmp_path):
+    t0 = time.perf_counter()
+    text = report(RESULTS, tmp_path, "zoo", timesteps=BUDGETS["zoo"].timesteps)
+    assert time.perf_counter() - t0 < 60  # the --report-only promise: under a minute on a fresh clone
+    block = MARK.search((ROOT / "README.md").read_text())
+    assert block is not None, "README.md lacks the <!-- table1:zoo --> block"
+    # the table and comparison lines, without the header line that names the results folder's path
+    ours = [line for line in text.splitlines() if line.startswith("|")]
+    readme = [line for line in block.group(1).splitlines() if line.startswith("|")]
+    assert readme == ours, (
+        "README's Table 1 is stale: paste `srlfd reproduce reacher --budget zoo --report-only`"
+    )
+
+
+@pytest.mark.skipif(not _summaries(), reason="no committed Reacher results")
+def test_committed_results_are_finished_runs_of_the_zoo_budget():
+    budget = BUDGETS["zoo"]
+    for path in _summaries():
+        s = json.loads(path.read_text())
+        assert s["status"] == "done" and s["timesteps_done"] >= budget.timesteps, path
+        assert path.stem == f"seed{s['seed']}" and path.parts[-3] == s["experiment"], path
+        assert len(s["eval"]) == budget.timesteps // budget.eval_every, path
+    cells = load_results(RESULTS, timesteps=budget.timesteps)
+    assert all(len(c.finals) == len(c.curves) >= 1 for c in cells)
