@@ -153,7 +153,8 @@ class MethodSpec:
             "seed": 0,
             "mode": self.data,
         }
-        trainer: dict[str, Any] = {"log_every_n_steps": 50, "enable_progress_bar": False}
+        # No enable_progress_bar: `srlfd fit` draws the bar on a terminal, not under CI or --quiet.
+        trainer: dict[str, Any] = {"log_every_n_steps": 50}
         callbacks: list[dict[str, Any]] = [
             {
                 "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",

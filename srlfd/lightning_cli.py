@@ -7,7 +7,16 @@ On top of LightningCLI:
 * before any data is loaded, the model's heads are checked against the datamodule's tasks, and (``fit``) the
   export target against the registry, so a mismatch or a name collision is one line, not a traceback after
   training;
-* ``predict`` writes the encoder states it emits to ``<log_dir>/predictions.pt``.
+* ``predict`` writes the encoder states it emits to ``<log_dir>/predictions.pt``;
+* one run folder per seed (:mod:`srlfd.runs`): a TensorBoard logger without a ``version`` logs to ``seed{N}``
+  (N = ``seed_everything``) instead of ``version_0``, and ``validate | test | predict`` log beside the fit's
+  seed folders, in ``<name>/<subcommand>/seed{N}``, never inside the fit's own folder;
+* a progress bar (Lightning's) unless ``--quiet`` / ``--no-progress``, under CI, or when stderr is not a
+  terminal (:func:`srlfd.runs.progress_enabled`; a config's explicit ``trainer.enable_progress_bar`` wins over
+  the automatic choice, ``--quiet`` over both);
+* every ``fit`` records a TensorBoard HParams session (phase, method, experiment, state_dim, k, seed, budget,
+  lr, precision) and, at its end, the monitored validation metric's final and best values as scalars
+  ``final/<monitor>`` and ``best/<monitor>`` (HParams metric columns).
 """
 
 from __future__ import annotations
@@ -17,13 +26,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import lightning.pytorch as L
 import torch
+from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
 from srlfd.callbacks import ExportEncoder
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.optim import auto_precision
+from srlfd.runs import progress_enabled
 
 TRAINER_DEFAULTS = {
     "logger": {
@@ -70,13 +82,44 @@ class SrlfdCLI(LightningCLI):
 
     def add_arguments_to_parser(self, parser: LightningArgumentParser) -> None:
         parser.add_class_arguments(ExportOptions, "export", instantiate=False)
+        parser.add_argument(
+            "--quiet",
+            "--no-progress",
+            action="store_true",
+            help="no progress bar (it is also off under CI and when stderr is not a terminal; "
+            "SRLFD_PROGRESS=1 forces it on)",
+        )
 
     def _subcommand_config(self) -> Any:
         return self.config.get(self.subcommand, self.config) if self.subcommand else self.config
 
     def before_instantiate_classes(self) -> None:
-        # Conv methods train in bf16 where the hardware runs it natively, unless the user chose a precision.
         cfg = self._subcommand_config()
+        trainer = cfg.get("trainer")
+        if trainer is not None:
+            if cfg.get("quiet"):
+                trainer.enable_progress_bar = False
+            elif trainer.get("enable_progress_bar") is None:
+                trainer.enable_progress_bar = progress_enabled()
+            self._seed_run_folder(cfg, trainer)
+        self._choose_precision(cfg)
+
+    def _seed_run_folder(self, cfg: Any, trainer: Any) -> None:
+        """A TensorBoard logger without a version logs to ``seed{N}``; other subcommands beside the fit's."""
+        logger = trainer.get("logger")
+        if not (hasattr(logger, "get") and str(logger.get("class_path", "")).endswith("TensorBoardLogger")):
+            return
+        init = logger.get("init_args")
+        if init is None:
+            return
+        seed = cfg.get("seed_everything")
+        if init.get("version") is None and isinstance(seed, int) and not isinstance(seed, bool):
+            init.version = f"seed{seed}"
+        if self.subcommand in ("validate", "test", "predict"):
+            init.name = f"{init.get('name') or 'lightning_logs'}/{self.subcommand}"
+
+    def _choose_precision(self, cfg: Any) -> None:
+        # Conv methods train in bf16 where the hardware runs it natively, unless the user chose a precision.
         trainer, model = cfg.get("trainer"), cfg.get("model")
         if trainer is None or model is None or trainer.get("precision") is not None:
             return
@@ -118,6 +161,54 @@ class SrlfdCLI(LightningCLI):
             cb.config_yaml = config
             if not cb.skips(self.trainer):
                 cb.check_target(self.model)  # before the datamodule loads anything, let alone trains
+        self._record_hparams()
+
+    def _fit_hparams(self) -> dict[str, Any]:
+        """The HParams of this fit: the run layout's fields, the export's budget, the learning rate, precision."""
+        model, hp = self.model, dict(getattr(self.model, "hparams", {}))
+        state_dim = hp.get("state_dim")
+        if state_dim is None:
+            from srlfd.nn import state_dim_of
+
+            try:
+                state_dim = state_dim_of(model.encoder())
+            except Exception:  # noqa: BLE001 - a method without a sized encoder: no state_dim column
+                state_dim = None
+        heads = _heads(model, ("tasks", "n_heads"))
+        budgets = [cb.budget for cb in self.export_callbacks() if getattr(cb, "budget", None)]
+        seed = self._subcommand_config().get("seed_everything")
+        params: dict[str, Any] = {
+            "phase": "pretrain",
+            "experiment": getattr(model, "experiment", None),
+            "method": getattr(model, "method", type(model).__name__),
+            "state_dim": state_dim,
+            "k": heads[1] if heads else None,
+            "seed": seed if isinstance(seed, int) and not isinstance(seed, bool) else None,
+            "budget": budgets[0] if budgets else None,
+            "lr": hp.get("lr", getattr(model, "lr", None)),
+            "precision": str(self.trainer.precision),
+            "max_epochs": self.trainer.max_epochs,
+        }
+        return {k: v for k, v in params.items() if v is not None}
+
+    def _tensorboard(self) -> Any:
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        logger = self.trainer.logger
+        return logger if isinstance(logger, TensorBoardLogger) else None
+
+    def _record_hparams(self) -> None:
+        logger = self._tensorboard()
+        if logger is None:
+            return
+        from srlfd.runs import _write_hparams
+
+        params = self._fit_hparams()
+        logger.log_hyperparams(params)  # hparams.yaml (no summary: default_hp_metric is off, no metrics)
+        _write_hparams(logger.experiment, params, Path(logger.log_dir).parent.name)
+        monitor = getattr(self.model, "monitor", None)
+        if monitor:
+            self.trainer.callbacks.append(FinalMetric(monitor))  # type: ignore[attr-defined]
 
     def before_validate(self) -> None:
         check_heads_match(self.model, self.datamodule)
@@ -136,6 +227,31 @@ class SrlfdCLI(LightningCLI):
         folder = Path(self.trainer.log_dir or self.trainer.default_root_dir)
         path = save_predictions(predictions, folder / PREDICTIONS_FILE)
         print(f"wrote predictions to {path}")
+
+
+class FinalMetric(Callback):
+    """At the end of training, log ``monitor``'s final value (``final/<monitor>``) and the best one a
+    ``ModelCheckpoint`` on it kept (``best/<monitor>``) as scalars: the HParams view's metric columns."""
+
+    def __init__(self, monitor: str) -> None:
+        self.monitor = monitor
+
+    def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        logger = trainer.logger
+        if not isinstance(logger, TensorBoardLogger) or trainer.sanity_checking:
+            return
+        step = trainer.global_step
+        final = trainer.callback_metrics.get(self.monitor)
+        if final is not None:
+            logger.experiment.add_scalar(f"final/{self.monitor}", float(final), global_step=step)
+        for cb in trainer.checkpoint_callbacks:
+            best = getattr(cb, "best_model_score", None)
+            if getattr(cb, "monitor", None) == self.monitor and best is not None:
+                logger.experiment.add_scalar(f"best/{self.monitor}", float(best), global_step=step)
+                break
+        logger.experiment.flush()
 
 
 def _heads(obj: Any, names: tuple[str, ...]) -> tuple[str, int] | None:

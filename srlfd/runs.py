@@ -35,6 +35,7 @@ __all__ = [
     "SEED_DIR",
     "group_name",
     "make_logger",
+    "progress_enabled",
     "quiet_lightning",
     "run_dir",
     "run_hparams",
@@ -245,6 +246,31 @@ def sb3_logger(
         if isinstance(fmt, TensorBoardOutputFormat):
             _write_hparams(fmt.writer, params, path.parent.name)
     return logger
+
+
+PROGRESS_ENV = "SRLFD_PROGRESS"
+"""``SRLFD_PROGRESS=1`` forces progress bars on (e.g. into a log file), ``SRLFD_PROGRESS=0`` off."""
+
+
+def progress_enabled(quiet: bool = False, stream: Any = None) -> bool:
+    """Whether to draw a progress bar: never with ``quiet`` (``--quiet`` / ``--no-progress``); else
+    ``SRLFD_PROGRESS`` when set (``1``/``0``); else only on a terminal (``stream``, default ``sys.stderr``, is a
+    TTY) and not under CI (``CI`` set and not ``0``/``false``), so logs and CI output carry no bar redraws."""
+    import os
+    import sys
+
+    if quiet:
+        return False
+    forced = os.environ.get(PROGRESS_ENV, "").strip().lower()
+    if forced:
+        return forced not in ("0", "false", "no", "off")
+    if os.environ.get("CI", "").strip().lower() not in ("", "0", "false", "no"):
+        return False
+    stream = sys.stderr if stream is None else stream
+    try:
+        return bool(stream.isatty())
+    except (AttributeError, ValueError):  # closed or not a file
+        return False
 
 
 def quiet_lightning() -> None:

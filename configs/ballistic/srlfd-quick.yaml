@@ -24,7 +24,6 @@ data:
 trainer:
   max_epochs: 24
   log_every_n_steps: 50
-  enable_progress_bar: false
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:

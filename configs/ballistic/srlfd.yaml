@@ -22,13 +22,11 @@ data:
 trainer:
   max_epochs: 1000
   log_every_n_steps: 100
-  enable_progress_bar: true
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
       save_dir: runs/pretrain
       name: ballistic/srlfd-s4-k6
-      version: seed0
       default_hp_metric: false
   callbacks:
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint

@@ -20,7 +20,6 @@ data:
     steps_per_epoch: 250
 trainer:
   log_every_n_steps: 50
-  enable_progress_bar: false
   max_epochs: 12
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger

@@ -17,7 +17,6 @@ data:
     image_batch_size: 512
 trainer:
   log_every_n_steps: 50
-  enable_progress_bar: false
   max_epochs: 1
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger

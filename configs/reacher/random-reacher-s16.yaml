@@ -16,7 +16,6 @@ data:
     mode: images
 trainer:
   log_every_n_steps: 50
-  enable_progress_bar: false
   max_steps: 0
   num_sanity_val_steps: 0
   logger:

@@ -291,7 +291,6 @@ def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dic
             "deterministic": True,
             "num_sanity_val_steps": 0,
             "log_every_n_steps": min(50, budget.iterations_per_epoch),
-            "enable_progress_bar": False,
             "callbacks": [
                 {
                     "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",

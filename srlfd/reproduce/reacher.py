@@ -491,10 +491,13 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
     """The fit's TensorBoard scalars (validation loss, quality, wall time per epoch) as a small CSV result."""
     from srlfd.compare import _read_scalars
 
+    group = runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}"
     versions = sorted(
-        (runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}").glob("version_*"),
+        group.glob("version_*"),
         key=lambda p: int(p.name.split("_")[-1]) if p.name.split("_")[-1].isdigit() else -1,
     )
+    # srlfd fit now logs to seed{N} (the run layout); version_* is the older layout
+    versions += sorted((p for p in group.glob("seed*") if p.is_dir()), key=lambda p: p.stat().st_mtime)
     if not versions or job.result is None:
         return
     scalars = _read_scalars(versions[-1])
