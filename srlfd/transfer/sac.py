@@ -110,6 +110,9 @@ class SacConfig:
     """SB3 verbosity (1 also prints SB3's table to stdout)."""
     overwrite: bool = False
     """Replace a finished run of the same folder (an unfinished one is always replaced)."""
+    progress: bool = True
+    """A progress bar over the env steps with the last success rate (tqdm, on stderr); it is drawn only on a
+    terminal and outside CI (``SRLFD_PROGRESS=1`` forces it); ``--no-progress`` / ``--quiet`` turn it off."""
 
     def __post_init__(self) -> None:
         self._encoder_module: Encoder | None = (
@@ -352,7 +355,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     import torch
 
     from srlfd.registry import git_commit
-    from srlfd.runs import sb3_logger
+    from srlfd.runs import progress_enabled, sb3_logger
     from srlfd.transfer import sac_parts
 
     torch.set_num_threads(cfg.threads)
@@ -365,7 +368,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     hparams = {
         k: v
         for k, v in dataclasses.asdict(cfg).items()
-        if isinstance(v, (int, float, str, bool)) and k not in ("encoder", "experiment", "seed", "out")
+        if isinstance(v, (int, float, str, bool))
+        and k not in ("encoder", "experiment", "seed", "out", "progress")
     }
     model.set_logger(
         sb3_logger(
@@ -425,9 +429,13 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         os.replace(tmp, out / "summary.json")
 
     evaluator = sac_parts.SuccessEval(eval_env, cfg.eval_every, cfg.eval_episodes, out, on_eval=write)
+    callbacks: list[Any] = [evaluator]
+    if progress_enabled(quiet=not cfg.progress):
+        desc = f"sac {cfg.encoder} {cfg.experiment} seed {cfg.seed}"
+        callbacks.append(sac_parts.ProgressBar(cfg.timesteps, desc, evaluator))
     write([], "running")
     try:
-        model.learn(total_timesteps=cfg.timesteps, callback=evaluator, progress_bar=False)
+        model.learn(total_timesteps=cfg.timesteps, callback=callbacks, progress_bar=False)
     except KeyboardInterrupt:
         write(evaluator.history, "interrupted")
         raise
@@ -452,7 +460,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--experiment", choices=EXPERIMENTS, default=defaults.experiment, help=_field_doc("experiment")
     )
     for name in SacConfig.__dataclass_fields__:
-        if name in ("encoder", "experiment", "net_arch"):
+        if name in ("encoder", "experiment", "net_arch", "progress"):
             continue
         default = getattr(defaults, name)
         if isinstance(default, bool):
@@ -466,6 +474,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         )
     parser.add_argument(
         "--net-arch", type=int, nargs="+", default=defaults.net_arch, help=_field_doc("net_arch")
+    )
+    parser.add_argument(
+        "--no-progress",
+        "--quiet",
+        dest="progress",
+        action="store_false",
+        help="no progress bar (it is drawn only on a terminal outside CI; SRLFD_PROGRESS=1 forces it)",
     )
 
 

@@ -197,6 +197,43 @@ class SuccessEval(BaseCallback):
             self.evaluate()
 
 
+class ProgressBar(BaseCallback):
+    """A tqdm bar over the run's environment steps (to stderr), its postfix the last evaluation's success rate
+    (read from ``evaluator``'s history)."""
+
+    def __init__(self, total: int, desc: str, evaluator: SuccessEval | None = None) -> None:
+        super().__init__()
+        self.total = total
+        self.desc = desc
+        self.evaluator = evaluator
+        self.bar: Any = None
+        self._evals = 0
+
+    def _on_training_start(self) -> None:
+        import sys
+
+        from tqdm.auto import tqdm
+
+        self.bar = tqdm(total=self.total, desc=self.desc, unit="step", file=sys.stderr, dynamic_ncols=True)
+
+    def _on_step(self) -> bool:
+        self.bar.update(self.model.num_timesteps - self.bar.n)
+        self._postfix()
+        return True
+
+    def _postfix(self) -> None:
+        history = self.evaluator.history if self.evaluator is not None else []
+        if len(history) != self._evals:
+            self._evals = len(history)
+            self.bar.set_postfix(success=f"{history[-1]['success_rate']:.2f}", refresh=False)
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self._postfix()  # the final evaluation runs in the evaluator's training-end hook, before this one
+            self.bar.refresh()
+            self.bar.close()
+
+
 def atomic_save(model: Any, path: Path) -> None:
     """``model.save(path)`` through a temp file + rename, so an interrupted save never leaves a broken zip."""
     tmp = path.with_name(f".{path.stem}.tmp.zip")
