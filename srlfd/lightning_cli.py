@@ -10,7 +10,8 @@ On top of LightningCLI:
 * ``predict`` writes the encoder states it emits to ``<log_dir>/predictions.pt``;
 * one run folder per seed (:mod:`srlfd.runs`): a TensorBoard logger without a ``version`` logs to ``seed{N}``
   (N = ``seed_everything``) instead of ``version_0``, and ``validate | test | predict`` log beside the fit's
-  seed folders, in ``<name>/<subcommand>/seed{N}``, never inside the fit's own folder;
+  seed folders, in ``<name>/<subcommand>/seed{N}``, never inside the fit's own folder (an explicit version
+  that is not a seed folder is kept as given);
 * a progress bar (Lightning's) unless ``--quiet`` / ``--no-progress``, under CI, or when stderr is not a
   terminal (:func:`srlfd.runs.progress_enabled`; a config's explicit ``trainer.enable_progress_bar`` wins over
   the automatic choice, ``--quiet`` over both);
@@ -35,7 +36,7 @@ from srlfd.callbacks import ExportEncoder
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.optim import auto_precision
-from srlfd.runs import progress_enabled
+from srlfd.runs import SEED_DIR, progress_enabled
 
 TRAINER_DEFAULTS = {
     "logger": {
@@ -115,7 +116,9 @@ class SrlfdCLI(LightningCLI):
         seed = cfg.get("seed_everything")
         if init.get("version") is None and isinstance(seed, int) and not isinstance(seed, bool):
             init.version = f"seed{seed}"
-        if self.subcommand in ("validate", "test", "predict"):
+        # A seed folder is a fit's: the other loops log to <name>/<subcommand>/seed{N}, beside it. An explicit
+        # other version (e.g. `predict`) is already a folder of its own.
+        if self.subcommand in ("validate", "test", "predict") and SEED_DIR.match(str(init.get("version"))):
             init.name = f"{init.get('name') or 'lightning_logs'}/{self.subcommand}"
 
     def _choose_precision(self, cfg: Any) -> None:
