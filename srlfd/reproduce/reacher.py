@@ -772,13 +772,13 @@ def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
     import numpy as np
 
     vals = [cell.finals[s] for s in sorted(cell.finals)]
-    ci = bootstrap_mean(vals)
+    ci = bootstrap_mean(vals) if len(vals) >= MIN_SEEDS_FOR_INTERVALS else None
     return {
         "sac": {
             "experiment": cell.experiment,
             "success_rate": float(np.mean(vals)),
             "success_rate_std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
-            "success_rate_ci95": [ci.low, ci.high],
+            "success_rate_ci95": [ci.low, ci.high] if ci is not None else None,
             "per_seed": dict(zip(map(str, sorted(cell.finals)), vals, strict=True)),
             "seeds": sorted(cell.finals),
             "timesteps": cell.timesteps,
@@ -859,10 +859,13 @@ def ship(registry: Path) -> list[str]:
         if card.get("experiment") not in EXPERIMENTS:
             continue
         name = card["name"]
-        load_encoder(name, registry=registry)  # refuses a torn or tampered entry
         # An entry caught mid-overwrite names its weights file on the card; the shipped copy is plain.
         weights = registry / str(card.get("weights") or f"{name}.safetensors")
         card = {k: v for k, v in card.items() if k != "weights"}
+        # The class under its defining module's name (an entry exported by an older checkout may name a re-export,
+        # e.g. srlfd.models.pca.PCAEncoder for srlfd.nn.PCAEncoder, which would pull in the training extra).
+        cls = load_encoder(name, registry=registry).__class__
+        card["class_path"] = f"{cls.__module__}.{cls.__qualname__}"
         # The command on the card names its config by the repo-relative path a clone has, not the run's checkout.
         card["command"] = re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", str(card.get("command", "")))
         for src, suffix in ((weights, ".safetensors"), (None, ".json")):
