@@ -33,7 +33,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("srlfd.reproduce", "run a whole paper experiment and print its table: ballistic | reacher"),
     "compare": (
         "srlfd.compare",
-        "tables (mean ± std, IQM, 95 % bootstrap CI over seeds) and plots from TensorBoard runs",
+        "tables (mean ± std, IQM, bootstrap CI over seeds) and plots from TensorBoard runs",
     ),
     "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
     "oracle": ("srlfd.oracles", "train / evaluate the oracle policies of the preliminary phase"),

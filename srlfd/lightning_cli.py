@@ -201,17 +201,10 @@ class SrlfdCLI(LightningCLI):
         return logger if isinstance(logger, TensorBoardLogger) else None
 
     def _record_hparams(self) -> None:
-        logger = self._tensorboard()
-        if logger is None:
-            return
-        from srlfd.runs import _write_hparams
-
-        params = self._fit_hparams()
-        logger.log_hyperparams(params)  # hparams.yaml (no summary: default_hp_metric is off, no metrics)
-        _write_hparams(logger.experiment, params, Path(logger.log_dir).parent.name)
-        monitor = getattr(self.model, "monitor", None)
-        if monitor:
-            self.trainer.callbacks.append(FinalMetric(monitor))  # type: ignore[attr-defined]
+        """Add :class:`FitRecord`: the HParams session at fit start, the monitored metric at the end."""
+        if self._tensorboard() is not None:
+            record = FitRecord(self._fit_hparams(), getattr(self.model, "monitor", None))
+            self.trainer.callbacks.append(record)  # type: ignore[attr-defined]
 
     def before_validate(self) -> None:
         check_heads_match(self.model, self.datamodule)
@@ -232,18 +225,31 @@ class SrlfdCLI(LightningCLI):
         print(f"wrote predictions to {path}")
 
 
-class FinalMetric(Callback):
-    """At the end of training, log ``monitor``'s final value (``final/<monitor>``) and the best one a
-    ``ModelCheckpoint`` on it kept (``best/<monitor>``) as scalars: the HParams view's metric columns."""
+class FitRecord(Callback):
+    """On global rank 0: the fit's HParams session (``params``, grouped by the run's configuration folder) and
+    ``hparams.yaml`` at fit start; at the end of training, ``monitor``'s final value (``final/<monitor>``) and the
+    best one a ``ModelCheckpoint`` on it kept (``best/<monitor>``) as scalars, the HParams view's metric columns."""
 
-    def __init__(self, monitor: str) -> None:
+    def __init__(self, params: dict[str, Any], monitor: str | None) -> None:
+        self.params = params
         self.monitor = monitor
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        from lightning.pytorch.loggers import TensorBoardLogger
+
+        from srlfd.runs import _write_hparams
+
+        logger = trainer.logger
+        if not isinstance(logger, TensorBoardLogger) or not trainer.is_global_zero:
+            return
+        logger.log_hyperparams(self.params)  # hparams.yaml (no summary: default_hp_metric is off, no metrics)
+        _write_hparams(logger.experiment, self.params, Path(logger.log_dir).parent.name)
 
     def on_train_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         from lightning.pytorch.loggers import TensorBoardLogger
 
         logger = trainer.logger
-        if not isinstance(logger, TensorBoardLogger) or trainer.sanity_checking:
+        if not isinstance(logger, TensorBoardLogger) or not trainer.is_global_zero or not self.monitor:
             return
         step = trainer.global_step
         final = trainer.callback_metrics.get(self.monitor)
