@@ -49,7 +49,10 @@ def _check_ranks(probe: Path, registry: Path, name: str) -> None:
     assert all(line.startswith("2 ") for line in r0 + r1), "world size was not 2"
     assert not set(r0) & set(r1), "two ranks trained on an identical batch"
     entries = sorted(p.name for p in registry.iterdir())
-    assert entries == [f"{name}.json", f"{name}.safetensors"]  # one entry, written once, no temp files
+    assert entries == [f"{name}.json", f"{name}.safetensors"]  # one entry, no temp files
+    # ... written once, by rank 0: counted writes, since a rank-1 overwrite would leave the same two files
+    writes = (probe / "writes.txt").read_text().split("\n")[:-1]
+    assert writes == [f"0 {name}.safetensors", f"0 {name}.json"], writes
 
 
 def test_ballistic_srlfd_under_ddp(tmp_path):

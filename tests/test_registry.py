@@ -633,3 +633,22 @@ def test_a_user_entry_shadowing_a_shipped_name_warns_and_says_which_file(tmp_pat
         for suffix in (".json", ".safetensors"):  # an exact copy of the shipped entry hides nothing
             shutil.copyfile(shipped_zoo() / f"{name}{suffix}", path.with_suffix(suffix))
         assert load_encoder(name).card["path"] == str(path)
+
+
+class OutsideEncoder(LinearRecurrentEncoder):
+    """An encoder class outside the srlfd packages (here: this test module)."""
+
+
+def test_trust_class_path_loads_a_class_outside_srlfd(tmp_path):
+    """The promise of ``load_encoder(trust_class_path=True)``: refused by default, loaded (same outputs) when
+    trusted."""
+    torch.manual_seed(0)
+    enc = OutsideEncoder(3)
+    path = save_encoder(enc, "outside-test-s3", {"method": "srlfd", "experiment": "test"})
+    assert json.loads(path.read_text())["class_path"] == f"{__name__}.OutsideEncoder"
+    with pytest.raises(RegistryError, match="outside the srlfd packages; refusing to import it"):
+        load_encoder("outside-test-s3")
+    loaded = load_encoder("outside-test-s3", trust_class_path=True)
+    assert type(loaded).__name__ == "OutsideEncoder"
+    obs, state = torch.randn(5, 2), torch.randn(5, 3)
+    assert torch.equal(loaded(obs, state), enc(obs, state))
