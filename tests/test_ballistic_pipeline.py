@@ -434,3 +434,20 @@ def test_tracker_summary_says_which_encoder_file_was_loaded(registry: Path, tmp_
     shipped = train_tracker(name, seed=0, budget=TINY, out=tmp_path / "zoo-runs", registry=str(shipped_zoo()))
     assert shipped["encoder_card"]["path"] == str(shipped_zoo() / f"{name}.json")
     assert "shadows" not in shipped["encoder_card"]
+
+
+def test_quick_config_is_the_reproductions_quick_budget():
+    """One quick budget: `srlfd fit --config configs/ballistic/srlfd-quick.yaml` trains what the quick reproduction
+    (and so the shipped ballistic zoo) trains."""
+    import yaml
+
+    from srlfd.reproduce.ballistic import PRETRAIN_BUDGETS
+
+    budget = PRETRAIN_BUDGETS["quick"]
+    cfg = yaml.safe_load(next(p for p in CONFIGS if p.name == "srlfd-quick.yaml").read_text())
+    stop = next(c for c in cfg["trainer"]["callbacks"] if c["class_path"].endswith("EarlyStopping"))
+    assert cfg["data"]["init_args"]["iterations_per_epoch"] == budget.iterations_per_epoch
+    assert cfg["trainer"]["max_epochs"] == budget.max_epochs
+    assert stop["init_args"]["patience"] == budget.patience
+    assert cfg["model"]["init_args"]["lr"] == budget.lr
+    assert cfg["model"]["init_args"]["lr_schedule"] == budget.lr_schedule

@@ -1,6 +1,8 @@
 # Quick budget (minutes on 2 CPU cores): the same model with fewer, shorter epochs and a larger, cosine-annealed
-# learning rate
-# (see docs/notes/ballistic.md for why). Run:  srlfd fit --config configs/ballistic/srlfd-quick.yaml
+# learning rate (see docs/notes/ballistic.md for why). The numbers are `srlfd reproduce ballistic --budget quick`'s
+# (srlfd/reproduce/ballistic.py PRETRAIN_BUDGETS["quick"]: 72 x 500 iterations, the cosine schedule sets the
+# length, so early stopping never cuts it short); tests/test_ballistic_pipeline.py checks they agree.
+# Run:  srlfd fit --config configs/ballistic/srlfd-quick.yaml
 seed_everything: 0
 model:
   class_path: srlfd.models.recurrent.RecurrentSRLfD
@@ -22,7 +24,7 @@ data:
     seed: 0
     oracle_seed: 0
 trainer:
-  max_epochs: 24
+  max_epochs: 72
   log_every_n_steps: 50
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
@@ -47,7 +49,7 @@ trainer:
         monitor: val/tracking_error
         mode: min
         check_on_train_epoch_end: false  # judge on validation results only (also when max_steps ends an epoch early)
-        patience: 6
+        patience: 72
     - class_path: srlfd.callbacks.ExportEncoder
       init_args:
         budget: quick
