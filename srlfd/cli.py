@@ -36,7 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "tables (mean ± std, IQM, bootstrap CI over seeds) and plots from TensorBoard runs",
     ),
     "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
-    "oracle": ("srlfd.oracles", "train / evaluate the oracle policies of the preliminary phase"),
+    "oracle": ("srlfd.oracle_cli", "train / evaluate the oracle policies of the preliminary phase"),
 }
 EPILOG = """\
 examples:
@@ -66,11 +66,32 @@ def _top_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_paths() -> list[tuple[str, ...]]:
+    """Every command and nested subcommand, e.g. ``("fit",)``, ``("transfer", "sac")`` (``()``: ``srlfd`` itself).
+    Builds each command's parser, so it imports the (import-light) command modules."""
+    paths: list[tuple[str, ...]] = [(), *((name,) for name in LIGHTNING_COMMANDS)]
+    for name, (module, _) in COMMANDS.items():
+        parser = argparse.ArgumentParser()
+        importlib.import_module(module).add_arguments(parser)
+        paths.append((name,))
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                paths += [(name, sub) for sub in action.choices]
+    return paths
+
+
 def lightning_main(args: Sequence[str]) -> None:
     """LightningCLI in subclass mode; TensorBoard under ``runs/`` is the default logger."""
     from srlfd.lightning_cli import SrlfdCLI
 
     SrlfdCLI(args=list(args))
+
+
+def _cached_lightning_help(command: str) -> str | None:
+    """The pre-rendered help of a LightningCLI subcommand (:mod:`srlfd.lightning_help`), if it fits this install."""
+    from srlfd.lightning_help import cached_help
+
+    return cached_help(command)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -81,6 +102,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     try:
         if command in LIGHTNING_COMMANDS:
+            if rest in (["--help"], ["-h"]) and (text := _cached_lightning_help(command)) is not None:
+                sys.stdout.write(text)
+                return 0
             lightning_main(argv)
             return 0
         if command not in COMMANDS:

@@ -7,8 +7,6 @@ import json
 import sys
 from typing import Any
 
-from srlfd.registry import find_entry, read_card, scan_cards
-
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
 TABLE_METRICS = (
     "val/tracking_error",
@@ -72,10 +70,12 @@ def _row(card: dict[str, Any]) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from srlfd import registry  # torch: only once a command runs, so `srlfd zoo --help` stays fast
+
     if args.action == "show":
-        print(json.dumps(read_card(find_entry(args.name, args.registry)), indent=2))
+        print(json.dumps(registry.read_card(registry.find_entry(args.name, args.registry)), indent=2))
         return 0
-    cards, skipped = scan_cards(args.pattern, registry=args.registry)
+    cards, skipped = registry.scan_cards(args.pattern, registry=args.registry)
     for path, reason in skipped:  # one bad card never hides the others
         print(f"srlfd zoo: skipped {path}: {reason}", file=sys.stderr)
     header = ["name", "method", "experiment", "state", *TABLE_METRICS]

@@ -1,0 +1,106 @@
+"""``srlfd --help`` and every ``srlfd … --help`` print their help without importing torch or Lightning (issue 17:
+they start in well under a second; ``benchmarks/bench_cli.py`` measures it). The LightningCLI subcommands serve a
+pre-rendered help (:mod:`srlfd.lightning_help`) that must match the real parser's."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from srlfd import cli, lightning_help
+
+HEAVY = ("torch", "lightning", "stable_baselines3", "pybullet", "minari")
+
+
+COMMANDS = [list(c) for c in cli.command_paths()]
+
+
+def _cache_state() -> str:
+    """``fresh``, ``other-install`` (rendered with other package versions: the cache is not used here) or
+    ``stale`` (this install's versions, but srlfd's sources changed since it was rendered)."""
+    key = json.loads(lightning_help.CACHE_FILE.read_text(encoding="utf-8"))["fingerprint"]
+    now = lightning_help.fingerprint(list(key["sources"]))
+    if (now["python"], now["packages"]) != (key["python"], key["packages"]):
+        return "other-install"
+    return "fresh" if now == key else "stale"
+
+
+def test_every_subcommand_is_covered():
+    names = {tuple(c) for c in COMMANDS}
+    assert {
+        ("fit",),
+        ("transfer", "sac"),
+        ("reproduce", "reacher"),
+        ("zoo", "list"),
+        ("oracle", "train"),
+    } <= names
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "srlfd")
+def test_help_does_not_import_torch(command):
+    if command and command[0] in cli.LIGHTNING_COMMANDS:
+        state = _cache_state()
+        if state == "other-install":
+            pytest.skip(
+                "srlfd/lightning_help.json was rendered with other package versions: help builds the parser"
+            )
+        assert state == "fresh", "srlfd/lightning_help.json is stale: run `python -m srlfd.lightning_help`"
+    code = (
+        "import sys, json\n"
+        "from srlfd.cli import main\n"
+        "try:\n"
+        f"    rc = main({[*command, '--help']!r})\n"
+        "except SystemExit as e:\n"
+        "    rc = e.code\n"
+        f"print(json.dumps({{'rc': rc, 'heavy': [m for m in {HEAVY!r} if m in sys.modules]}}))\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    *help_lines, last = proc.stdout.rstrip("\n").split("\n")
+    result = json.loads(last)
+    assert result["rc"] in (0, None), proc.stderr
+    assert "usage:" in "\n".join(help_lines)
+    assert result["heavy"] == [], f"`srlfd {' '.join(command)} --help` imported {result['heavy']}"
+
+
+def test_cached_lightning_help_matches_the_real_parser():
+    """The stored help is what LightningCLI prints today (regenerate with `python -m srlfd.lightning_help`)."""
+    if _cache_state() == "other-install":
+        pytest.skip("srlfd/lightning_help.json was rendered with other package versions: it is not used here")
+    proc = subprocess.run(
+        [sys.executable, "-m", "srlfd.lightning_help", "--check"], capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+def test_a_stale_cache_is_never_served(tmp_path):
+    cache = json.loads(lightning_help.CACHE_FILE.read_text(encoding="utf-8"))
+    key = cache["fingerprint"]
+    fresh = {"fingerprint": lightning_help.fingerprint(list(key["sources"])), "help": {"fit": "usage: fit\n"}}
+    path = tmp_path / "help.json"
+    path.write_text(json.dumps(fresh))
+    assert lightning_help.cached_help("fit", path) == "usage: fit\n"
+    assert lightning_help.cached_help("validate", path) is None  # not stored
+    for change in (
+        {"sources": {**fresh["fingerprint"]["sources"], "srlfd.lightning_cli": "0" * 16}},  # an edited source
+        {"packages": {**fresh["fingerprint"]["packages"], "lightning": "0.0.1"}},  # another Lightning
+        {"python": "2.7"},
+    ):
+        path.write_text(json.dumps({**fresh, "fingerprint": {**fresh["fingerprint"], **change}}))
+        assert lightning_help.cached_help("fit", path) is None, change
+    path.write_text("{not json")
+    assert lightning_help.cached_help("fit", path) is None
+
+
+def test_only_the_bare_help_is_served_from_the_cache(monkeypatch, capsys):
+    calls = []
+    monkeypatch.setattr(cli, "lightning_main", lambda argv: calls.append(list(argv)))
+    monkeypatch.setattr(cli, "_cached_lightning_help", lambda command: f"cached {command}\n")
+    assert cli.main(["fit", "--help"]) == 0 and capsys.readouterr().out == "cached fit\n"
+    assert cli.main(["test", "-h"]) == 0 and capsys.readouterr().out == "cached test\n"
+    assert calls == []
+    cli.main(["fit", "--config", "x.yaml", "--help"])
+    assert calls == [["fit", "--config", "x.yaml", "--help"]]
