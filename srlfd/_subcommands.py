@@ -1,10 +1,14 @@
-"""Nested subcommands (``srlfd transfer tracker``…): each lives in its own module with
-``add_arguments(parser)`` and ``run(args)``. Modules must stay import-light (heavy imports inside ``run``)."""
+"""Nested subcommands (``srlfd transfer tracker``…): each lives in its own module, which either adds its flags to
+an argparse parser (``add_arguments(parser)`` and ``run(args)``) or owns its parser (``main(argv) -> int``, e.g.
+the jsonargparse parser of :mod:`srlfd.transfer.sac_cli`; :func:`own_parser` finds it, ``srlfd.cli`` hands it
+the rest of the command line). Modules must stay import-light (heavy imports inside ``run`` / ``main``)."""
 
 from __future__ import annotations
 
 import argparse
 import importlib
+from collections.abc import Sequence
+from types import ModuleType
 
 
 def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str, str]]) -> None:
@@ -17,6 +21,11 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
             if e.name != module_name:  # a real missing dependency: let it surface
                 raise
             continue  # not built in this checkout
+        if _owns_parser(
+            module
+        ):  # listed in the help only: `srlfd.cli` routes its command line to module.main
+            sub.add_parser(name, help=help_, add_help=False)
+            continue
         p = sub.add_parser(
             name, help=help_, description=help_, formatter_class=argparse.ArgumentDefaultsHelpFormatter
         )
@@ -26,3 +35,16 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
 
 def run(args: argparse.Namespace) -> int:
     return int(args._run(args) or 0)
+
+
+def _owns_parser(module: ModuleType) -> bool:
+    return callable(getattr(module, "main", None)) and not hasattr(module, "add_arguments")
+
+
+def own_parser(command_module: ModuleType, argv: Sequence[str]) -> ModuleType | None:
+    """The subcommand module named by ``argv[0]`` if it owns its parser (``main(argv)``), else ``None``."""
+    table: dict[str, tuple[str, str]] | None = getattr(command_module, "SUBCOMMANDS", None)
+    if not table or not argv or argv[0] not in table:
+        return None
+    module = importlib.import_module(table[argv[0]][0])
+    return module if _owns_parser(module) else None

@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from srlfd._subcommands import own_parser
 from srlfd.errors import SrlfdError
 
 LIGHTNING_COMMANDS = {
@@ -115,6 +116,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"srlfd: unknown command {command!r}{hint}; see `srlfd --help`", file=sys.stderr)
             return 2
         module = importlib.import_module(COMMANDS[command][0])
+        if (
+            owner := own_parser(module, rest)
+        ) is not None:  # e.g. `srlfd transfer sac`: a jsonargparse parser
+            return int(owner.main(rest[1:]) or 0)
         parser = argparse.ArgumentParser(
             prog=f"srlfd {command}",
             description=COMMANDS[command][1],

@@ -4,7 +4,8 @@ The core install (``pip install srlfd``: torch, safetensors, numpy, gymnasium) l
 the gymnasium wrappers of :mod:`srlfd.wrappers`. The rest comes with extras (``pyproject.toml``):
 
 * ``envs``: pybullet — the Reacher (``srlfd/Reacher-v0``);
-* ``rl``: stable-baselines3, tensorboard — the SB3 wrappers (:mod:`srlfd.sb3`), ``srlfd transfer sac``, oracles;
+* ``rl``: stable-baselines3, tensorboard, jsonargparse — the SB3 wrappers (:mod:`srlfd.sb3`), ``srlfd transfer
+  sac``, oracles;
 * ``data``: minari[hdf5], tqdm — ``srlfd demos``, the Reacher datamodule;
 * ``train``: lightning, jsonargparse, torchmetrics, scikit-learn, tensorboard, submitit — ``srlfd fit | export |
   reproduce`` (submitit: ``reproduce … --launcher local|slurm``, :mod:`srlfd.launch`);

@@ -11,7 +11,10 @@ SUBCOMMANDS = {
         "srlfd.transfer.tracker",
         "ballistic: train the tracker psi_new on a frozen encoder's states",
     ),
-    "sac": ("srlfd.transfer.sac", "Reacher: SB3 SAC on a frozen encoder's state [phi(o_{t-1}), phi(o_t)]"),
+    "sac": (
+        "srlfd.transfer.sac_cli",
+        "Reacher: SB3 SAC on a frozen encoder's state [phi(o_{t-1}), phi(o_t)]",
+    ),
 }
 
 
