@@ -17,7 +17,6 @@ CLI (``srlfd oracle …``, parsed in :mod:`srlfd.oracle_cli`)::
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Any, Protocol
@@ -28,6 +27,7 @@ from torch import nn
 
 from srlfd.errors import SrlfdError
 from srlfd.nn import Encoder
+from srlfd.paths import registry_env_folders
 
 __all__ = [
     "Oracle",
@@ -180,9 +180,8 @@ def oracle_paths() -> list[Path]:
     ``oracles/`` sub-folder so that ``srlfd zoo list`` (the encoders) does not list them."""
     from srlfd.registry import registry_paths, shipped_zoo
 
-    env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
     return [
-        *env,
+        *registry_env_folders(),
         Path.cwd() / "checkpoints" / ORACLE_FOLDER,
         shipped_zoo() / ORACLE_FOLDER,
         *registry_paths(),
@@ -192,8 +191,8 @@ def oracle_paths() -> list[Path]:
 def default_oracle_folder() -> Path:
     """Where ``srlfd oracle train`` writes without ``--registry``: the first ``$SRLFD_REGISTRY`` folder, else
     ``./checkpoints/oracles``."""
-    env = [p for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
-    return Path(env[0]) if env else Path.cwd() / "checkpoints" / ORACLE_FOLDER
+    env = registry_env_folders()
+    return env[0] if env else Path.cwd() / "checkpoints" / ORACLE_FOLDER
 
 
 def load(name: str = "analytic", registry: str | None = None) -> Oracle:

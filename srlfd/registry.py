@@ -49,6 +49,7 @@ from torch import nn
 
 from srlfd.errors import RegistryError
 from srlfd.nn import Encoder
+from srlfd.paths import registry_env_folders
 
 try:
     import fcntl
@@ -122,8 +123,7 @@ def user_registry() -> Path:
 
 def _user_folders() -> list[Path]:
     """``$SRLFD_REGISTRY``'s folders if it is set, else ``[user_registry()]``."""
-    env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
-    return env or [user_registry()]
+    return registry_env_folders() or [user_registry()]
 
 
 def registry_paths() -> list[Path]:

@@ -50,6 +50,7 @@ from typing import Any
 
 from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.errors import RegistryError, SrlfdError
+from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
 
 __all__ = [
@@ -407,7 +408,7 @@ def plan(
 def _sac_job(
     budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int, needs: str | None
 ) -> Job:
-    from srlfd.transfer.sac import SacConfig, run_dir_for
+    from srlfd.transfer.sac_config import SacConfig, run_dir_for
 
     enc = m if m in SPECIAL else f"{m}-{e}-s{s}"
     more = ["--latent-dim", str(s // 2)] if m == "raw-pixels" else []
@@ -472,9 +473,9 @@ def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
     """
     log.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    search = os.pathsep.join(p for p in (str(registry), os.environ.get("SRLFD_REGISTRY", "")) if p)
     # one thread per job: jobs run side by side
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1", SRLFD_REGISTRY=search)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    env[REGISTRY_ENV] = prepend_registry_folder(registry)
     with log.open("w") as f:
         f.write("$ " + shlex.join(argv) + "\n")
         f.flush()
