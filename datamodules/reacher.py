@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from srlfd.demos import PAPER_PATHS, parse_dataset_id
+from srlfd.demos import PAPER_PATHS, DemoArrays, parse_dataset_id
 from srlfd.errors import SrlfdError
 
 __all__ = [
@@ -334,9 +334,10 @@ class ReacherDemoDataModule(L.LightningDataModule):
 
     @classmethod
     def from_arrays(
-        cls, train: Any, val: Any, dataset: str = "arrays/reacher-train", **kwargs: Any
+        cls, train: DemoArrays, val: DemoArrays, dataset: str = "arrays/reacher-train", **kwargs: Any
     ) -> ReacherDemoDataModule:
-        """Build from in-memory ``DemoArrays`` (tests, notebooks); ``dataset`` is only the id put on the card."""
+        """Build from in-memory :class:`~srlfd.demos.DemoArrays` (tests, notebooks, :func:`synthetic_demos`);
+        ``dataset`` is only the id put on the card."""
         dm = cls(dataset=dataset, val_dataset=kwargs.pop("val_dataset", dataset + "-val"), **kwargs)
         dm._arrays = {"train": train, "val": val}
         return dm
@@ -465,23 +466,14 @@ class ReacherDemoDataModule(L.LightningDataModule):
         return out
 
 
-@dataclass
-class SyntheticDemos:
-    """Same fields as ``srlfd.demos.DemoArrays`` (see there); built by :func:`synthetic_demos`."""
-
-    pixels: np.ndarray
-    state: np.ndarray
-    actions: np.ndarray
-    has_action: np.ndarray
-    task: np.ndarray
-    goal: np.ndarray
-    episode_start: np.ndarray
-    metadata: dict
+SyntheticDemos = DemoArrays
+"""The type :func:`synthetic_demos` returns: :class:`srlfd.demos.DemoArrays` itself (the name is kept for old
+imports)."""
 
 
 def synthetic_demos(
     tasks: int = 2, paths_per_task: int = 2, steps: int = 6, size: int = 64, seed: int = 0
-) -> SyntheticDemos:
+) -> DemoArrays:
     """Small demonstrations without pybullet, for tests and benchmarks (NOT the paper's data).
 
     A two-link arm (link lengths 0.1 m + 0.11 m, like Reacher) seen from above: the elbow and fingertip are drawn as
@@ -519,7 +511,7 @@ def synthetic_demos(
                 actions[i], has_action[i] = a, True
                 vel = 0.8 * vel + 1.5 * a
                 th = th + 0.1 * vel
-    return SyntheticDemos(
+    return DemoArrays(
         pixels=pixels,
         state=state,
         actions=actions,

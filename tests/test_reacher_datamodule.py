@@ -191,3 +191,13 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
     val = load_demos("srlfd/reacher-k2-p2v1-val-v0")
     z = enc(torch.from_numpy(val.pixels[:3]))
     assert z.shape == (3, 8) and torch.isfinite(z).all()
+
+
+def test_synthetic_demos_are_demo_arrays():
+    """Issue 17: one type for in-memory demonstrations, so the synthetic ones have DemoArrays' methods too."""
+    from srlfd.datamodules.reacher import synthetic_demos
+    from srlfd.demos import DemoArrays
+
+    demos = synthetic_demos(tasks=2, paths_per_task=1, steps=3, size=16)
+    assert type(demos) is DemoArrays
+    assert (len(demos), demos.n_paths) == (6, 2) and demos.nbytes > 6 * 16 * 16 * 3
