@@ -74,7 +74,8 @@ class AutoEncoder(RepresentationModule):
 
     Args:
         experiment: ``"reacher"`` or ``"reacher-noisy"``.
-        state_dim: S; the code of one frame has S/2 dimensions (paper: 8 or 24).
+        state_dim: S, the size of ``[φ(o_{t-1}), φ(o_t)]`` (:class:`RepresentationModule`); the code of one frame
+            has S/2 dimensions (paper: 8 or 24).
         lr: Adam learning rate of encoder and decoder.
         lr_schedule: ``constant`` or ``cosine`` (annealed to 0 over the run, per step).
         obs_shape: ``(H, W, 3)`` of the uint8 frames.

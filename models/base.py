@@ -36,6 +36,16 @@ __all__ = ["RepresentationModule"]
 class RepresentationModule(L.LightningModule):
     """Base of every method in ``srlfd.models``.
 
+    Two sizes keep one meaning across methods, configs, cards and registry names (``…-s<S>[-k<K>]``):
+
+    * ``state_dim`` (S): the size of the state a downstream learner gets from the exported encoder,
+      :func:`srlfd.nn.state_dim_of`. For a frame encoder that state is ``[φ(o_{t-1}), φ(o_t)]``, so φ outputs S/2
+      per frame and S is even (the Reacher: 16 or 48); for a recurrent encoder it is ``s_t`` itself, S its latent
+      size (the ballistic task: S_d = 4).
+    * K, the number of demonstrated tasks, one oracle and one imitation head each: ``tasks`` in the Reacher
+      methods, datamodules and dataset ids (``reacher-k16``); the ballistic pipeline's ``n_heads`` (model) and
+      ``n_oracles`` (data) are the same K, as is the ``k`` of run folders and cards.
+
     Attributes:
         method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…); set by
             ``@register_method``.
@@ -75,7 +85,7 @@ class RepresentationModule(L.LightningModule):
 
         Args:
             experiment: the experiment name.
-            state_dim: S, the size of the exported state.
+            state_dim: S, the size of the exported state (see the class docstring).
             schedule: the Reacher pretraining schedule of a ``steps`` method (``None`` for the others).
             tasks: K, the number of oracles in the demonstrations.
 

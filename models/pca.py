@@ -100,7 +100,8 @@ class PCA(RepresentationModule):
 
     Args:
         experiment: ``"reacher"`` or ``"reacher-noisy"``.
-        state_dim: S; ``S/2`` components are kept per frame.
+        state_dim: S, the size of ``[φ(o_{t-1}), φ(o_t)]`` (:class:`RepresentationModule`); ``S/2`` components
+            are kept per frame.
         obs_shape: ``(H, W, 3)`` of the uint8 frames.
 
     The first training batch must hold at least ``S/2`` frames (a smaller one is skipped). Logged: ``train/explained_variance`` (fraction of the variance the kept components explain, so far)

@@ -35,7 +35,8 @@ class RandomNetwork(RepresentationModule):
 
     Args:
         experiment: ``"reacher"`` or ``"reacher-noisy"``.
-        state_dim: S; φ outputs S/2 per frame.
+        state_dim: S, the size of ``[φ(o_{t-1}), φ(o_t)]`` (:class:`RepresentationModule`); φ outputs S/2 per
+            frame.
         init_std: standard deviation of every weight (biases are 0); paper: 0.02.
         init_seed: seed of the weights (stored in the encoder's ``init_args``, so the card rebuilds them exactly).
         obs_shape: ``(H, W, 3)`` of the uint8 frames.
@@ -89,7 +90,7 @@ class RandomRecurrent(RepresentationModule):
 
     Args:
         experiment: ``"ballistic"``.
-        state_dim: S_d, the size of s_t.
+        state_dim: S_d, the size of the recurrent state s_t (:class:`RepresentationModule`).
         init_std: standard deviation of every weight (biases are 0); paper: 0.02.
         init_seed: seed of the weights (stored in the encoder's ``init_args``).
         s0_var: variance of s_0 (paper: 0.02).

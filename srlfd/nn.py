@@ -104,7 +104,9 @@ class Encoder(nn.Module):
 
 
 def state_dim_of(encoder: nn.Module) -> int:
-    """``2 * latent_dim`` for frame encoders (two stacked frames), ``latent_dim`` for recurrent ones."""
+    """S, the size of the state an encoder gives a downstream learner (the ``state_dim`` of every method and the
+    ``-s<S>`` of registry names): ``2 * latent_dim`` for frame encoders (the state ``[phi(o_{t-1}), phi(o_t)]``),
+    ``latent_dim`` for recurrent ones (the state ``s_t``)."""
     latent = int(encoder.latent_dim)  # type: ignore[arg-type]
     return latent if getattr(encoder, "recurrent", False) else 2 * latent
 
