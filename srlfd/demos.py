@@ -428,7 +428,7 @@ def _write_split(
                 "generation_seconds": round(seconds, 2),
                 "frames_per_second": round(frames / seconds, 1),
             }
-            assert dataset is not None, "no episodes were written"  # jobs is non-empty: the loop created it
+            assert dataset is not None  # jobs is non-empty: the loop created it
             dataset.storage.update_metadata({"srlfd": meta})
         _ensure_namespace(root)
         try:  # the one atomic step: the finished dataset appears under its final id

@@ -28,6 +28,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from srlfd.errors import ConfigError
+
 __all__ = [
     "Encoder",
     "FrameEncoder",
@@ -173,8 +175,10 @@ class ConvEncoder(FrameEncoder):
         seed: int | None = None,
     ) -> None:
         obs_shape = tuple(int(s) for s in obs_shape)
-        assert len(obs_shape) == 3, f"obs_shape must be (H, W, C), got {obs_shape}"
-        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
+        if len(obs_shape) != 3:
+            raise ConfigError(f"obs_shape must be (H, W, C), got {obs_shape}")
+        if latent_dim <= 0:
+            raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
         super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape), init_std=init_std, seed=seed)
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
@@ -196,10 +200,11 @@ class ConvEncoder(FrameEncoder):
             gaussian_init_(self, init_std, seed)
 
     def forward(self, obs: Tensor) -> Tensor:
-        assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
-            "pass a batch of HWC images as the env emits them"
-        )
+        if obs.shape[1:] != self.obs_shape:
+            raise ConfigError(
+                f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
+                "pass a batch of HWC images as the env emits them"
+            )
         x = obs.permute(0, 3, 1, 2).float() / 255.0  # HWC uint8 → CHW in [0, 1]
         return self.fc(self.conv(x))
 
@@ -226,7 +231,8 @@ class LinearRecurrentEncoder(RecurrentEncoder):
         init_std: float | None = None,
         seed: int | None = None,
     ) -> None:
-        assert state_dim > 0, f"state_dim must be positive, got {state_dim}"
+        if state_dim <= 0:
+            raise ConfigError(f"state_dim must be positive, got {state_dim}")
         super().__init__(state_dim=state_dim, obs_dim=obs_dim, s0_var=s0_var, init_std=init_std, seed=seed)
         self.obs_shape = (int(obs_dim),)
         self.obs_dtype = "float32"
@@ -263,20 +269,23 @@ class PCAEncoder(FrameEncoder):
 
     def __init__(self, latent_dim: int, obs_shape: Sequence[int] = (64, 64, 3)) -> None:
         obs_shape = tuple(int(s) for s in obs_shape)
-        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
+        if latent_dim <= 0:
+            raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
         super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape))
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
         self.latent_dim = int(latent_dim)
         d = int(np.prod(obs_shape))
-        assert latent_dim <= d, f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame"
+        if latent_dim > d:
+            raise ConfigError(f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame")
         self.register_buffer("mean", torch.zeros(d))
         self.register_buffer("components", torch.zeros(self.latent_dim, d))
 
     def forward(self, obs: Tensor) -> Tensor:
-        assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}"
-        )
+        if obs.shape[1:] != self.obs_shape:
+            raise ConfigError(
+                f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}"
+            )
         x = obs.reshape(obs.shape[0], -1).float() / 255.0
         return (x - self.mean) @ self.components.T
 
@@ -323,10 +332,10 @@ class HeadBank(nn.Module):
         self, n_heads: int, in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu"
     ) -> None:
         super().__init__()
-        assert n_heads > 0, f"n_heads must be positive, got {n_heads}"
-        assert activation in ("relu", "leaky_relu"), (
-            f"activation must be 'relu' or 'leaky_relu', got {activation!r}"
-        )
+        if n_heads <= 0:
+            raise ConfigError(f"n_heads must be positive, got {n_heads}")
+        if activation not in ("relu", "leaky_relu"):
+            raise ConfigError(f"activation must be 'relu' or 'leaky_relu', got {activation!r}")
         self.n_heads = n_heads
         self.activation = activation
         dims = [in_dim, *hidden, out_dim]
@@ -342,9 +351,10 @@ class HeadBank(nn.Module):
             self.biases.append(nn.Parameter(b))
 
     def forward(self, x: Tensor, heads: Tensor) -> Tensor:
-        assert x.dim() == 3 and x.shape[0] == heads.shape[0], (
-            f"expected x of shape (K', N, in_dim) with K' = len(heads) = {heads.shape[0]}, got {tuple(x.shape)}"
-        )
+        if not (x.dim() == 3 and x.shape[0] == heads.shape[0]):
+            raise ConfigError(
+                f"expected x of shape (K', N, in_dim) with K' = len(heads) = {heads.shape[0]}, got {tuple(x.shape)}"
+            )
         act = nn.functional.relu if self.activation == "relu" else nn.functional.leaky_relu
         n_layers = len(self.weights)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from srlfd.errors import ConfigError
 from srlfd.nn import FrameEncoder
 
 __all__ = [
@@ -51,7 +52,8 @@ TARGET_NAMES = ("cos_theta1", "sin_theta1", "cos_theta2", "sin_theta2", "dtheta1
 def probe_targets(state: np.ndarray | Tensor) -> np.ndarray:
     """``(N, 4)`` ground truth ``(θ1, θ̇1, θ2, θ̇2)`` → ``(N, 6)`` ``(cos θ1, sin θ1, cos θ2, sin θ2, θ̇1, θ̇2)``."""
     s = np.asarray(state, dtype=np.float64)
-    assert s.ndim == 2 and s.shape[1] == 4, f"state must be (N, 4) = (θ1, θ̇1, θ2, θ̇2), got {s.shape}"
+    if not (s.ndim == 2 and s.shape[1] == 4):
+        raise ConfigError(f"state must be (N, 4) = (θ1, θ̇1, θ2, θ̇2), got {s.shape}")
     return np.stack(
         [np.cos(s[:, 0]), np.sin(s[:, 0]), np.cos(s[:, 2]), np.sin(s[:, 2]), s[:, 1], s[:, 3]], axis=1
     )
@@ -82,7 +84,8 @@ def knn_mse_per_target(z: np.ndarray, y: np.ndarray, k: int = 5) -> list[float]:
     from sklearn.neighbors import NearestNeighbors
 
     n = z.shape[0]
-    assert n > k, f"knn_mse needs more than k={k} samples, got {n}"
+    if n <= k:
+        raise ConfigError(f"knn_mse needs more than k={k} samples, got {n}")
     std = y.std(axis=0)
     y = (y - y.mean(axis=0)) / np.where(std > 0, std, 1.0)
     _, nbr = NearestNeighbors(n_neighbors=k + 1).fit(z).kneighbors(z)

@@ -184,7 +184,10 @@ def make_logger(
     logger = TensorBoardLogger(
         save_dir=str(path.parent.parent), name=path.parent.name, version=path.name, default_hp_metric=False
     )
-    assert Path(logger.log_dir) == path, f"TensorBoardLogger log_dir {logger.log_dir} != run layout {path}"
+    if (
+        Path(logger.log_dir) != path
+    ):  # Lightning changed how it lays out log folders: a bug here, not the user's
+        raise RuntimeError(f"TensorBoardLogger log_dir {logger.log_dir} != run layout {path}")
     logger.log_hyperparams(params)  # metrics=None + default_hp_metric=False: only hparams.yaml, no TB summary
     _write_hparams(logger.experiment, params, path.parent.name)
     return logger

@@ -34,7 +34,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from srlfd.errors import SrlfdError
+from srlfd.errors import ConfigError, SrlfdError
 from srlfd.nn import Encoder, FrameEncoder
 from srlfd.registry import load_encoder
 
@@ -50,13 +50,14 @@ class _PairVecEnv(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, observation_space: spaces.Space) -> None:
         frame_space = venv.observation_space
-        assert (
+        if not (
             isinstance(frame_space, spaces.Box)
             and frame_space.dtype == np.uint8
             and len(frame_space.shape) == 3
-        ), (
-            f"expected uint8 (H, W, C) image observations, got {frame_space}; make the env with obs_mode='pixels'"
-        )
+        ):
+            raise ConfigError(
+                f"expected uint8 (H, W, C) image observations, got {frame_space}; make the env with obs_mode='pixels'"
+            )
         super().__init__(venv, observation_space=observation_space)
         self._prev: np.ndarray | None = None  # embeddings of each env's previous frame, (N, ...)
 
@@ -73,7 +74,8 @@ class _PairVecEnv(VecEnvWrapper):
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        assert self._prev is not None, "call reset() before step()"
+        if self._prev is None:
+            raise SrlfdError("call reset() before step()")
         # Terminal frames belong to the finished episodes: embed them in the same batch as the new frames.
         term = [i for i, d in enumerate(dones) if d and infos[i].get("terminal_observation") is not None]
         frames = np.asarray(obs)
@@ -104,13 +106,15 @@ class EncoderStateVecEnv(_PairVecEnv):
     """
 
     def __init__(self, venv: VecEnv, encoder: Encoder, device: str | torch.device = "cpu") -> None:
-        assert not getattr(encoder, "recurrent", False), (
-            "EncoderStateVecEnv takes frame encoders; a recurrent encoder's state is s_t itself, not a frame pair"
-        )
-        assert tuple(venv.observation_space.shape or ()) == tuple(encoder.obs_shape), (
-            f"the env emits frames of shape {venv.observation_space.shape}, the encoder expects "
-            f"{tuple(encoder.obs_shape)}; make the env with image_size={encoder.obs_shape[0]}"
-        )
+        if getattr(encoder, "recurrent", False):
+            raise ConfigError(
+                "EncoderStateVecEnv takes frame encoders; a recurrent encoder's state is s_t itself, not a frame pair"
+            )
+        if tuple(venv.observation_space.shape or ()) != tuple(encoder.obs_shape):
+            raise ConfigError(
+                f"the env emits frames of shape {venv.observation_space.shape}, the encoder expects "
+                f"{tuple(encoder.obs_shape)}; make the env with image_size={encoder.obs_shape[0]}"
+            )
         self.encoder = encoder.eval().to(device)
         self.device = torch.device(device)
         dim = 2 * int(encoder.latent_dim)

@@ -38,7 +38,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv, VectorWrapper
 from gymnasium.vector.utils import batch_space
 from torch import Tensor
 
-from srlfd.errors import SrlfdError
+from srlfd.errors import ConfigError, SrlfdError
 from srlfd.extras import require
 from srlfd.nn import Encoder, RecurrentEncoder
 from srlfd.registry import load_encoder
@@ -347,7 +347,8 @@ class ShapedReward(gym.Wrapper):
 
     def __init__(self, env: gym.Env, scale: float = 0.1, success_bonus: float = 1.0) -> None:
         super().__init__(env)
-        assert scale > 0, f"scale must be positive (metres), got {scale}"
+        if scale <= 0:
+            raise ConfigError(f"scale must be positive (metres), got {scale}")
         self.scale = float(scale)
         self.success_bonus = float(success_bonus)
 

@@ -16,6 +16,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
+from srlfd.errors import ConfigError
 from srlfd.nn import ConvEncoder
 
 __all__ = ["PairConvExtractor", "PairFrameReplayBuffer", "SuccessEval", "atomic_save", "replay_buffer_bytes"]
@@ -54,13 +55,13 @@ class PairFrameReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
     ) -> None:
-        assert len(observation_space.shape) == 4 and observation_space.shape[0] == 2, (
-            f"PairFrameReplayBuffer stores (2, H, W, C) frame pairs, got {observation_space.shape}; "
-            "wrap the env in srlfd.wrappers.FramePairVecEnv"
-        )
-        assert not optimize_memory_usage, (
-            "PairFrameReplayBuffer already shares frames: leave optimize_memory_usage off"
-        )
+        if not (len(observation_space.shape) == 4 and observation_space.shape[0] == 2):
+            raise ConfigError(
+                f"PairFrameReplayBuffer stores (2, H, W, C) frame pairs, got {observation_space.shape}; "
+                "wrap the env in srlfd.wrappers.FramePairVecEnv"
+            )
+        if optimize_memory_usage:
+            raise ConfigError("PairFrameReplayBuffer already shares frames: leave optimize_memory_usage off")
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs=n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
