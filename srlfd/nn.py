@@ -20,8 +20,10 @@ and lists (moved to the encoder's device) and a single observation without the b
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -44,7 +46,11 @@ __all__ = [
 
 
 class Encoder(nn.Module):
-    """Base class of every exportable encoder. Subclasses call ``super().__init__(**init_args)``.
+    """Base class of every exportable encoder.
+
+    ``init_args`` (stored on the registry card, so the module is rebuilt as ``cls(**init_args)`` without pickle)
+    are captured automatically: the arguments the most-derived ``__init__`` was called with, defaults filled in
+    (:meth:`__init_subclass__` wraps each subclass's ``__init__``), so a subclass never lists them by hand.
 
     ``encoder(obs, *rest)`` runs ``forward`` after :meth:`as_batch`: ``obs`` may be a tensor, a numpy array or a
     list, batched ``(B, *obs_shape)`` or a single observation ``obs_shape`` (then the output has no batch axis
@@ -62,8 +68,14 @@ class Encoder(nn.Module):
 
     def __init__(self, **init_args: Any) -> None:
         super().__init__()
-        # Stored verbatim on the registry card, so the module can be rebuilt without pickle.
+        # Replaced, once the outermost __init__ returns, by the arguments it was called with (__init_subclass__).
         self.init_args: dict[str, Any] = dict(init_args)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get("__init__")
+        if init is not None:
+            cls.__init__ = _recording_init(cls, init)  # type: ignore[method-assign]
 
     @property
     def state_dim(self) -> int:
@@ -111,6 +123,30 @@ def state_dim_of(encoder: nn.Module) -> int:
     ``latent_dim`` for recurrent ones (the state ``s_t``)."""
     latent = int(encoder.latent_dim)  # type: ignore[arg-type]
     return latent if getattr(encoder, "recurrent", False) else 2 * latent
+
+
+def _recording_init(cls: type[Encoder], init: Callable[..., None]) -> Callable[..., None]:
+    """``cls.__init__`` that, when it is the most-derived ``__init__`` of the instance, records its arguments (by
+    name, defaults applied) as ``self.init_args``."""
+    signature = inspect.signature(init)
+    if any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in signature.parameters.values()):
+        raise TypeError(
+            f"{cls.__qualname__}.__init__ takes *args: an encoder must be rebuildable from keywords"
+        )
+
+    @functools.wraps(init)
+    def __init__(self: Encoder, *args: Any, **kwargs: Any) -> None:
+        init(self, *args, **kwargs)
+        if next(c for c in type(self).__mro__ if "__init__" in c.__dict__) is cls:
+            bound = signature.bind(self, *args, **kwargs)
+            bound.apply_defaults()
+            recorded: dict[str, Any] = {}
+            for name, value in list(bound.arguments.items())[1:]:  # without self
+                kind = signature.parameters[name].kind
+                recorded.update(value if kind is inspect.Parameter.VAR_KEYWORD else {name: value})
+            self.init_args = recorded
+
+    return __init__
 
 
 class FrameEncoder(Encoder):
@@ -179,7 +215,7 @@ class ConvEncoder(FrameEncoder):
             raise ConfigError(f"obs_shape must be (H, W, C), got {obs_shape}")
         if latent_dim <= 0:
             raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
-        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape), init_std=init_std, seed=seed)
+        super().__init__()
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
         self.latent_dim = int(latent_dim)
@@ -233,7 +269,7 @@ class LinearRecurrentEncoder(RecurrentEncoder):
     ) -> None:
         if state_dim <= 0:
             raise ConfigError(f"state_dim must be positive, got {state_dim}")
-        super().__init__(state_dim=state_dim, obs_dim=obs_dim, s0_var=s0_var, init_std=init_std, seed=seed)
+        super().__init__()
         self.obs_shape = (int(obs_dim),)
         self.obs_dtype = "float32"
         self.latent_dim = int(state_dim)
@@ -271,7 +307,7 @@ class PCAEncoder(FrameEncoder):
         obs_shape = tuple(int(s) for s in obs_shape)
         if latent_dim <= 0:
             raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
-        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape))
+        super().__init__()
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
         self.latent_dim = int(latent_dim)

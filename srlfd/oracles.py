@@ -138,7 +138,7 @@ class SacActor(Encoder):
             obs_dim: size of ``state+goal`` (6).
             act_dim: number of joint torques (2).
         """
-        super().__init__(hidden=list(hidden), obs_dim=obs_dim, act_dim=act_dim)
+        super().__init__()
         self.obs_shape = (obs_dim,)
         self.latent_dim = act_dim
         layers: list[nn.Module] = []

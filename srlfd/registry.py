@@ -643,13 +643,15 @@ def _fsync_folder(folder: Path) -> None:
 
 
 def _jsonable(value: Any) -> Any:
-    """Make a card value JSON-safe (tensors and numpy scalars to floats, tuples to lists)."""
+    """Make a card value JSON-safe (tensors, numpy arrays and scalars to numbers, tuples to lists)."""
     if isinstance(value, Mapping):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     if isinstance(value, torch.Tensor):
         return value.item() if value.numel() == 1 else value.tolist()
+    if getattr(value, "ndim", 0) and callable(getattr(value, "tolist", None)):  # numpy array
+        return value.tolist()
     if hasattr(value, "item") and callable(value.item):  # numpy scalar
         return value.item()
     if isinstance(value, Path):
