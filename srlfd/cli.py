@@ -33,10 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "reproduce": ("srlfd.reproduce", "run a whole paper experiment and print its table: ballistic | reacher"),
     "compare": (
-        "srlfd.compare",
+        "srlfd.compare_cli",
         "tables (mean ± std, IQM, bootstrap CI over seeds) and plots from TensorBoard runs",
     ),
-    "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
+    "demos": ("srlfd.demos_cli", "generate demonstration datasets (Minari) from the oracles"),
     "oracle": ("srlfd.oracle_cli", "train / evaluate the oracle policies of the preliminary phase"),
 }
 EPILOG = """\

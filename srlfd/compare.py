@@ -22,7 +22,6 @@ metric or have a non-finite final value, are listed under "Skipped runs" with th
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import logging
@@ -39,7 +38,7 @@ import numpy as np
 from srlfd.errors import SrlfdError
 from srlfd.runs import SEED_DIR
 
-__all__ = ["GroupStats", "Run", "add_arguments", "aggregate", "load_runs", "report", "run"]
+__all__ = ["GroupStats", "Run", "aggregate", "load_runs", "report"]
 
 log = logging.getLogger(__name__)
 EVENT_GLOB = "events.out.tfevents.*"
@@ -674,50 +673,3 @@ def report(
         logy,
     )
     return table
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "rundir", help="folder of runs (layout runs/{phase}/{experiment}/{method}-s{S}[-k{K}]/seed{N})"
-    )
-    parser.add_argument(
-        "--metric", default=DEFAULT_METRIC, help="scalar tag to compare (e.g. eval/success_rate)"
-    )
-    parser.add_argument(
-        "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 5)"
-    )
-    parser.add_argument(
-        "--out", required=True, help="output folder for table.md, table.csv, curves.png, boxplot.png"
-    )
-    parser.add_argument(
-        "--scale", type=float, default=1.0, help="multiply values, e.g. 1e3 for Table 2's 10^-3 units"
-    )
-    parser.add_argument(
-        "--unit", default=None, help="unit of the scaled values, for labels (e.g. '10^-3 m^2')"
-    )
-    parser.add_argument(
-        "--paper",
-        default=None,
-        help='JSON file {"group key": value | [mean, std]} in the scaled units, shown beside ours',
-    )
-    parser.add_argument("--title", default=None, help="figure title")
-    parser.add_argument("--xlabel", default="step", help="x-axis label of the learning curves")
-    parser.add_argument("--logy", choices=("auto", "on", "off"), default="auto", help="log-scale y axis")
-
-
-def run(args: argparse.Namespace) -> int:
-    table = report(
-        args.rundir,
-        args.out,
-        metric=args.metric,
-        last=args.last,
-        paper=args.paper,
-        scale=args.scale,
-        unit=args.unit,
-        title=args.title,
-        xlabel=args.xlabel,
-        logy=args.logy,
-    )
-    print(table, end="")
-    print(f"\nwrote table.md, table.csv, curves.png, boxplot.png to {args.out}")
-    return 0

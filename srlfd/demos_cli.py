@@ -1,0 +1,59 @@
+"""``srlfd demos reacher | info``: the parser of the demonstration commands; the work is in :mod:`srlfd.demos`
+(whose module imports numpy only; Minari, pybullet and the oracles load when a command runs)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from collections.abc import Sequence
+
+from srlfd import demos
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    sub = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    r = sub.add_parser(
+        "reacher",
+        help="generate the Reacher demonstrations (train + val Minari datasets)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    r.add_argument("--experiment", default="reacher", choices=list(demos.EXPERIMENTS))
+    r.add_argument("--tasks", type=int, default=16, help="number of tasks K (goals)")
+    r.add_argument("--train-paths", type=int, default=238, help="paths per task, training split")
+    r.add_argument("--val-paths", type=int, default=60, help="paths per task, validation split")
+    r.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name of a SAC oracle")
+    r.add_argument("--workers", type=int, default=1, help="parallel processes")
+    r.add_argument("--seed", type=int, default=0, help="seeds the goals and every path")
+    r.add_argument("--image-size", type=int, default=64, help="observation side in pixels")
+    r.add_argument("--registry", default=None, help="registry folder holding the SAC oracle")
+    r.add_argument("--overwrite", action="store_true", help="replace existing datasets")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    info = sub.add_parser("info", help="print a demonstration dataset's metadata as JSON")
+    info.add_argument("dataset", help="e.g. srlfd/reacher-k16-train-v0 or srlfd/reacher-k16-p2v1-val-v0")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.action == "info":
+        print(json.dumps(demos.dataset_info(args.dataset), indent=2))
+        return 0
+    argv: Sequence[str] = sys.argv[1:] if sys.argv and sys.argv[0].endswith("srlfd") else []
+    command = "srlfd " + " ".join(shlex.quote(a) for a in argv) if argv else None
+    ids = demos.generate_demos(
+        args.experiment,
+        args.tasks,
+        args.train_paths,
+        args.val_paths,
+        oracle=args.oracle,
+        workers=args.workers,
+        seed=args.seed,
+        overwrite=args.overwrite,
+        image_size=args.image_size,
+        registry=args.registry,
+        progress=not args.no_progress,
+        command=command,
+    )
+    for did in ids:
+        print(did)
+    return 0
