@@ -33,7 +33,7 @@ CACHE_FILE = Path(__file__).with_name("lightning_help.json")
 COMMANDS = ("fit", "validate", "test", "predict")
 #: columns of the rendered help (argparse reads them from $COLUMNS)
 WIDTH = 100
-#: distributions whose code or docstrings make up the help text
+#: distributions whose code or docstrings make up the help text (each imports under the same name)
 PACKAGES = ("lightning", "jsonargparse", "docstring_parser", "torch")
 
 
@@ -75,7 +75,19 @@ def cached_help(command: str, path: Path = CACHE_FILE) -> str | None:
         return None
     if not isinstance(text, str) or fingerprint(list(key.get("sources", {}))) != key:
         return None
+    if not all(
+        _importable(m) for m in PACKAGES
+    ):  # installed but unusable: let the real CLI say what to install
+        return None
     return text
+
+
+def _importable(module: str) -> bool:
+    """Whether the top-level ``module`` can be imported, without importing it."""
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
 
 
 def render(commands: tuple[str, ...] = COMMANDS) -> dict[str, Any]:
