@@ -52,6 +52,7 @@ from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
+from srlfd.transfer.sac_config import SacConfig, run_dir_for
 
 __all__ = [
     "Budget",
@@ -408,8 +409,6 @@ def plan(
 def _sac_job(
     budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int, needs: str | None
 ) -> Job:
-    from srlfd.transfer.sac_config import SacConfig, run_dir_for
-
     enc = m if m in SPECIAL else f"{m}-{e}-s{s}"
     more = ["--latent-dim", str(s // 2)] if m == "raw-pixels" else []
     argv = [
