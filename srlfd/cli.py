@@ -14,6 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
+from srlfd._subcommands import own_parser
 from srlfd.errors import SrlfdError
 
 LIGHTNING_COMMANDS = {
@@ -32,11 +33,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "reproduce": ("srlfd.reproduce", "run a whole paper experiment and print its table: ballistic | reacher"),
     "compare": (
-        "srlfd.compare",
+        "srlfd.compare_cli",
         "tables (mean ± std, IQM, bootstrap CI over seeds) and plots from TensorBoard runs",
     ),
-    "demos": ("srlfd.demos", "generate demonstration datasets (Minari) from the oracles"),
-    "oracle": ("srlfd.oracles", "train / evaluate the oracle policies of the preliminary phase"),
+    "demos": ("srlfd.demos_cli", "generate demonstration datasets (Minari) from the oracles"),
+    "oracle": ("srlfd.oracle_cli", "train / evaluate the oracle policies of the preliminary phase"),
 }
 EPILOG = """\
 examples:
@@ -66,11 +67,32 @@ def _top_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def command_paths() -> list[tuple[str, ...]]:
+    """Every command and nested subcommand, e.g. ``("fit",)``, ``("transfer", "sac")`` (``()``: ``srlfd`` itself).
+    Builds each command's parser, so it imports the (import-light) command modules."""
+    paths: list[tuple[str, ...]] = [(), *((name,) for name in LIGHTNING_COMMANDS)]
+    for name, (module, _) in COMMANDS.items():
+        parser = argparse.ArgumentParser()
+        importlib.import_module(module).add_arguments(parser)
+        paths.append((name,))
+        for action in parser._actions:
+            if isinstance(action, argparse._SubParsersAction):
+                paths += [(name, sub) for sub in action.choices]
+    return paths
+
+
 def lightning_main(args: Sequence[str]) -> None:
     """LightningCLI in subclass mode; TensorBoard under ``runs/`` is the default logger."""
     from srlfd.lightning_cli import SrlfdCLI
 
     SrlfdCLI(args=list(args))
+
+
+def _cached_lightning_help(command: str) -> str | None:
+    """The pre-rendered help of a LightningCLI subcommand (:mod:`srlfd.lightning_help`), if it fits this install."""
+    from srlfd.lightning_help import cached_help
+
+    return cached_help(command)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -81,6 +103,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     command, rest = argv[0], argv[1:]
     try:
         if command in LIGHTNING_COMMANDS:
+            if rest in (["--help"], ["-h"]) and (text := _cached_lightning_help(command)) is not None:
+                sys.stdout.write(text)
+                return 0
             lightning_main(argv)
             return 0
         if command not in COMMANDS:
@@ -91,6 +116,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"srlfd: unknown command {command!r}{hint}; see `srlfd --help`", file=sys.stderr)
             return 2
         module = importlib.import_module(COMMANDS[command][0])
+        if (
+            owner := own_parser(module, rest)
+        ) is not None:  # e.g. `srlfd transfer sac`: a jsonargparse parser
+            return int(owner.main(rest[1:]) or 0)
         parser = argparse.ArgumentParser(
             prog=f"srlfd {command}",
             description=COMMANDS[command][1],

@@ -20,13 +20,17 @@ and lists (moved to the encoder's device) and a single observation without the b
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 import torch
 from torch import Tensor, nn
+
+from srlfd.errors import ConfigError
 
 __all__ = [
     "Encoder",
@@ -42,7 +46,11 @@ __all__ = [
 
 
 class Encoder(nn.Module):
-    """Base class of every exportable encoder. Subclasses call ``super().__init__(**init_args)``.
+    """Base class of every exportable encoder.
+
+    ``init_args`` (stored on the registry card, so the module is rebuilt as ``cls(**init_args)`` without pickle)
+    are captured automatically: the arguments the most-derived ``__init__`` was called with, defaults filled in
+    (:meth:`__init_subclass__` wraps each subclass's ``__init__``), so a subclass never lists them by hand.
 
     ``encoder(obs, *rest)`` runs ``forward`` after :meth:`as_batch`: ``obs`` may be a tensor, a numpy array or a
     list, batched ``(B, *obs_shape)`` or a single observation ``obs_shape`` (then the output has no batch axis
@@ -60,8 +68,14 @@ class Encoder(nn.Module):
 
     def __init__(self, **init_args: Any) -> None:
         super().__init__()
-        # Stored verbatim on the registry card, so the module can be rebuilt without pickle.
+        # Replaced, once the outermost __init__ returns, by the arguments it was called with (__init_subclass__).
         self.init_args: dict[str, Any] = dict(init_args)
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        init = cls.__dict__.get("__init__")
+        if init is not None:
+            cls.__init__ = _recording_init(cls, init)  # type: ignore[method-assign]
 
     @property
     def state_dim(self) -> int:
@@ -104,9 +118,35 @@ class Encoder(nn.Module):
 
 
 def state_dim_of(encoder: nn.Module) -> int:
-    """``2 * latent_dim`` for frame encoders (two stacked frames), ``latent_dim`` for recurrent ones."""
+    """S, the size of the state an encoder gives a downstream learner (the ``state_dim`` of every method and the
+    ``-s<S>`` of registry names): ``2 * latent_dim`` for frame encoders (the state ``[phi(o_{t-1}), phi(o_t)]``),
+    ``latent_dim`` for recurrent ones (the state ``s_t``)."""
     latent = int(encoder.latent_dim)  # type: ignore[arg-type]
     return latent if getattr(encoder, "recurrent", False) else 2 * latent
+
+
+def _recording_init(cls: type[Encoder], init: Callable[..., None]) -> Callable[..., None]:
+    """``cls.__init__`` that, when it is the most-derived ``__init__`` of the instance, records its arguments (by
+    name, defaults applied) as ``self.init_args``."""
+    signature = inspect.signature(init)
+    if any(p.kind is inspect.Parameter.VAR_POSITIONAL for p in signature.parameters.values()):
+        raise TypeError(
+            f"{cls.__qualname__}.__init__ takes *args: an encoder must be rebuildable from keywords"
+        )
+
+    @functools.wraps(init)
+    def __init__(self: Encoder, *args: Any, **kwargs: Any) -> None:
+        init(self, *args, **kwargs)
+        if next(c for c in type(self).__mro__ if "__init__" in c.__dict__) is cls:
+            bound = signature.bind(self, *args, **kwargs)
+            bound.apply_defaults()
+            recorded: dict[str, Any] = {}
+            for name, value in list(bound.arguments.items())[1:]:  # without self
+                kind = signature.parameters[name].kind
+                recorded.update(value if kind is inspect.Parameter.VAR_KEYWORD else {name: value})
+            self.init_args = recorded
+
+    return __init__
 
 
 class FrameEncoder(Encoder):
@@ -171,9 +211,11 @@ class ConvEncoder(FrameEncoder):
         seed: int | None = None,
     ) -> None:
         obs_shape = tuple(int(s) for s in obs_shape)
-        assert len(obs_shape) == 3, f"obs_shape must be (H, W, C), got {obs_shape}"
-        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
-        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape), init_std=init_std, seed=seed)
+        if len(obs_shape) != 3:
+            raise ConfigError(f"obs_shape must be (H, W, C), got {obs_shape}")
+        if latent_dim <= 0:
+            raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
+        super().__init__()
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
         self.latent_dim = int(latent_dim)
@@ -194,10 +236,11 @@ class ConvEncoder(FrameEncoder):
             gaussian_init_(self, init_std, seed)
 
     def forward(self, obs: Tensor) -> Tensor:
-        assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
-            "pass a batch of HWC images as the env emits them"
-        )
+        if obs.shape[1:] != self.obs_shape:
+            raise ConfigError(
+                f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
+                "pass a batch of HWC images as the env emits them"
+            )
         x = obs.permute(0, 3, 1, 2).float() / 255.0  # HWC uint8 → CHW in [0, 1]
         return self.fc(self.conv(x))
 
@@ -224,8 +267,9 @@ class LinearRecurrentEncoder(RecurrentEncoder):
         init_std: float | None = None,
         seed: int | None = None,
     ) -> None:
-        assert state_dim > 0, f"state_dim must be positive, got {state_dim}"
-        super().__init__(state_dim=state_dim, obs_dim=obs_dim, s0_var=s0_var, init_std=init_std, seed=seed)
+        if state_dim <= 0:
+            raise ConfigError(f"state_dim must be positive, got {state_dim}")
+        super().__init__()
         self.obs_shape = (int(obs_dim),)
         self.obs_dtype = "float32"
         self.latent_dim = int(state_dim)
@@ -261,20 +305,23 @@ class PCAEncoder(FrameEncoder):
 
     def __init__(self, latent_dim: int, obs_shape: Sequence[int] = (64, 64, 3)) -> None:
         obs_shape = tuple(int(s) for s in obs_shape)
-        assert latent_dim > 0, f"latent_dim must be positive, got {latent_dim}"
-        super().__init__(latent_dim=latent_dim, obs_shape=list(obs_shape))
+        if latent_dim <= 0:
+            raise ConfigError(f"latent_dim must be positive, got {latent_dim}")
+        super().__init__()
         self.obs_shape = obs_shape
         self.obs_dtype = "uint8"
         self.latent_dim = int(latent_dim)
         d = int(np.prod(obs_shape))
-        assert latent_dim <= d, f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame"
+        if latent_dim > d:
+            raise ConfigError(f"latent_dim={latent_dim} exceeds the {d} pixel values of a frame")
         self.register_buffer("mean", torch.zeros(d))
         self.register_buffer("components", torch.zeros(self.latent_dim, d))
 
     def forward(self, obs: Tensor) -> Tensor:
-        assert obs.shape[1:] == self.obs_shape, (
-            f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}"
-        )
+        if obs.shape[1:] != self.obs_shape:
+            raise ConfigError(
+                f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}"
+            )
         x = obs.reshape(obs.shape[0], -1).float() / 255.0
         return (x - self.mean) @ self.components.T
 
@@ -321,10 +368,10 @@ class HeadBank(nn.Module):
         self, n_heads: int, in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu"
     ) -> None:
         super().__init__()
-        assert n_heads > 0, f"n_heads must be positive, got {n_heads}"
-        assert activation in ("relu", "leaky_relu"), (
-            f"activation must be 'relu' or 'leaky_relu', got {activation!r}"
-        )
+        if n_heads <= 0:
+            raise ConfigError(f"n_heads must be positive, got {n_heads}")
+        if activation not in ("relu", "leaky_relu"):
+            raise ConfigError(f"activation must be 'relu' or 'leaky_relu', got {activation!r}")
         self.n_heads = n_heads
         self.activation = activation
         dims = [in_dim, *hidden, out_dim]
@@ -340,9 +387,10 @@ class HeadBank(nn.Module):
             self.biases.append(nn.Parameter(b))
 
     def forward(self, x: Tensor, heads: Tensor) -> Tensor:
-        assert x.dim() == 3 and x.shape[0] == heads.shape[0], (
-            f"expected x of shape (K', N, in_dim) with K' = len(heads) = {heads.shape[0]}, got {tuple(x.shape)}"
-        )
+        if not (x.dim() == 3 and x.shape[0] == heads.shape[0]):
+            raise ConfigError(
+                f"expected x of shape (K', N, in_dim) with K' = len(heads) = {heads.shape[0]}, got {tuple(x.shape)}"
+            )
         act = nn.functional.relu if self.activation == "relu" else nn.functional.leaky_relu
         n_layers = len(self.weights)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):

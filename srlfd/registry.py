@@ -49,6 +49,7 @@ from torch import nn
 
 from srlfd.errors import RegistryError
 from srlfd.nn import Encoder
+from srlfd.paths import registry_env_folders
 
 try:
     import fcntl
@@ -122,8 +123,7 @@ def user_registry() -> Path:
 
 def _user_folders() -> list[Path]:
     """``$SRLFD_REGISTRY``'s folders if it is set, else ``[user_registry()]``."""
-    env = [Path(p) for p in os.environ.get("SRLFD_REGISTRY", "").split(os.pathsep) if p]
-    return env or [user_registry()]
+    return registry_env_folders() or [user_registry()]
 
 
 def registry_paths() -> list[Path]:
@@ -643,13 +643,15 @@ def _fsync_folder(folder: Path) -> None:
 
 
 def _jsonable(value: Any) -> Any:
-    """Make a card value JSON-safe (tensors and numpy scalars to floats, tuples to lists)."""
+    """Make a card value JSON-safe (tensors, numpy arrays and scalars to numbers, tuples to lists)."""
     if isinstance(value, Mapping):
         return {str(k): _jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_jsonable(v) for v in value]
     if isinstance(value, torch.Tensor):
         return value.item() if value.numel() == 1 else value.tolist()
+    if getattr(value, "ndim", 0) and callable(getattr(value, "tolist", None)):  # numpy array
+        return value.tolist()
     if hasattr(value, "item") and callable(value.item):  # numpy scalar
         return value.item()
     if isinstance(value, Path):
