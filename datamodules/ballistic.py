@@ -13,8 +13,9 @@ Two LightningDataModules:
 Batches are dicts:
 
 * pretraining: ``obs (K', P, T, 2)`` positions in m, ``heads (K',)`` long — the oracle of each group;
+  training batches also carry ``s0_seed`` (0-dim int64), the seed of that iteration's s_0 draws;
 * tracker: ``obs (N, T, 2)`` positions in m, ``vel (N, T, 2)`` velocities in m/s (for the ground-truth
-  baseline), ``dt (N,)`` in s (for the Kalman filter).
+  baseline), ``dt (N,)`` in s (for the Kalman filter); training batches also ``s0_seed``.
 
 Determinism: iteration ``i`` of epoch ``e`` on rank ``r`` is generated from a generator seeded with
 ``(seed + r, e, i)``, so the data is a pure function of the seed, independent of worker scheduling, and DDP ranks
@@ -70,6 +71,13 @@ def _generator(*keys: int) -> torch.Generator:
     for k in keys:
         seed = (seed * 1_000_003 + int(k)) % (2**62)
     return torch.Generator().manual_seed(seed)
+
+
+def draw_s0_seed(gen: torch.Generator) -> Tensor:
+    """The seed (a 0-dim int64 tensor) of a training iteration's s_0 draws, drawn from the iteration's generator
+    after its paths: the s_0 noise is part of the seed's data stream, so a model trained alone and the same seed
+    inside an ensemble (:mod:`srlfd.ensemble`) draw the same s_0."""
+    return torch.randint(0, 2**62, (), generator=gen)
 
 
 def _uniform(shape: tuple[int, ...], lo: float, hi: float, gen: torch.Generator) -> Tensor:
@@ -238,11 +246,17 @@ class BallisticDataModule(_BaseBallistic):
             f"paths, y0 ~ U[0, 30] m, T = {self.n_positions} positions, path seed = {self.seed} (+ rank)"
         )
 
-    def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
+    def draw_iteration(self, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
+        """The random draws of one training iteration, in order: ``heads (K',)`` (the iteration's oracles),
+        ``y0 (K', P)`` launch heights in m, and the s_0 seed (:func:`draw_s0_seed`)."""
         heads = torch.randperm(self.n_oracles, generator=gen)[: self.tasks_per_batch]
         y0 = _uniform((self.tasks_per_batch, self.paths_per_task), *Y0_RANGE, gen)
+        return heads, y0, draw_s0_seed(gen)
+
+    def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
+        heads, y0, s0_seed = self.draw_iteration(gen)
         tr = trajectories(self.v0[heads, None], self.alpha0[heads, None], y0, self.n_positions)
-        return {"obs": tr.pos, "heads": heads}
+        return {"obs": tr.pos, "heads": heads, "s0_seed": s0_seed}
 
     def _val_batch(self) -> dict[str, Tensor]:
         y0 = torch.tensor(VAL_Y0).expand(self.n_oracles, len(VAL_Y0))
@@ -293,7 +307,9 @@ class BallisticTrackerDataModule(_BaseBallistic):
         self.dataset_id = f"generated:ballistic-tracker-{train_law}"
 
     def _make_train_batch(self, gen: torch.Generator) -> dict[str, Tensor]:
-        return random_paths(self.batch_size, gen, self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law])
+        batch = random_paths(self.batch_size, gen, self.n_positions, *TRACKER_TRAIN_LAWS[self.train_law])
+        batch["s0_seed"] = draw_s0_seed(gen)
+        return batch
 
     def standardizer_batch(self, n_paths: int = 4096) -> dict[str, Tensor]:
         """``n_paths`` paths of the training law, from their own stream of the seed, for the tracker's state

@@ -14,6 +14,7 @@ from typing import Any
 import torch
 from torch import Tensor
 
+from srlfd.envs.ballistic import tracking_error
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.models.registry import register_method
@@ -25,6 +26,7 @@ __all__ = [
     "RecurrentSRLfD",
     "adam_with_schedule",
     "log_this_step",
+    "s0_generator",
     "supervised_states",
     "supervised_targets",
 ]
@@ -37,6 +39,13 @@ def log_this_step(module: Any) -> bool:
         return False
     every = trainer.log_every_n_steps
     return bool(trainer.fast_dev_run) or (every > 0 and (module.global_step + 1) % every == 0)
+
+
+def s0_generator(batch: dict[str, Tensor]) -> torch.Generator | None:
+    """The generator of a training batch's s_0 draws: seeded by its ``s0_seed`` (the ballistic datamodules draw one
+    per iteration from the iteration's stream); ``None`` (the global RNG) for a batch without one."""
+    seed = batch.get("s0_seed")
+    return None if seed is None else torch.Generator().manual_seed(int(seed))
 
 
 def supervised_states(states: Tensor) -> Tensor:
@@ -143,10 +152,12 @@ class RecurrentSRLfD(RepresentationModule):
 
     def _shared_step(self, batch: dict[str, Tensor], stage: str) -> dict[str, Tensor]:
         obs, heads = batch["obs"], batch["heads"]
-        # Training draws s_0 from the global RNG (seeded by seed_everything); validation from a fixed generator.
-        gen = torch.Generator().manual_seed(self.val_seed) if stage != "train" else None
+        # Training draws s_0 from the batch's own stream (``s0_seed``, a function of the data seed and iteration, so
+        # an ensemble member draws the same s_0 as the lone run; the global RNG for batches without one);
+        # validation from a fixed generator, so the metric is a deterministic function of the weights.
+        gen = torch.Generator().manual_seed(self.val_seed) if stage != "train" else s0_generator(batch)
         pred = self.predict_next(obs, heads, generator=gen)
-        loss = ((pred - supervised_targets(obs)) ** 2).sum(-1).mean()
+        loss = tracking_error(pred, supervised_targets(obs))
         if stage == "train":
             return {"loss": loss}
         return {"loss": loss, "tracking_error": loss}

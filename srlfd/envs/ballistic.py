@@ -110,9 +110,17 @@ def draw_oracles(n_oracles: int, seed: int) -> tuple[Tensor, Tensor]:
     return v0.float(), alpha0.float()
 
 
-def tracking_error(pred: Tensor, target: Tensor) -> Tensor:
-    """The paper's metric: mean over predictions of the squared L2 distance (m²); shapes ``(..., 2)``."""
-    return ((pred - target) ** 2).sum(-1).mean()
+def tracking_error(pred: Tensor, target: Tensor, keep_dims: int = 0) -> Tensor:
+    """The paper's metric: mean over predictions of the squared L2 distance (m²); shapes ``(..., 2)``.
+
+    The one definition of the tracking error (pretraining loss, tracker loss and validation metric, Kalman
+    baseline, ensembles). ``keep_dims`` leading axes are kept (not averaged): ``keep_dims=1`` on ``(M, ..., 2)``
+    gives one error per ensemble member, ``(M,)``; ``0`` gives the scalar.
+    """
+    sq = ((pred - target) ** 2).sum(-1)
+    if keep_dims == 0:
+        return sq.mean()
+    return sq.flatten(keep_dims).mean(-1)
 
 
 def kalman_predictions(

@@ -12,7 +12,8 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 
-from srlfd.models.recurrent import log_this_step
+from srlfd.envs.ballistic import tracking_error
+from srlfd.models.recurrent import log_this_step, s0_generator, supervised_states, supervised_targets
 from srlfd.nn import mlp
 from srlfd.optim import LR_SCHEDULES, adam_with_schedule
 
@@ -124,12 +125,12 @@ class TrackerModule(L.LightningModule):
             self.fit_standardizer(make(), torch.Generator().manual_seed(self.val_seed + 1))
 
     def _error(self, batch: dict[str, Tensor], generator: torch.Generator | None) -> Tensor:
-        s = self.states(batch, generator=generator)[:, 1:-1]  # s_1 .. s_{T-2}
+        s = supervised_states(self.states(batch, generator=generator))  # s_1 .. s_{T-2}
         s = (s - self.state_mean) / self.state_std
-        return ((self.psi(s) - batch["obs"][:, 2:]) ** 2).sum(-1).mean()
+        return tracking_error(self.psi(s), supervised_targets(batch["obs"]))
 
     def training_step(self, batch: dict[str, Tensor], batch_idx: int) -> Tensor:
-        loss = self._error(batch, None)
+        loss = self._error(batch, s0_generator(batch))
         if log_this_step(
             self
         ):  # self.log costs about as much as this whole step: only when the logger writes

@@ -298,6 +298,53 @@ def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None)
     return EncoderStates(phi, trainable=False), state_dim_of(phi), card
 
 
+def _tracker_module(states_module: Any, s_dim: int, seed: int, budget: TrackerBudget, hidden: int) -> Any:
+    """psi_new on ``states_module``, initialised from ``torch.manual_seed(seed)`` (after the states are built)."""
+    import torch
+
+    from srlfd.transfer._tracker_impl import TrackerModule
+
+    torch.manual_seed(seed)
+    return TrackerModule(
+        states_module,
+        s_dim,
+        lr=budget.lr,
+        hidden=hidden,
+        lr_schedule=budget.lr_schedule,
+        standardize=budget.standardize,
+    )
+
+
+def build_tracker(
+    encoder: str,
+    seed: int,
+    budget: TrackerBudget,
+    state_dim: int = 4,
+    hidden: int = 32,
+    registry: str | None = None,
+) -> tuple[Any, dict[str, Any] | None]:
+    """``(TrackerModule, encoder card or None)`` exactly as :func:`train_tracker` starts it (same seeding), with its
+    standardisation fitted when the budget asks for it — the start of an ensemble member
+    (:class:`srlfd.ensemble.EnsembleTracker`). Not for ``kalman`` (nothing to train)."""
+    import lightning as L
+    import torch
+
+    from srlfd.datamodules.ballistic import BallisticTrackerDataModule
+
+    if encoder == "kalman":
+        raise SrlfdError("the Kalman baseline has no tracker to train; use train_tracker('kalman')")
+    check_inputs(seed, budget, state_dim if encoder in ("random", "end-to-end") else 4, hidden)
+    L.seed_everything(seed, workers=True, verbose=False)
+    states_module, s_dim, card = _build_states(encoder, state_dim, seed, registry)
+    module = _tracker_module(states_module, s_dim, seed, budget, hidden)
+    if budget.standardize:  # what TrackerModule.on_fit_start does in a lone run
+        data = BallisticTrackerDataModule(
+            iterations_per_epoch=budget.iterations_per_epoch, seed=seed, train_law=budget.train_law
+        )
+        module.fit_standardizer(data.standardizer_batch(), torch.Generator().manual_seed(module.val_seed + 1))
+    return module, card
+
+
 def train_tracker(
     encoder: str,
     seed: int = 0,
@@ -331,7 +378,6 @@ def train_tracker(
     import shutil
 
     import lightning as L
-    import torch
 
     from srlfd.runs import make_logger, run_dir
 
@@ -366,18 +412,9 @@ def train_tracker(
         epochs = 0
     else:
         from srlfd.datamodules.ballistic import BallisticTrackerDataModule
-        from srlfd.transfer._tracker_impl import TrackerModule
 
         assert states_module is not None
-        torch.manual_seed(seed)
-        module = TrackerModule(
-            states_module,
-            s_dim,
-            lr=budget.lr,
-            hidden=hidden,
-            lr_schedule=budget.lr_schedule,
-            standardize=budget.standardize,
-        )
+        module = _tracker_module(states_module, s_dim, seed, budget, hidden)
         data = BallisticTrackerDataModule(
             iterations_per_epoch=budget.iterations_per_epoch, seed=seed, train_law=budget.train_law
         )
