@@ -9,6 +9,7 @@ import lightning as L
 import pytest
 import torch
 
+from srlfd.ballistic_budgets import PretrainBudget
 from srlfd.callbacks import ExportEncoder
 from srlfd.cli import main
 from srlfd.datamodules.ballistic import BallisticDataModule
@@ -175,7 +176,11 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     import srlfd.reproduce.ballistic as rb
     import srlfd.transfer.tracker as tr
 
-    monkeypatch.setitem(rb.PRETRAIN_BUDGETS, "quick", rb.PretrainBudget(4, 2, 1, 1e-2))
+    monkeypatch.setitem(
+        rb.PRETRAIN_BUDGETS,
+        "quick",
+        PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
+    )
     monkeypatch.setitem(tr.TRACKER_BUDGETS, "quick", TINY)
     monkeypatch.setattr(rb, "K_SWEEP", (2, 6))
     monkeypatch.setattr(rb, "SD_SWEEP", (3, 4))
@@ -185,11 +190,20 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     )  # ships srlfd-ballistic-*: must stay untouched
     zoo_before = [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")]
     tables = [
-        rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
+        rb.reproduce(
+            "quick",
+            seeds=2,
+            sweep_seeds=1,
+            wide_seeds=1,
+            out=tmp_path / f"runs{i}",
+            report=tmp_path / f"rep{i}",
+        )
         for i in range(2)
     ]
-    assert tables[0] == tables[1]
-    assert set(tables[0]) == {"table2a", "table2b", "table2c"}
+    assert tables[0] == tables[1], "the same command twice must give identical tables"
+    assert set(tables[0]) == {"table2a", "table2a-wide", "table2b", "table2c"}
+    assert "| `ground-truth` < `srlfd-s4-k6` |" in tables[0]["table2a"]  # the orderings, with a verdict
+    assert any(v in tables[0]["table2a"] for v in ("**holds**", "**tie**", "**reversed**"))
     for key in (
         "srlfd-s4-k6",
         "kalman",
@@ -218,10 +232,14 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         "random-ballistic-s4",
     ):
         card = json.loads((reg / f"{name}.json").read_text())
-        assert card["command"] == "srlfd reproduce ballistic --budget quick --seeds 1 --sweep-seeds 1"
+        assert card["command"] == (
+            "srlfd reproduce ballistic --budget quick --seeds 2 --sweep-seeds 1 --wide-seeds 1"
+        )
         assert card["budget"] == "quick" and card["config"] and card["seed"] == 0
         tracker = card["transfer"]["tracker"]
         assert tracker["seeds"] == [0] and tracker["command"] == card["command"]
+        seeds = [0, 1] if name in ("srlfd-ballistic-s4-k6", "random-ballistic-s4") else [0]
+        assert tracker["over_seeds"]["seeds"] == seeds
         summary_dir = {
             "srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6",
             "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
@@ -438,13 +456,19 @@ def test_tracker_summary_says_which_encoder_file_was_loaded(registry: Path, tmp_
 
 def test_quick_config_is_the_reproductions_quick_budget():
     """One quick budget: `srlfd fit --config configs/ballistic/srlfd-quick.yaml` trains what the quick reproduction
-    (and so the shipped ballistic zoo) trains."""
+    (and so the shipped ballistic zoo) trains: the file is generated from srlfd.ballistic_budgets, and its values
+    are the budget's."""
     import yaml
 
-    from srlfd.reproduce.ballistic import PRETRAIN_BUDGETS
+    from srlfd.ballistic_budgets import PRETRAIN_BUDGETS, quick_config_yaml
 
+    path = next(p for p in CONFIGS if p.name == "srlfd-quick.yaml")
+    assert path.read_text() == quick_config_yaml(), (
+        "configs/ballistic/srlfd-quick.yaml is stale: python -m srlfd.ballistic_budgets > "
+        "configs/ballistic/srlfd-quick.yaml"
+    )
     budget = PRETRAIN_BUDGETS["quick"]
-    cfg = yaml.safe_load(next(p for p in CONFIGS if p.name == "srlfd-quick.yaml").read_text())
+    cfg = yaml.safe_load(path.read_text())
     stop = next(c for c in cfg["trainer"]["callbacks"] if c["class_path"].endswith("EarlyStopping"))
     assert cfg["data"]["init_args"]["iterations_per_epoch"] == budget.iterations_per_epoch
     assert cfg["trainer"]["max_epochs"] == budget.max_epochs

@@ -1,22 +1,29 @@
-"""``srlfd reproduce ballistic``: the paper's §5 experiment end to end (Table 2 and Figure 4).
+"""``srlfd reproduce ballistic``: the paper's §5 experiment end to end (Table 2, Figure 4), over 10 seeds.
 
-For each seed: pretrain recurrent SRLfD (K = 6, S_d = 4), export it to ``<out>/registry/seed<N>/``, train the
-tracker on it, and run the five baselines (ground truth, Kalman, position, end-to-end, random) through
-``srlfd transfer tracker``'s code. Then the K sweep {1, 2, 4, 6, 8} (S_d = 4) and the S_d sweep
-{2, …, 20} (K = 6), each point a pretraining + tracker. Runs land in the shared layout::
+Runs, every one the same as its lone ``srlfd fit`` / ``srlfd transfer tracker`` run (:mod:`srlfd.ensemble`: one
+Lightning run trains the seeds and same-shaped configurations of a row as one vectorised model):
 
-    <out>/pretrain/ballistic/srlfd-s<S>-k<K>/seed<N>/       SRLfD pretraining (TensorBoard, best checkpoint)
-    <out>/transfer/ballistic/<method>/seed<N>/              Table 2a: SRLfD and the baselines
-    <out>/transfer/ballistic-sweep-k/srlfd-s4-k<K>/seed<N>/ Table 2b
+* SRLfD pretraining (K = 6, S_d = 4) for Table 2a's seeds, the K sweep {1, 2, 4, 6, 8} (S_d = 4) and the S_d sweep
+  {2, …, 20} (K = 6) for the sweep seeds, each exported to ``<out>/registry/seed<N>/``;
+* the tracker psi_new on every SRLfD encoder and the five baselines (ground truth, Kalman, position, end-to-end,
+  random), with the paper's 32 hidden units (Table 2a) and with 128 (Table 2a-wide, ``--wide-seeds``).
+
+Runs land in the shared layout::
+
+    <out>/pretrain/ballistic/srlfd-s<S>-k<K>/seed<N>/        SRLfD pretraining (TensorBoard: val/tracking_error)
+    <out>/transfer/ballistic/<method>/seed<N>/               Table 2a: SRLfD and the baselines
+    <out>/transfer/ballistic-wide/<method>/seed<N>/          Table 2a-wide: the same with 128 hidden units
+    <out>/transfer/ballistic-sweep-k/srlfd-s4-k<K>/seed<N>/  Table 2b
     <out>/transfer/ballistic-sweep-sd/srlfd-s<S>-k6/seed<N>/ Table 2c
 
-and the tables (mean ± std, 95 % bootstrap CI and IQM over seeds, ×10⁻³ m², paper column beside) and box plots are written by
-:func:`srlfd.compare.report` under ``--report``. ``--jobs N`` runs independent jobs as N processes with one torch
-thread each; every job seeds itself, so the numbers do not depend on N or on scheduling. ``--launcher local|slurm``
-submits the same jobs (the ``--job I`` lines of ``--dry-run``) through submitit (:func:`srlfd.launch.launch`):
-processes on this machine or a SLURM array (``--jobs`` at once), then writes the tables here. Each ``--job I`` run
-leaves its summaries in ``<out>/jobs/job<I>.json``, which ``--report-only`` and the launcher gather into
-``summaries.json``.
+and the tables (mean ± std, 95 % bootstrap CI and IQM over seeds, ×10⁻³ m², paper column beside), the paper's
+orderings with the bootstrap interval of each difference and a verdict (:func:`orderings`), and box plots go under
+``--report``. The plan is two phases of independent jobs (phase 1: pretraining and the baselines' trackers;
+phase 2: the trackers on the phase-1 encoders); ``--jobs N`` runs a phase's jobs as N processes with one torch
+thread each. Every member seeds itself, so the numbers depend neither on N nor on scheduling. ``--launcher
+local|slurm`` submits the same jobs (the ``--job I`` lines of ``--dry-run``) through submitit
+(:func:`srlfd.launch.launch`), one phase after the other. Each ``--job I`` run leaves its summaries in
+``<out>/jobs/job<I>.json``, which ``--report-only`` and the launcher gather into ``summaries.json``.
 
 Import-light: torch and Lightning are imported inside the functions.
 """
@@ -26,14 +33,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from srlfd.ballistic_budgets import PRETRAIN_BUDGETS, TRACKER_BUDGETS
 from srlfd.errors import SrlfdError
 from srlfd.runs import quiet_lightning
-from srlfd.transfer.tracker import BASELINES, TRACKER_BUDGETS, TrackerBudget
 
 K_SWEEP = (1, 2, 4, 6, 8)
 """Numbers of oracles of Table 2b (S_d = 4)."""
@@ -45,6 +53,11 @@ KALMAN_ALT_NAME, KALMAN_ALT_VAR = "kalman-pvar1", 1.0
 """Table 2a also shows the Kalman filter with an initial position variance of 1 m² (ours is 0 m²)."""
 SCALE = 1e3
 """Tables report tracking errors in 10⁻³ m², as the paper does."""
+
+WIDE_HIDDEN = 128
+"""Hidden width of Table 2a-wide's trackers (the paper's is 32): the capacity effect on ground truth."""
+BASELINE_TRACKERS = ("ground-truth", "position", "random", "end-to-end")
+"""The baselines that train a tracker (Kalman needs none)."""
 
 #: paper Table 2 (×10⁻³), keyed by run group: mean, std over 10 runs
 PAPER_TABLE2A: dict[str, list[float]] = {
@@ -77,26 +90,9 @@ PAPER_TABLE2C: dict[str, list[float]] = {
 }
 
 
-PretrainBudget = TrackerBudget
-"""How long SRLfD pretrains: the same fields as a tracker's budget (iterations per epoch, epochs, patience, lr,
-lr_schedule), validated on ``val/tracking_error``."""
-
-
-PRETRAIN_BUDGETS: dict[str, PretrainBudget] = {
-    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4; max_epochs only bounds a runaway run.
-    "paper": PretrainBudget(iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4),
-    # 36 000 iterations at a 300x larger learning rate, annealed to 0 (the best checkpoint is exported: 3e-2 is
-    # noisy early on). The cosine schedule sets the run's length, so early stopping never cuts it short: at 12 000
-    # iterations the heads were still coarse and the S_d = 4 state kept only part of the horizontal velocity
-    # (probe_r2_dx 0.78 vs 0.997 at 36 000; docs/notes/ballistic.md).
-    "quick": PretrainBudget(
-        iterations_per_epoch=500, max_epochs=72, patience=72, lr=3e-2, lr_schedule="cosine"
-    ),
-    # Seconds: exercises the plumbing only (tests); its numbers mean nothing.
-    "smoke": PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
-}
-DEFAULT_SEEDS = {"quick": 3, "paper": 10, "smoke": 1}
-DEFAULT_SWEEP_SEEDS = {"quick": 1, "paper": 10, "smoke": 0}
+DEFAULT_SEEDS = {"quick": 10, "paper": 10, "smoke": 1}
+DEFAULT_SWEEP_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
+DEFAULT_WIDE_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,17 +100,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--budget",
         choices=sorted(PRETRAIN_BUDGETS),
         default="quick",
-        help="quick: ~30 min for all tables on 2 idle CPU cores (Table 2a alone: --sweep-seeds 0); "
+        help="quick: every table in minutes on 2 CPU cores (srlfd.ballistic_budgets); "
         "paper: 10 000 iterations per epoch, Adam 1e-4, patience 40 (days)",
     )
     parser.add_argument(
-        "--seeds", type=int, default=None, help="seeds 0..N-1 for Table 2a (default: 3 quick, 10 paper)"
+        "--seeds", type=int, default=None, help="seeds 0..N-1 for Table 2a (default: 10, the paper's)"
     )
     parser.add_argument(
         "--sweep-seeds",
         type=int,
         default=None,
-        help="seeds of the K and S_d sweeps (default: 1 quick, 10 paper); 0 skips the sweeps",
+        help="seeds of the K and S_d sweeps (default: 3 quick, 10 paper); 0 skips the sweeps",
+    )
+    parser.add_argument(
+        "--wide-seeds",
+        type=int,
+        default=None,
+        help=f"seeds of Table 2a-wide, the same rows with {WIDE_HIDDEN}-unit trackers (default: 3 quick, 10 "
+        "paper); 0 skips it",
     )
     parser.add_argument(
         "--out", default="runs", help="runs folder (pretrain/, transfer/, registry/ go under it)"
@@ -185,6 +188,9 @@ def run(args: argparse.Namespace) -> int:
         raise SrlfdError(f"--seeds must be positive, got {seeds}")
     if sweep_seeds < 0:
         raise SrlfdError(f"--sweep-seeds must be non-negative, got {sweep_seeds}")
+    wide_seeds = DEFAULT_WIDE_SEEDS[args.budget] if args.wide_seeds is None else args.wide_seeds
+    if wide_seeds < 0:
+        raise SrlfdError(f"--wide-seeds must be non-negative, got {wide_seeds}")
     if args.jobs <= 0:
         raise SrlfdError(f"--jobs must be positive, got {args.jobs}")
     if args.kalman_position_var < 0:
@@ -214,50 +220,525 @@ def run(args: argparse.Namespace) -> int:
         launch_folder=args.launch_folder,
         timeout_min=args.timeout_min,
         slurm=slurm,
+        wide_seeds=wide_seeds,
     )
     return 0
 
 
-def plan(seeds: int, sweep_seeds: int) -> list[dict[str, Any]]:
-    """Every job, longest first: SRLfD pretraining + tracker jobs, then the baselines.
+def _plan_pretrain(seeds: int, sweep_seeds: int) -> list[list[dict[str, Any]]]:
+    """The pretraining members, grouped into ensembles: one group per batch shape (K' = min(K, 6)), the S_d sweep
+    split in two by state size (zero padding a 2-state model to 20 would cost it the 20-state model's matmuls)."""
+    main = [{"seed": s, "k": MAIN_K, "sd": MAIN_SD} for s in range(seeds)]
+    k6 = main + [
+        {"seed": s, "k": k, "sd": MAIN_SD}
+        for s in range(sweep_seeds)
+        for k in K_SWEEP
+        if k >= MAIN_K and k != MAIN_K
+    ]
+    groups = [k6]
+    for k in K_SWEEP:
+        if k < MAIN_K:
+            groups.append([{"seed": s, "k": k, "sd": MAIN_SD} for s in range(sweep_seeds)])
+    small = [sd for sd in SD_SWEEP if sd != MAIN_SD and sd <= 8]
+    large = [sd for sd in SD_SWEEP if sd != MAIN_SD and sd > 8]
+    for sizes in (small, large):
+        groups.append([{"seed": s, "k": MAIN_K, "sd": sd} for s in range(sweep_seeds) for sd in sizes])
+    return [g for g in groups if g]
 
-    The sweeps' (K = 6, S_d = 4) point is the main run of the same seed (copied, not re-run).
+
+def plan(seeds: int, sweep_seeds: int, wide_seeds: int = 0) -> list[list[dict[str, Any]]]:
+    """The jobs, in two phases (a phase's jobs are independent; phase 2 reads phase 1's encoders).
+
+    A job is ``{"kind": "pretrain" | "trackers" | "kalman", "members": [...]}``; a ``pretrain`` or ``trackers``
+    job is one ensemble run (:mod:`srlfd.ensemble`). The sweeps' (K = 6, S_d = 4) point is the main run of the same
+    seed (copied into the sweep tables, not re-run).
     """
-    jobs: list[dict[str, Any]] = []
-    for seed in range(seeds):
-        jobs.append({"kind": "srlfd", "k": MAIN_K, "sd": MAIN_SD, "seed": seed, "experiment": "ballistic"})
-    for seed in range(sweep_seeds):
-        jobs += [
-            {"kind": "srlfd", "k": k, "sd": MAIN_SD, "seed": seed, "experiment": "ballistic-sweep-k"}
-            for k in K_SWEEP
-            if k != MAIN_K
-        ]
-        jobs += [
-            {"kind": "srlfd", "k": MAIN_K, "sd": sd, "seed": seed, "experiment": "ballistic-sweep-sd"}
-            for sd in SD_SWEEP
-            if sd != MAIN_SD
-        ]
-    jobs.sort(key=lambda j: -j["sd"])  # big states first: better packing over processes
-    for seed in range(seeds):
-        jobs += [
-            {"kind": "baseline", "encoder": b, "seed": seed, "experiment": "ballistic"} for b in BASELINES
-        ]
-        # The other Kalman convention, for the record (instant): initial position variance 1 m² instead of 0.
-        jobs.append(
+    phase1: list[dict[str, Any]] = [
+        {"kind": "pretrain", "members": g} for g in _plan_pretrain(seeds, sweep_seeds)
+    ]
+    for experiment, n, hidden in (("ballistic", seeds, 32), ("ballistic-wide", wide_seeds, WIDE_HIDDEN)):
+        # two ensembles per width (the state-only baselines; those with a phi), so two processes share the work
+        for kinds in (BASELINE_TRACKERS[:2], BASELINE_TRACKERS[2:]):
+            members = [
+                {"encoder": b, "seed": s, "experiment": experiment, "hidden": hidden}
+                for b in kinds
+                for s in range(n)
+            ]
+            if members:
+                phase1.append({"kind": "trackers", "hidden": hidden, "members": members})
+    kalman = []
+    for experiment, n in (("ballistic", seeds), ("ballistic-wide", wide_seeds)):
+        for s in range(n):
+            kalman.append({"seed": s, "experiment": experiment, "name": None, "kalman_position_var": None})
+            # The other convention, for the record: initial position variance 1 m² instead of 0.
+            kalman.append(
+                {
+                    "seed": s,
+                    "experiment": experiment,
+                    "name": KALMAN_ALT_NAME,
+                    "kalman_position_var": KALMAN_ALT_VAR,
+                }
+            )
+    phase1.append({"kind": "kalman", "members": kalman})
+    phase2: list[dict[str, Any]] = []
+    main = [
+        {"encoder": _srlfd_name(MAIN_K, MAIN_SD), "seed": s, "experiment": "ballistic"} for s in range(seeds)
+    ]
+    sweep_k = [
+        {"encoder": _srlfd_name(k, MAIN_SD), "seed": s, "experiment": "ballistic-sweep-k"}
+        for s in range(sweep_seeds)
+        for k in K_SWEEP
+        if k != MAIN_K
+    ]
+    phase2.append({"kind": "trackers", "hidden": 32, "members": [m | {"hidden": 32} for m in main + sweep_k]})
+    sd_members = [
+        {"encoder": _srlfd_name(MAIN_K, sd), "seed": s, "experiment": "ballistic-sweep-sd", "hidden": 32}
+        for s in range(sweep_seeds)
+        for sd in SD_SWEEP
+        if sd != MAIN_SD
+    ]
+    if sd_members:
+        phase2.append({"kind": "trackers", "hidden": 32, "members": sd_members})
+    if wide_seeds:
+        wide = [
             {
-                "kind": "baseline",
-                "encoder": "kalman",
-                "seed": seed,
-                "experiment": "ballistic",
-                "name": KALMAN_ALT_NAME,
-                "kalman_position_var": KALMAN_ALT_VAR,
+                "encoder": _srlfd_name(MAIN_K, MAIN_SD),
+                "seed": s,
+                "experiment": "ballistic-wide",
+                "hidden": WIDE_HIDDEN,
+            }
+            for s in range(wide_seeds)
+        ]
+        phase2.append({"kind": "trackers", "hidden": WIDE_HIDDEN, "members": wide})
+    return [sorted(phase1, key=_cost, reverse=True), sorted(phase2, key=_cost, reverse=True)]
+
+
+def _cost(job: dict[str, Any]) -> float:
+    """Rough relative cost of a job (to start the longest first)."""
+    if job["kind"] == "kalman":
+        return 0.0
+    return len(job["members"]) * (job.get("hidden", 32) / 32) ** 0.8
+
+
+def _srlfd_name(k: int, sd: int) -> str:
+    return f"srlfd-ballistic-s{sd}-k{k}"
+
+
+def _log_epochs(loggers: list[Any], iterations_per_epoch: int) -> Any:
+    """An ensemble epoch hook writing each active member's ``val/tracking_error`` to its own TensorBoard run."""
+
+    def hook(module: Any, errors: list[float]) -> None:
+        step = (module.current_epoch + 1) * iterations_per_epoch - 1
+        for m, err in enumerate(errors):
+            if module.book.epochs[m] == module.current_epoch + 1:  # recorded this epoch: still active
+                loggers[m].log_metrics({"val/tracking_error": err}, step=step)
+
+    return hook
+
+
+def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str) -> list[dict[str, Any]]:
+    """One pretraining ensemble: train, export every member's best weights with its card, log its curve."""
+    import yaml
+
+    from srlfd.callbacks import export_module
+    from srlfd.datamodules.ballistic import BallisticDataModule
+    from srlfd.ensemble import EnsembleSRLfD, PretrainEnsembleData, PretrainMember, fit_ensemble
+    from srlfd.runs import make_logger, run_dir
+
+    budget = PRETRAIN_BUDGETS[budget_name]
+    t0 = time.perf_counter()
+    members = [PretrainMember(m["seed"], m["k"], m["sd"]) for m in job["members"]]
+    loggers = []
+    for mb in members:
+        path = run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed)
+        if path.exists():
+            shutil.rmtree(path)  # one run per folder, so re-runs give the same events
+        data = BallisticDataModule(n_oracles=mb.n_heads, iterations_per_epoch=1, seed=mb.seed)
+        params = {
+            "budget": budget_name,
+            **asdict(budget),
+            "dataset_id": data.dataset_id,
+            "ensemble": len(members),
+        }
+        loggers.append(
+            make_logger(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed, params)
+        )
+    model = EnsembleSRLfD(members, lr=budget.lr, lr_schedule=budget.lr_schedule, patience=budget.patience)
+    model.epoch_hooks.append(_log_epochs(loggers, budget.iterations_per_epoch))
+    trainer = fit_ensemble(
+        model, PretrainEnsembleData(members, budget.iterations_per_epoch), budget.max_epochs
+    )
+    model.load_best()
+    duration = time.perf_counter() - t0
+    results = []
+    for m, mb in enumerate(members):
+        loggers[m].finalize("success")
+        lone = model.member_model(m)
+        data = BallisticDataModule(n_oracles=mb.n_heads, iterations_per_epoch=1, seed=mb.seed)
+        metrics = lone.evaluate(data.val_dataloader())
+        name = _srlfd_name(mb.n_heads, mb.state_dim)
+        registry = out / "registry" / f"seed{mb.seed}"
+        card = export_module(
+            lone,
+            name=name,
+            registry=str(registry),
+            overwrite=True,
+            metrics=metrics,
+            budget=budget_name,
+            config=yaml.safe_dump(
+                fit_config(mb.n_heads, mb.state_dim, mb.seed, budget_name), sort_keys=False
+            ),
+            extra={
+                "command": command,
+                "seed": mb.seed,
+                "dataset_id": data.dataset_id,
+                "oracles_v0_alpha_deg": data.oracle_table(),
+                "dataset": data.dataset_description(),
+                "epochs": model.book.epochs[m],
+                "best_epoch": model.book.best_epoch[m],
+                "global_step": trainer.global_step,
+                "precision": "32-true",
+                "fit_wall_s": round(duration, 1),
+                "checkpoint": None,
+                "ensemble": {
+                    "members": len(members),
+                    "note": "trained in one vectorised run with the other members (srlfd.ensemble); the weights "
+                    "are those of the lone run of this seed (tests/test_ensemble.py)",
+                },
+            },
+        )
+        results.append(
+            {
+                "phase": "pretrain",
+                "name": name,
+                "seed": mb.seed,
+                "k": mb.n_heads,
+                "state_dim": mb.state_dim,
+                "val_tracking_error_best": model.book.best[m],
+                "epochs": model.book.epochs[m],
+                "duration_s": duration,
+                "run_dir": str(
+                    run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed)
+                ),
+                "card": str(card),
             }
         )
-    return jobs
+    return results
+
+
+def _tracker_job(job: dict[str, Any], budget_name: str, out: Path, command: str) -> list[dict[str, Any]]:
+    """One tracker ensemble: every member's curve in its own run folder, its ``summary.json``, and the result on
+    its encoder's card (SRLfD encoders; the random baseline's phi is exported with it)."""
+    from srlfd.ensemble import EnsembleTracker, TrackerEnsembleData, TrackerMember, fit_ensemble
+    from srlfd.runs import make_logger, run_dir
+    from srlfd.transfer.tracker import build_tracker, method_spec, tracker_params, write_summary
+
+    budget = TRACKER_BUDGETS[budget_name]
+    t0 = time.perf_counter()
+    members = []
+    for spec in job["members"]:
+        encoder, seed = spec["encoder"], spec["seed"]
+        registry = out / "registry" / f"seed{seed}"
+        reg = None if encoder in BASELINE_TRACKERS else str(registry)
+        module, card = build_tracker(
+            encoder, seed, budget, state_dim=MAIN_SD, hidden=spec["hidden"], registry=reg
+        )
+        kind = encoder if encoder in ("ground-truth", "position", "end-to-end") else "frozen"
+        states = module.states
+        members.append(TrackerMember(kind, seed, module, getattr(states, "encoder", None), key=(spec, card)))
+    model = EnsembleTracker(members, budget.lr, budget.lr_schedule, budget.patience)
+    loggers, paths, params_of = [], [], []
+    for mb in model.members:
+        spec, card = mb.key
+        method, spec_dim, spec_k = method_spec(spec["encoder"], MAIN_SD, card)
+        path = run_dir(out, "transfer", spec["experiment"], method, spec_dim, spec_k, mb.seed)
+        if path.exists():
+            shutil.rmtree(path)
+        s_dim = int(mb.tracker.state_mean.shape[0])
+        hp = {"pretrain_name": spec["encoder"]} if card else {}
+        params = tracker_params(spec["encoder"], budget_name, budget, s_dim, spec["hidden"], hparams=hp)
+        params["ensemble"] = len(members)
+        paths.append(path)
+        params_of.append(params)
+        loggers.append(
+            make_logger(out, "transfer", spec["experiment"], method, spec_dim, spec_k, mb.seed, params)
+        )
+    model.epoch_hooks.append(_log_epochs(loggers, budget.iterations_per_epoch))
+    data = TrackerEnsembleData(
+        [mb.seed for mb in model.members], budget.iterations_per_epoch, budget.train_law
+    )
+    fit_ensemble(model, data, budget.max_epochs)
+    duration = time.perf_counter() - t0
+    results = []
+    for m, mb in enumerate(model.members):
+        spec, card = mb.key
+        loggers[m].finalize("success")
+        summary = write_summary(
+            paths[m], mb.seed, params_of[m], model.book.history[m], model.book.epochs[m], duration, card
+        )
+        if spec["hidden"] == 32 and spec["experiment"] != "ballistic-wide":
+            registry = out / "registry" / f"seed{mb.seed}"
+            if spec["encoder"] == "random":  # ship the random phi too, with the error its tracker reached
+                _record_transfer(
+                    export_random_baseline(MAIN_SD, mb.seed, registry, command, budget_name),
+                    summary,
+                    registry,
+                    command,
+                )
+            elif card is not None:
+                _record_transfer(spec["encoder"], summary, registry, command)
+        results.append(summary)
+    return results
+
+
+def _kalman_job(
+    job: dict[str, Any], budget_name: str, out: Path, kalman_position_var: float
+) -> list[dict[str, Any]]:
+    from srlfd.transfer.tracker import train_tracker
+
+    results = []
+    for spec in job["members"]:
+        var = spec["kalman_position_var"]
+        results.append(
+            train_tracker(
+                "kalman",
+                seed=spec["seed"],
+                budget=TRACKER_BUDGETS[budget_name],
+                budget_name=budget_name,
+                kalman_position_var=kalman_position_var if var is None else var,
+                out=out,
+                experiment=spec["experiment"],
+                name=spec["name"],
+            )
+        )
+    return results
+
+
+def run_job(
+    job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float, command: str | None = None
+) -> list[dict[str, Any]]:
+    """One job (a process-pool task): returns the summaries it produced.
+
+    ``command`` is the ``srlfd reproduce ballistic …`` line being run; it goes on every card this job writes.
+    """
+    import torch
+
+    torch.set_num_threads(1)  # one thread per job: same numbers whatever --jobs is, and no oversubscription
+    quiet_lightning()
+    command = command or f"srlfd reproduce ballistic --budget {budget_name}"
+    if job["kind"] == "pretrain":
+        res = _pretrain_job(job, budget_name, Path(out), command)
+        for r in res:
+            print(
+                f"pretrained {r['name']} seed {r['seed']}: val tracking error "
+                f"{r['val_tracking_error_best'] * SCALE:.4g} ×10⁻³",
+                flush=True,
+            )
+        return res
+    if job["kind"] == "trackers":
+        return _tracker_job(job, budget_name, Path(out), command)
+    return _kalman_job(job, budget_name, Path(out), kalman_position_var)
+
+
+def _execute(
+    jobs: list[dict[str, Any]],
+    budget_name: str,
+    out: str,
+    n_jobs: int,
+    kalman_position_var: float,
+    command: str | None = None,
+    first: int = 0,
+) -> list[dict[str, Any]]:
+    """Run independent jobs, ``n_jobs`` processes at once; ``first`` numbers them in the whole plan."""
+    results: list[dict[str, Any]] = []
+    t0 = time.perf_counter()
+
+    def done(i: int, job: dict[str, Any], res: list[dict[str, Any]]) -> None:
+        results.extend(res)
+        print(
+            f"[job {first + i} {time.perf_counter() - t0:6.1f} s] {_describe(job)}: {len(res)} runs done",
+            flush=True,
+        )
+
+    if n_jobs == 1 or len(jobs) == 1:
+        for i, job in enumerate(jobs):
+            done(i, job, run_job(job, budget_name, out, kalman_position_var, command))
+        return results
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for several jobs.
+    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
+        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var, command) for job in jobs]
+        for i, fut in enumerate(futures):  # in plan order, so summaries.json does not depend on scheduling
+            done(i, jobs[i], fut.result())
+    return results
+
+
+def _copy_main_point(out: Path, sweep_seeds: int) -> None:
+    """Put the main (K = 6, S_d = 4) runs into both sweep folders, so each sweep table has all its rows."""
+    for seed in range(sweep_seeds):
+        src = out / "transfer" / "ballistic" / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
+        for exp in ("ballistic-sweep-k", "ballistic-sweep-sd"):
+            dst = out / "transfer" / exp / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
+            if dst.exists():
+                shutil.rmtree(dst)
+            shutil.copytree(src, dst)
+
+
+def reproduce_command(
+    budget_name: str,
+    seeds: int,
+    sweep_seeds: int,
+    kalman_position_var: float = 0.0,
+    wide_seeds: int | None = None,
+) -> str:
+    """The ``srlfd reproduce ballistic`` line that gives these runs (``--jobs``, ``--out`` do not change them)."""
+    cmd = f"srlfd reproduce ballistic --budget {budget_name} --seeds {seeds} --sweep-seeds {sweep_seeds}"
+    if wide_seeds is not None:
+        cmd += f" --wide-seeds {wide_seeds}"
+    return cmd + (f" --kalman-position-var {kalman_position_var:g}" if kalman_position_var else "")
+
+
+def _describe(job: dict[str, Any]) -> str:
+    n = len(job["members"])
+    if job["kind"] == "pretrain":
+        shapes = sorted({(m["k"], m["sd"]) for m in job["members"]})
+        what = ", ".join(f"K={k} S_d={sd}" for k, sd in shapes)
+        return f"SRLfD pretraining, {n} members in one ensemble ({what})"
+    if job["kind"] == "kalman":
+        return f"Kalman filter, {n} evaluations"
+    exps = sorted({m["experiment"] for m in job["members"]})
+    encs = sorted({m["encoder"] for m in job["members"]})
+    return f"trackers ({job.get('hidden', 32)} hidden units), {n} members in one ensemble: {', '.join(encs)} ({', '.join(exps)})"
+
+
+ORDERINGS_2A: list[tuple[str, str]] = [
+    ("ground-truth", "srlfd-s4-k6"),
+    ("kalman", "srlfd-s4-k6"),
+    ("srlfd-s4-k6", "end-to-end-s4"),
+    ("end-to-end-s4", "random-s4"),
+    ("random-s4", "position"),
+]
+"""Table 2a's orderings ``(lower, higher)`` in the paper: ground truth and Kalman below SRLfD, and SRLfD < end-to-end
+< random < position at S_d = 4, K = 6."""
+ORDERINGS_2B: list[tuple[str, str]] = [
+    (f"srlfd-s4-k{MAIN_K}", f"srlfd-s4-k{k}") for k in K_SWEEP if k < MAIN_K
+]
+"""The K trend (Table 2b): K = 6 oracles give a lower error than fewer (the paper: 17.1 vs 26.3–31.5)."""
+ORDERINGS_2C: list[tuple[str, str]] = [
+    (f"srlfd-s{b}-k{MAIN_K}", f"srlfd-s{a}-k{MAIN_K}")
+    for a, b in zip(SD_SWEEP[:-1], SD_SWEEP[1:], strict=True)
+]
+"""The S_d trend (Table 2c): each larger state below the next smaller one (the paper's column decreases)."""
+
+
+def orderings(
+    rundir: Path, pairs: list[tuple[str, str]], paper: dict[str, list[float]], last: int = 5
+) -> tuple[str, list[dict[str, Any]]]:
+    """Each ordering ``lower < higher`` as the difference ``mean(higher) − mean(lower)`` over seeds (×10⁻³ m²) with
+    its 95 % percentile-bootstrap interval (:func:`srlfd.stats.bootstrap_diff`, seeded) and a verdict
+    (:func:`srlfd.stats.verdict`): ``holds`` (interval above 0), ``reversed`` (below 0) or ``tie``; the paper's
+    difference of means beside. Returns the markdown table and the rows."""
+    from srlfd.compare import load_runs
+    from srlfd.stats import bootstrap_diff, verdict
+
+    runs, _ = load_runs(rundir, "val/tracking_error", last, SCALE)
+    finals: dict[str, list[float]] = {}
+    for r in sorted(runs, key=lambda r: (r.group, r.seed or 0)):
+        finals.setdefault(r.group, []).append(float(r.final))
+    rows = []
+    lines = [
+        "| ordering | paper: difference | ours: difference [95 % CI] | seeds | verdict |",
+        "| --- | ---: | ---: | ---: | --- |",
+    ]
+    for lower, higher in pairs:
+        if lower not in finals or higher not in finals:
+            continue
+        a, b = finals[higher], finals[lower]
+        if len(a) < 2 or len(b) < 2:
+            diff_txt, v, lo, hi = f"{sum(a) / len(a) - sum(b) / len(b):.3g}", "– (one seed)", None, None
+            est = sum(a) / len(a) - sum(b) / len(b)
+        else:
+            d = bootstrap_diff(a, b)
+            v, est, lo, hi = verdict(d), d.estimate, d.low, d.high
+            diff_txt = f"{d.estimate:.3g} [{d.low:.3g}, {d.high:.3g}]"
+        p = f"{paper[higher][0] - paper[lower][0]:.3g}" if lower in paper and higher in paper else "–"
+        lines.append(f"| `{lower}` < `{higher}` | {p} | {diff_txt} | {len(b)} / {len(a)} | **{v}** |")
+        rows.append({"lower": lower, "higher": higher, "difference": est, "ci": [lo, hi], "verdict": v})
+    lines += [
+        "",
+        "Difference: mean(higher) − mean(lower) of the runs' final values (×10⁻³ m²); 95 % percentile-bootstrap "
+        "interval (each group's seeds resampled on their own, 10 000 resamples, seeded). holds: the interval is "
+        "above 0; reversed: below 0; tie: it contains 0.",
+    ]
+    return "\n".join(lines) + "\n", rows
+
+
+def _tables(
+    out: Path, report: Path, seeds: int, sweep_seeds: int, wide_seeds: int
+) -> tuple[dict[str, str], dict[str, Any]]:
+    from srlfd.compare import report as compare_report
+
+    specs = [
+        (
+            "table2a",
+            "ballistic",
+            PAPER_TABLE2A,
+            ORDERINGS_2A,
+            "Table 2a: SRLfD (K = 6, S_d = 4) and the baselines",
+        )
+    ]
+    if wide_seeds:
+        specs.append(
+            (
+                "table2a-wide",
+                "ballistic-wide",
+                PAPER_TABLE2A,
+                ORDERINGS_2A,
+                f"Table 2a-wide: the same with {WIDE_HIDDEN} hidden units in the tracker",
+            )
+        )
+    if sweep_seeds:
+        specs += [
+            (
+                "table2b",
+                "ballistic-sweep-k",
+                PAPER_TABLE2B,
+                ORDERINGS_2B,
+                "Table 2b: SRLfD S_d = 4, number of oracles K",
+            ),
+            (
+                "table2c",
+                "ballistic-sweep-sd",
+                PAPER_TABLE2C,
+                ORDERINGS_2C,
+                "Table 2c: SRLfD K = 6, state size S_d",
+            ),
+        ]
+    tables: dict[str, str] = {}
+    verdicts: dict[str, Any] = {}
+    for key, exp, paper, pairs, title in specs:
+        table = compare_report(
+            out / "transfer" / exp,
+            report / key,
+            metric="val/tracking_error",
+            last=5,
+            paper=paper,
+            scale=SCALE,
+            unit="10⁻³ m²",
+            title=title,
+        )
+        order_md, rows = orderings(out / "transfer" / exp, pairs, paper)
+        (report / key / "orderings.md").write_text(order_md)
+        tables[key] = f"{table}\nThe paper's orderings:\n\n{order_md}"
+        verdicts[key] = rows
+        print(f"\n## {title} (tracking error ×10⁻³ m² over seeds: mean ± std, 95 % CI, IQM)\n\n{tables[key]}")
+    return tables, verdicts
 
 
 def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dict[str, Any]:
-    """The pretraining of :func:`pretrain_srlfd` as an ``srlfd fit --config`` (LightningCLI) config.
+    """One pretraining member as an ``srlfd fit --config`` (LightningCLI) config.
 
     Recorded on the card so the setup is readable in one place; ``srlfd fit --config`` on it trains the same
     model on the same data with the same budget (the card's ``command`` is what produced the weights).
@@ -307,96 +788,6 @@ def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dic
                 {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": budget_name}},
             ],
         },
-    }
-
-
-def pretrain_srlfd(
-    n_heads: int,
-    state_dim: int,
-    seed: int,
-    budget_name: str,
-    out: str | Path,
-    registry: str | Path,
-    command: str | None = None,
-) -> dict[str, Any]:
-    """Fit recurrent SRLfD and export its phi as ``srlfd-ballistic-s<S>-k<K>`` into ``registry``.
-
-    ``command`` (the ``srlfd reproduce ballistic …`` line that runs this job) is written on the card, with the
-    job's :func:`fit_config`.
-    """
-    import shutil
-
-    import lightning as L
-    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
-
-    from srlfd.callbacks import ExportEncoder
-    from srlfd.datamodules.ballistic import BallisticDataModule
-    from srlfd.models.registry import get_method
-    from srlfd.runs import make_logger, run_dir
-
-    budget = PRETRAIN_BUDGETS[budget_name]
-    t0 = time.perf_counter()
-    path = run_dir(out, "pretrain", "ballistic", "srlfd", state_dim, n_heads, seed)
-    if path.exists():
-        shutil.rmtree(path)  # one run per folder, so re-runs give the same events and checkpoint
-    L.seed_everything(seed, workers=True, verbose=False)
-    data = BallisticDataModule(n_oracles=n_heads, iterations_per_epoch=budget.iterations_per_epoch, seed=seed)
-    method: Any = get_method("srlfd", "ballistic").cls  # RecurrentSRLfD (its own arguments)
-    model = method(n_heads=n_heads, state_dim=state_dim, lr=budget.lr, lr_schedule=budget.lr_schedule)
-    logger = make_logger(
-        out,
-        "pretrain",
-        "ballistic",
-        "srlfd",
-        state_dim,
-        n_heads,
-        seed,
-        {"budget": budget_name, **asdict(budget), "dataset_id": data.dataset_id},
-    )
-    export = ExportEncoder(registry=str(registry), overwrite=True, budget=budget_name)
-    trainer = L.Trainer(
-        max_epochs=budget.max_epochs,
-        accelerator="cpu",
-        devices=1,
-        logger=logger,
-        callbacks=[
-            ModelCheckpoint(dirpath=path / "checkpoints", filename="best", monitor=model.monitor, mode="min"),
-            EarlyStopping(model.monitor, patience=budget.patience, mode="min"),
-            export,
-        ],
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        num_sanity_val_steps=0,
-        log_every_n_steps=min(50, budget.iterations_per_epoch),
-        deterministic=True,
-    )
-    trainer.fit(model, datamodule=data)
-    import yaml
-
-    from srlfd.registry import update_card
-
-    # This job runs in a spawned worker, whose sys.argv is not the user's command: record the real one.
-    update_card(
-        model.export_name(),
-        {
-            "command": command or f"srlfd reproduce ballistic --budget {budget_name}",
-            "config": yaml.safe_dump(fit_config(n_heads, state_dim, seed, budget_name), sort_keys=False),
-            "seed": seed,
-        },
-        registry=registry,
-    )
-    best = trainer.checkpoint_callback.best_model_score  # type: ignore[union-attr]
-    return {
-        "phase": "pretrain",
-        "name": model.export_name(),
-        "seed": seed,
-        "k": n_heads,
-        "state_dim": state_dim,
-        "val_tracking_error_best": float(best) if best is not None else None,
-        "epochs": trainer.current_epoch,
-        "duration_s": time.perf_counter() - t0,
-        "run_dir": str(path),
-        "card": str(export.exported_path),
     }
 
 
@@ -459,124 +850,6 @@ def _record_transfer(name: str, tracker: dict[str, Any], registry: Path, command
     )
 
 
-def run_job(
-    job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float, command: str | None = None
-) -> list[dict[str, Any]]:
-    """One job (a process-pool task): returns the summaries it produced.
-
-    ``command`` is the ``srlfd reproduce ballistic …`` line being run; it goes on every card this job writes.
-    """
-    import torch
-
-    from srlfd.transfer.tracker import train_tracker
-
-    torch.set_num_threads(1)  # one thread per job: same numbers whatever --jobs is, and no oversubscription
-    quiet_lightning()
-    command = command or f"srlfd reproduce ballistic --budget {budget_name}"
-    tracker_budget = TRACKER_BUDGETS[budget_name]
-    seed = job["seed"]
-    registry = Path(out) / "registry" / f"seed{seed}"
-    if job["kind"] == "baseline":
-        res = train_tracker(
-            job["encoder"],
-            seed=seed,
-            budget=tracker_budget,
-            budget_name=budget_name,
-            state_dim=MAIN_SD,
-            kalman_position_var=job.get("kalman_position_var", kalman_position_var),
-            out=out,
-            experiment=job["experiment"],
-            name=job.get("name"),
-        )
-        if job["encoder"] == "random":  # ship the random phi too, with the error its tracker reached
-            name = export_random_baseline(MAIN_SD, seed, registry, command, budget_name)
-            _record_transfer(name, res, registry, command)
-        return [res]
-    pre = pretrain_srlfd(job["k"], job["sd"], seed, budget_name, out, registry, command)
-    print(
-        f"pretrained {pre['name']} seed {seed}: val tracking error "
-        f"{pre['val_tracking_error_best'] * SCALE:.4g} ×10⁻³ in {pre['duration_s']:.0f} s",
-        flush=True,
-    )
-    tracker = train_tracker(
-        pre["name"],
-        seed=seed,
-        budget=tracker_budget,
-        budget_name=budget_name,
-        registry=str(registry),
-        out=out,
-        experiment=job["experiment"],
-        hparams={"pretrain_val_tracking_error": pre["val_tracking_error_best"]},
-    )
-    _record_transfer(pre["name"], tracker, registry, command)
-    tracker["pretrain"] = pre
-    return [pre, tracker]
-
-
-def _execute(
-    jobs: list[dict[str, Any]],
-    budget_name: str,
-    out: str,
-    n_jobs: int,
-    kalman_position_var: float,
-    command: str | None = None,
-) -> list[dict[str, Any]]:
-    results: list[dict[str, Any]] = []
-    t0 = time.perf_counter()
-
-    def done(i: int, res: list[dict[str, Any]]) -> None:
-        results.extend(res)
-        last = res[-1]
-        print(
-            f"[{i + 1}/{len(jobs)} {time.perf_counter() - t0:6.1f} s] {last.get('run_dir')}: "
-            f"tracking error {last['tracking_error'] * SCALE:.4g} ×10⁻³",
-            flush=True,
-        )
-
-    if n_jobs == 1:
-        for i, job in enumerate(jobs):
-            done(i, run_job(job, budget_name, out, kalman_position_var, command))
-        return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for many jobs.
-    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var, command) for job in jobs]
-        for n, fut in enumerate(as_completed(futures)):
-            done(n, fut.result())
-    return results
-
-
-def _copy_main_point(out: Path, sweep_seeds: int) -> None:
-    """Put the main (K = 6, S_d = 4) runs into both sweep folders, so each sweep table has all its rows."""
-    import shutil
-
-    for seed in range(sweep_seeds):
-        src = out / "transfer" / "ballistic" / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
-        for exp in ("ballistic-sweep-k", "ballistic-sweep-sd"):
-            dst = out / "transfer" / exp / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
-            if dst.exists():
-                shutil.rmtree(dst)
-            shutil.copytree(src, dst)
-
-
-def reproduce_command(
-    budget_name: str, seeds: int, sweep_seeds: int, kalman_position_var: float = 0.0
-) -> str:
-    """The ``srlfd reproduce ballistic`` line that gives these runs (``--jobs``, ``--out`` do not change them)."""
-    cmd = f"srlfd reproduce ballistic --budget {budget_name} --seeds {seeds} --sweep-seeds {sweep_seeds}"
-    return cmd + (f" --kalman-position-var {kalman_position_var:g}" if kalman_position_var else "")
-
-
-def _describe(job: dict[str, Any]) -> str:
-    if job["kind"] == "srlfd":
-        return (
-            f"{job['experiment']}: SRLfD S_d={job['sd']} K={job['k']} seed {job['seed']} (pretrain + tracker)"
-        )
-    return f"{job['experiment']}: {job.get('name', job['encoder'])} seed {job['seed']}"
-
-
 JOB_SUMMARY = "jobs/job{i}.json"
 """Where ``--job I`` writes the summaries of its runs, under ``--out``."""
 
@@ -591,10 +864,13 @@ def _write_job_summary(
     tmp.replace(path)
 
 
-def _gather_job_summaries(out: Path, jobs: list[dict[str, Any]], command: str) -> list[dict[str, Any]]:
-    """The runs recorded by ``--job I`` for this plan (same command and job), in plan order; others ignored."""
+def _gather_job_summaries(
+    out: Path, jobs: list[dict[str, Any]], command: str, first: int = 0
+) -> list[dict[str, Any]]:
+    """The runs recorded by ``--job I`` for these jobs (numbered from ``first``; same command and job), in plan
+    order; others ignored."""
     results: list[dict[str, Any]] = []
-    for i, job in enumerate(jobs):
+    for i, job in enumerate(jobs, start=first):
         path = out / JOB_SUMMARY.format(i=i)
         try:
             rec = json.loads(path.read_text())
@@ -614,15 +890,18 @@ def _launch(
     parallel: int,
     timeout_min: int,
     slurm: dict[str, Any] | None,
+    first: int = 0,
 ) -> list[dict[str, Any]]:
-    """Every ``--job I`` line through submitit (:func:`srlfd.launch.launch`); the runs they recorded."""
+    """The ``--job I`` lines of one phase (jobs ``first``, ``first + 1``, …) through submitit
+    (:func:`srlfd.launch.launch`); the runs they recorded."""
     import shlex
 
     from srlfd.launch import launch, python_command
 
     args = shlex.split(command)[1:]  # drop "srlfd": the jobs run `python -m srlfd.cli` of this interpreter
-    commands = [python_command(*args, "--out", str(out), "--job", str(i)) for i in range(len(jobs))]
-    for i in range(len(jobs)):  # no stale record of an earlier run may stand in for a job of this one
+    numbers = range(first, first + len(jobs))
+    commands = [python_command(*args, "--out", str(out), "--job", str(i)) for i in numbers]
+    for i in numbers:  # no stale record of an earlier run may stand in for a job of this one
         (out / JOB_SUMMARY.format(i=i)).unlink(missing_ok=True)
     launch(
         commands,
@@ -634,7 +913,7 @@ def _launch(
         env={"OMP_NUM_THREADS": "1"},
         slurm=slurm,
     )
-    return _gather_job_summaries(out, jobs, command)
+    return _gather_job_summaries(out, jobs, command, first)
 
 
 def reproduce(
@@ -652,31 +931,36 @@ def reproduce(
     launch_folder: str | Path | None = None,
     timeout_min: int = 24 * 60,
     slurm: dict[str, Any] | None = None,
+    wide_seeds: int | None = None,
 ) -> dict[str, str]:
-    """Run every job, then write and print the three tables; returns table name -> markdown.
+    """Run every job, then write and print the tables; returns table name -> markdown (table and orderings).
 
-    ``dry_run`` prints the plan as independent commands (``--job I`` each, then ``--report-only``) for a cluster
-    scheduler; ``only_job`` runs one of them; ``report_only`` only writes the tables from existing runs.
-    ``launcher`` (``local`` or ``slurm``) submits the ``--job I`` commands through submitit, ``n_jobs`` at once,
-    with its files under ``launch_folder`` (default ``<out>/launch/ballistic``), instead of a process pool.
+    ``dry_run`` prints the plan as independent commands (``--job I`` each, phase by phase, then ``--report-only``)
+    for a cluster scheduler; ``only_job`` runs one of them; ``report_only`` only writes the tables from existing
+    runs. ``launcher`` (``local`` or ``slurm``) submits the ``--job I`` commands through submitit, ``n_jobs`` at
+    once, one phase after the other, with its files under ``launch_folder`` (default ``<out>/launch/ballistic``).
 
     Every encoder is exported to ``<out>/registry/seed<N>/`` with the command, its config and the error its
     tracker reached on the card (``transfer.tracker``); ``srlfd zoo`` entries are copies of seed 0's.
     """
-    from srlfd.compare import report as compare_report
-
     if budget_name not in PRETRAIN_BUDGETS:
         raise SrlfdError(
             f"unknown budget {budget_name!r}; choose one of {', '.join(sorted(PRETRAIN_BUDGETS))}"
         )
+    wide = DEFAULT_WIDE_SEEDS[budget_name] if wide_seeds is None else wide_seeds
     sweep_seeds = min(sweep_seeds, seeds)  # the sweeps reuse the main (6, 4) runs of their seeds
+    wide = min(wide, seeds)  # Table 2a-wide's SRLfD rows are Table 2a's encoders
     out = Path(out)
     report = Path(report)
-    jobs = plan(seeds, sweep_seeds)
-    command = reproduce_command(budget_name, seeds, sweep_seeds, kalman_position_var)
+    phases = plan(seeds, sweep_seeds, wide)
+    jobs = [j for ph in phases for j in ph]
+    command = reproduce_command(budget_name, seeds, sweep_seeds, kalman_position_var, wide)
     if dry_run:
-        for i, job in enumerate(jobs):
-            print(f"{command} --out {out} --job {i}   # {_describe(job)}")
+        i = 0
+        for p, ph in enumerate(phases):
+            for job in ph:
+                print(f"{command} --out {out} --job {i}   # phase {p + 1}: {_describe(job)}")
+                i += 1
         print(f"{command} --out {out} --report {report} --report-only   # after every job: tables and plots")
         return {}
     if only_job is not None:
@@ -686,9 +970,10 @@ def reproduce(
         _write_job_summary(out, only_job, command, jobs[only_job], res)
         return {}
     where = f"submitit {launcher} jobs" if launcher else f"process{'es' if n_jobs > 1 else ''}"
+    n_members = sum(len(j["members"]) for j in jobs)
     print(
-        f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}), "
-        f"{len(jobs)} jobs on {n_jobs} {where}",
+        f"srlfd reproduce ballistic: budget {budget_name}, {seeds} seeds (sweeps: {sweep_seeds}, {WIDE_HIDDEN}-unit "
+        f"trackers: {wide}), {n_members} runs in {len(jobs)} jobs (2 phases) on {n_jobs} {where}",
         flush=True,
     )
     t0 = time.perf_counter()
@@ -696,31 +981,21 @@ def reproduce(
         results = _gather_job_summaries(out, jobs, command)
     elif launcher:
         folder = Path(launch_folder) if launch_folder else out / "launch" / "ballistic"
-        results = _launch(jobs, command, out, launcher, folder, n_jobs, timeout_min, slurm)
+        results = []
+        first = 0
+        for ph in phases:
+            results += _launch(ph, command, out, launcher, folder, n_jobs, timeout_min, slurm, first)
+            first += len(ph)
     else:
-        results = _execute(jobs, budget_name, str(out), n_jobs, kalman_position_var, command)
+        results = []
+        first = 0
+        for ph in phases:
+            results += _execute(ph, budget_name, str(out), n_jobs, kalman_position_var, command, first)
+            first += len(ph)
     duration = time.perf_counter() - t0
     if sweep_seeds:
         _copy_main_point(out, sweep_seeds)
-    tables: dict[str, str] = {}
-    specs = [("table2a", "ballistic", PAPER_TABLE2A, "Table 2a: SRLfD (K = 6, S_d = 4) and the baselines")]
-    if sweep_seeds:
-        specs += [
-            ("table2b", "ballistic-sweep-k", PAPER_TABLE2B, "Table 2b: SRLfD S_d = 4, number of oracles K"),
-            ("table2c", "ballistic-sweep-sd", PAPER_TABLE2C, "Table 2c: SRLfD K = 6, state size S_d"),
-        ]
-    for key, exp, paper, title in specs:
-        tables[key] = compare_report(
-            out / "transfer" / exp,
-            report / key,
-            metric="val/tracking_error",
-            last=5,
-            paper=paper,
-            scale=SCALE,
-            unit="10⁻³ m²",
-            title=title,
-        )
-        print(f"\n## {title} (tracking error ×10⁻³ m² over seeds: mean ± std, 95 % CI, IQM)\n\n{tables[key]}")
+    tables, verdicts = _tables(out, report, seeds, sweep_seeds, wide)
     report.mkdir(parents=True, exist_ok=True)
     (report / "summaries.json").write_text(
         json.dumps(
@@ -728,17 +1003,59 @@ def reproduce(
                 "budget": budget_name,
                 "seeds": seeds,
                 "sweep_seeds": sweep_seeds,
+                "wide_seeds": wide,
                 "jobs": n_jobs,
                 "launcher": launcher,
                 "duration_s": duration,
+                "orderings": verdicts,
                 "runs": results,
             },
             indent=2,
         )
         + "\n"
     )
+    if not report_only:
+        _record_over_seeds(out, seeds, command)
     print(
         f"\nall runs: {duration:.0f} s wall on {n_jobs} process(es); tables and box plots in {report}/; "
         f"tensorboard --logdir {out}"
     )
     return tables
+
+
+def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
+    """On seed 0's cards (the zoo's): the tracker's result over every seed of the encoder's configuration
+    (``transfer.tracker.over_seeds``: values, mean, std, 95 % bootstrap interval of the mean, ×10⁻³ m²)."""
+    import numpy as np
+
+    from srlfd.registry import update_card
+    from srlfd.stats import bootstrap_mean
+
+    reg0 = out / "registry" / "seed0"
+    if not reg0.is_dir():
+        return
+    for card_path in sorted(reg0.glob("*-ballistic-*.json")):
+        card = json.loads(card_path.read_text())
+        tracker = (card.get("transfer") or {}).get("tracker")
+        if not tracker:
+            continue
+        values, used = [], []
+        for seed in range(seeds):
+            path = out / "registry" / f"seed{seed}" / card_path.name
+            if not path.is_file():
+                continue
+            t = (json.loads(path.read_text()).get("transfer") or {}).get("tracker") or {}
+            if t.get("tracking_error") is not None:
+                values.append(float(t["tracking_error"]) * SCALE)
+                used.append(seed)
+        if not values:
+            continue
+        summary: dict[str, Any] = {"seeds": used, "values_x1e3": values, "mean_x1e3": float(np.mean(values))}
+        if len(values) > 1:
+            ci = bootstrap_mean(values)
+            summary["std_x1e3"] = float(np.std(values, ddof=1))
+            summary["ci95_x1e3"] = [ci.low, ci.high]
+        summary["command"] = command
+        update_card(
+            card_path.stem, {"transfer": {"tracker": {**tracker, "over_seeds": summary}}}, registry=reg0
+        )

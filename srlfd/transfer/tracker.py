@@ -24,10 +24,11 @@ import argparse
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
+from srlfd.ballistic_budgets import TRACKER_BUDGETS, TrackerBudget  # defined once there (no torch import)
 from srlfd.errors import SrlfdError
 
 ENCODER_CARD_KEYS = ("name", "method", "experiment", "dataset_id", "sha256", "path", "shadows")
@@ -36,60 +37,10 @@ the shipped entry it hides, if any (``shadows``, see :func:`srlfd.registry.load_
 BASELINES = ("ground-truth", "position", "random", "end-to-end", "kalman")
 """Names ``--encoder`` accepts besides registry entries."""
 LAST_EPOCHS = 5
+"""The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
 TRAIN_LAWS = ("oracles", "validation")
 """Names of the tracker's training laws (:data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS`; kept here so
 ``srlfd --help`` need not import torch)."""
-"""The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
-
-
-@dataclass(frozen=True)
-class TrackerBudget:
-    """How long and how a tracker trains (the pretraining budgets of ``srlfd reproduce ballistic`` reuse it).
-
-    Attributes:
-        iterations_per_epoch: training iterations (batches of 256 paths) between two validations.
-        max_epochs: upper bound on epochs.
-        patience: early-stopping patience, in epochs, on ``val/tracking_error``.
-        lr: Adam learning rate of psi_new (and of phi for end-to-end); the peak rate under ``cosine``.
-        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
-        standardize: standardise psi_new's input states per dimension with statistics measured once on 4 096
-            training paths (``False``: the paper's raw states).
-        train_law: the tracker's training paths, a key of
-            :data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS` (``validation``: v0 = 20, alpha0 ~ U[25°, 55°];
-            ``oracles``: the oracles' whole family). The paper does not say which; validation uses the paper's fixed
-            paths either way.
-    """
-
-    iterations_per_epoch: int
-    max_epochs: int
-    patience: int
-    lr: float
-    lr_schedule: str = "constant"
-    standardize: bool = False
-    train_law: str = "oracles"
-
-
-TRACKER_BUDGETS: dict[str, TrackerBudget] = {
-    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run). The
-    # training law is not in the paper; "oracles" is the one under which the position baseline gives the paper's
-    # ~3 000e-3 (docs/notes/ballistic.md).
-    "paper": TrackerBudget(
-        iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4, train_law="oracles"
-    ),
-    # About a minute per tracker on one core: 24 000 iterations at a larger, decaying learning rate, on standardised
-    # states (at 8 000 iterations, or on raw states, the trackers were far from converged: docs/notes/ballistic.md).
-    "quick": TrackerBudget(
-        iterations_per_epoch=250,
-        max_epochs=96,
-        patience=24,
-        lr=3e-2,
-        lr_schedule="cosine",
-        standardize=True,
-        train_law="oracles",
-    ),
-    # Seconds: exercises the plumbing only (tests, `--dry-run` checks); its numbers mean nothing.
-    "smoke": TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3),
-}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -394,17 +345,7 @@ def train_tracker(
     path = run_dir(out, "transfer", experiment, method, spec_dim, spec_k, seed)
     if path.exists():
         shutil.rmtree(path)  # a re-run replaces its own folder, so the events hold one run only
-    params: dict[str, Any] = {
-        "encoder": encoder,
-        "budget": budget_name,
-        "tracker_state_dim": s_dim,
-        **asdict(budget),
-        **(hparams or {}),
-    }
-    if encoder == "kalman":
-        params["kalman_position_var"] = kalman_position_var
-    elif hidden != 32:
-        params["tracker_hidden"] = hidden
+    params = tracker_params(encoder, budget_name, budget, s_dim, hidden, kalman_position_var, hparams)
     logger = make_logger(out, "transfer", experiment, method, spec_dim, spec_k, seed, params)
     if encoder == "kalman":
         history = [_kalman_error(kalman_position_var)]
@@ -436,9 +377,48 @@ def train_tracker(
         trainer.fit(module, datamodule=data)
         history = list(module.val_history)
         epochs = trainer.current_epoch
-    value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
     duration = time.perf_counter() - t0
     logger.finalize("success")
+    return write_summary(path, seed, params, history, epochs, duration, card)
+
+
+def tracker_params(
+    encoder: str,
+    budget_name: str,
+    budget: TrackerBudget,
+    s_dim: int,
+    hidden: int = 32,
+    kalman_position_var: float = 0.0,
+    hparams: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The hyperparameters a tracker run logs and writes in its summary."""
+    params: dict[str, Any] = {
+        "encoder": encoder,
+        "budget": budget_name,
+        "tracker_state_dim": s_dim,
+        **asdict(budget),
+        **(hparams or {}),
+    }
+    if encoder == "kalman":
+        params["kalman_position_var"] = kalman_position_var
+    elif hidden != 32:
+        params["tracker_hidden"] = hidden
+    return params
+
+
+def write_summary(
+    path: Path,
+    seed: int,
+    params: dict[str, Any],
+    history: list[float],
+    epochs: int,
+    duration: float,
+    card: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """Write a tracker run's ``summary.json`` into its run folder ``path`` and return it (also what an ensemble
+    member writes, :mod:`srlfd.reproduce.ballistic`). The reported error is the mean of the last
+    :data:`LAST_EPOCHS` values of ``history`` (``val/tracking_error`` per epoch, m²)."""
+    value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
     finite = [h for h in history if math.isfinite(h)]
     summary = {
         "method": path.parent.name,
