@@ -475,3 +475,26 @@ def test_quick_config_is_the_reproductions_quick_budget():
     assert stop["init_args"]["patience"] == budget.patience
     assert cfg["model"]["init_args"]["lr"] == budget.lr
     assert cfg["model"]["init_args"]["lr_schedule"] == budget.lr_schedule
+
+
+def test_tracker_config_file_through_jsonargparse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`srlfd transfer tracker --config FILE` reads TrackerConfig from YAML (flags override it); an unknown key or a
+    wrong type is one line naming it; the flags' help comes from the dataclass's docstring."""
+    from srlfd.transfer.tracker import TrackerConfig, _field_help
+
+    cfg = tmp_path / "tracker.yaml"
+    cfg.write_text(f"encoder: kalman\nseed: 3\nout: {tmp_path / 'runs'}\nkalman_position_var: 5.0\n")
+    assert main(["transfer", "tracker", "--config", str(cfg), "--kalman-position-var", "1"]) == 0
+    summary = json.loads(
+        (tmp_path / "runs" / "transfer" / "ballistic" / "kalman" / "seed3" / "summary.json").read_text()
+    )
+    assert summary["seed"] == 3 and summary["kalman_position_var"] == 1.0  # the flag beat the file
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("encoder: kalman\nbogus: 1\n")
+    capsys.readouterr()
+    assert main(["transfer", "tracker", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bogus" in err and len(err.strip().splitlines()) == 1
+    helps = _field_help()
+    assert set(helps) == {f for f in TrackerConfig.__dataclass_fields__}
+    assert helps["hidden"] == "psi_new's hidden width (paper: 32)."

@@ -24,7 +24,7 @@ import argparse
 import json
 import math
 import time
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -43,80 +43,149 @@ TRAIN_LAWS = ("oracles", "validation")
 ``srlfd --help`` need not import torch)."""
 
 
+@dataclass(kw_only=True)
+class TrackerConfig:
+    """One ``srlfd transfer tracker`` run (the flags are these fields; ``--config FILE`` reads them from YAML through
+    jsonargparse, and flags given beside it override the file).
+
+    Attributes:
+        encoder: registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: ground-truth, position, random,
+            end-to-end, kalman.
+        seed: seed of the tracker's init, data and s_0.
+        budget: named budget of srlfd.ballistic_budgets.TRACKER_BUDGETS (quick, paper, smoke).
+        iterations: override: iterations per epoch.
+        epochs: override: maximum epochs.
+        patience: override: early-stopping patience (epochs).
+        lr: override: Adam learning rate.
+        lr_schedule: override: learning-rate schedule, constant or cosine (anneals to 0 over the run).
+        standardize: override: standardise the tracker's input states (quick: on; paper: off).
+        train_law: override: the tracker's training paths: validation (v0 = 20, alpha0 in [25, 55] deg) or oracles
+            (the oracles' family, v0 in [10, 30], alpha0 in [20, 70] deg).
+        hidden: psi_new's hidden width (paper: 32).
+        state_dim: state size of the random / end-to-end phi.
+        kalman_position_var: kalman: initial position variance in m² (0 = the paper's equations, exact after 2
+            points).
+        registry: look the encoder up in this folder only.
+        out: runs folder; the run goes to OUT/transfer/EXPERIMENT/...
+        experiment: experiment folder name under OUT/transfer.
+        name: method folder name (default: derived from the encoder).
+    """
+
+    encoder: str | None = None
+    seed: int = 0
+    budget: str = field(default="quick", metadata={"choices": tuple(sorted(TRACKER_BUDGETS))})
+    iterations: int | None = None
+    epochs: int | None = None
+    patience: int | None = None
+    lr: float | None = None
+    lr_schedule: str | None = field(default=None, metadata={"choices": ("constant", "cosine")})
+    standardize: bool | None = None
+    train_law: str | None = field(default=None, metadata={"choices": TRAIN_LAWS})
+    hidden: int = 32
+    state_dim: int = 4
+    kalman_position_var: float = 0.0
+    registry: str | None = None
+    out: str = "runs"
+    experiment: str = "ballistic"
+    name: str | None = None
+
+
+_FLAG_TYPES: dict[str, type] = {"int": int, "float": float, "str": str}
+
+
+def _field_help() -> dict[str, str]:
+    """Each field's help text, from :class:`TrackerConfig`'s docstring (``docstring_parser``, as jsonargparse)."""
+    import docstring_parser
+
+    doc = docstring_parser.parse(TrackerConfig.__doc__ or "")
+    return {p.arg_name: " ".join((p.description or "").split()) for p in doc.params}
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`TrackerConfig` field (``--kalman-position-var`` for ``kalman_position_var``), help
+    text from its docstring; every default is the dataclass's (flags not given stay unset, so ``--config``'s
+    values are not overridden by defaults)."""
+    helps = _field_help()
     parser.add_argument(
-        "--encoder",
-        required=True,
-        help=f"registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: {', '.join(BASELINES)}",
+        "--config", default=None, help="YAML file of TrackerConfig fields (read by jsonargparse)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the tracker's init, data and s_0")
-    parser.add_argument("--budget", choices=sorted(TRACKER_BUDGETS), default="quick")
-    parser.add_argument("--iterations", type=int, default=None, help="override: iterations per epoch")
-    parser.add_argument("--epochs", type=int, default=None, help="override: maximum epochs")
-    parser.add_argument(
-        "--patience", type=int, default=None, help="override: early-stopping patience (epochs)"
-    )
-    parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
-    parser.add_argument(
-        "--lr-schedule",
-        choices=("constant", "cosine"),
-        default=None,
-        help="override: learning-rate schedule (cosine anneals to 0 over the run)",
-    )
-    parser.add_argument(
-        "--standardize",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="override: standardise the tracker's input states (quick: on; paper: off)",
-    )
-    parser.add_argument(
-        "--train-law",
-        choices=TRAIN_LAWS,
-        default=None,
-        help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
-        "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)",
-    )
-    parser.add_argument("--hidden", type=int, default=32, help="psi_new's hidden width (paper: 32)")
-    parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
-    parser.add_argument(
-        "--kalman-position-var",
-        type=float,
-        default=0.0,
-        help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)",
-    )
-    parser.add_argument("--registry", default=None, help="look the encoder up in this folder only")
-    parser.add_argument(
-        "--out", default="runs", help="runs folder; the run goes to OUT/transfer/EXPERIMENT/..."
-    )
-    parser.add_argument("--experiment", default="ballistic", help="experiment folder name under OUT/transfer")
-    parser.add_argument("--name", default=None, help="method folder name (default: derived from the encoder)")
+    for f in fields(TrackerConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind = str(f.type).replace(" | None", "")
+        text = f"{helps[f.name]} (default: {f.default})"
+        if kind == "bool":
+            parser.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS, help=text
+            )
+            continue
+        parser.add_argument(
+            flag,
+            type=_FLAG_TYPES[kind],
+            choices=f.metadata.get("choices"),
+            default=argparse.SUPPRESS,
+            help=text,
+        )
+
+
+def config_from_args(args: argparse.Namespace) -> TrackerConfig:
+    """The run's :class:`TrackerConfig`: the dataclass defaults, then ``--config`` (jsonargparse validates the file
+    against the dataclass: unknown keys and wrong types are refused), then the flags given."""
+    values: dict[str, Any] = {}
+    path = getattr(args, "config", None)
+    if path:
+        from jsonargparse import ArgumentParser
+
+        reader = ArgumentParser(exit_on_error=False)
+        reader.add_class_arguments(TrackerConfig)
+        try:
+            values = reader.parse_path(path, defaults=False).as_dict()
+        except Exception as e:  # jsonargparse raises ArgumentError / ValueError with a multi-line message
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+            first = " ".join(lines[:2])
+            raise SrlfdError(f"--config {path}: {first}; keys are TrackerConfig's fields (--help)") from None
+        values.pop("__path__", None)
+    for f in fields(TrackerConfig):
+        if hasattr(args, f.name):
+            values[f.name] = getattr(args, f.name)
+    cfg = TrackerConfig(**values)
+    if not cfg.encoder:
+        raise SrlfdError(
+            "--encoder is required (a registry name or a baseline), on the command line or in --config"
+        )
+    return cfg
 
 
 def run(args: argparse.Namespace) -> int:
+    return run_config(config_from_args(args))
+
+
+def run_config(cfg: TrackerConfig) -> int:
+    """Train one tracker from its config and print its result (``srlfd transfer tracker``)."""
     from srlfd.runs import quiet_lightning
 
     quiet_lightning()
+    assert cfg.encoder is not None
     summary = train_tracker(
-        args.encoder,
-        seed=args.seed,
+        cfg.encoder,
+        seed=cfg.seed,
         budget=resolve_budget(
-            args.budget,
-            args.iterations,
-            args.epochs,
-            args.patience,
-            args.lr,
-            args.lr_schedule,
-            args.standardize,
-            args.train_law,
+            cfg.budget,
+            cfg.iterations,
+            cfg.epochs,
+            cfg.patience,
+            cfg.lr,
+            cfg.lr_schedule,
+            cfg.standardize,
+            cfg.train_law,
         ),
-        budget_name=args.budget,
-        state_dim=args.state_dim,
-        hidden=args.hidden,
-        kalman_position_var=args.kalman_position_var,
-        registry=args.registry,
-        out=args.out,
-        experiment=args.experiment,
-        name=args.name,
+        budget_name=cfg.budget,
+        state_dim=cfg.state_dim,
+        hidden=cfg.hidden,
+        kalman_position_var=cfg.kalman_position_var,
+        registry=cfg.registry,
+        out=cfg.out,
+        experiment=cfg.experiment,
+        name=cfg.name,
     )
     if summary["diverged"]:
         raise SrlfdError(
