@@ -237,9 +237,9 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         )
         assert card["budget"] == "quick" and card["config"] and card["seed"] == 0
         tracker = card["transfer"]["tracker"]
-        assert tracker["seeds"] == [0] and tracker["command"] == card["command"]
         seeds = [0, 1] if name in ("srlfd-ballistic-s4-k6", "random-ballistic-s4") else [0]
-        assert tracker["over_seeds"]["seeds"] == seeds
+        assert tracker["seeds"] == seeds and tracker["command"] == card["command"]
+        assert tracker["this_encoder"]["seeds"] == [0]  # seed 0's own run, on these very weights
         summary_dir = {
             "srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6",
             "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
@@ -249,7 +249,11 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         summary = json.loads(
             (tmp_path / "runs0" / "transfer" / summary_dir / "seed0" / "summary.json").read_text()
         )
-        assert tracker["tracking_error"] == summary["tracking_error"]
+        assert tracker["this_encoder"]["tracking_error"] == summary["tracking_error"]
+        assert tracker["per_seed"]["0"] == pytest.approx(summary["tracking_error"] * 1e3)
+        if len(seeds) > 1:  # the mean over seeds, with its interval (as the SAC cards)
+            assert tracker["tracking_error_x1e3"] == pytest.approx(sum(tracker["per_seed"].values()) / 2)
+            assert len(tracker["tracking_error_x1e3_ci95"]) == 2
     assert json.loads((reg / "srlfd-ballistic-s4-k6.json").read_text())["dataset_id"] == (
         "generated:ballistic-oracles-k6-seed0"
     )

@@ -88,7 +88,13 @@ def test_ballistic_card_provenance(name: str) -> None:
     assert card["command"].startswith("srlfd reproduce ballistic --budget quick")
     assert card["budget"] == "quick" and card["experiment"] == "ballistic" and card["seed"] == 0
     tracker = card["transfer"]["tracker"]
-    assert tracker["seeds"] == [0] and tracker["budget"] == "quick"
+    # the result over every seed of the configuration (mean, interval, per seed), and seed 0's own run
+    assert tracker["seeds"][0] == 0 and tracker["budget"] == "quick" and tracker["this_encoder"]["seeds"] == [0]
+    assert sorted(tracker["per_seed"]) == sorted(str(s) for s in tracker["seeds"])
+    assert tracker["per_seed"]["0"] == pytest.approx(tracker["this_encoder"]["tracking_error"] * 1e3)
+    if len(tracker["seeds"]) > 1:
+        lo, hi = tracker["tracking_error_x1e3_ci95"]
+        assert lo <= tracker["tracking_error_x1e3"] <= hi
     assert tracker["tracking_error_x1e3"] == pytest.approx(tracker["tracking_error"] * 1e3)
     assert 0 < tracker["tracking_error"] < 10, "tracking error in m² on the tracker validation paths"
     if card["method"] == "srlfd":

@@ -1024,8 +1024,10 @@ def reproduce(
 
 
 def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
-    """On seed 0's cards (the zoo's): the tracker's result over every seed of the encoder's configuration
-    (``transfer.tracker.over_seeds``: values, mean, std, 95 % bootstrap interval of the mean, ×10⁻³ m²)."""
+    """On seed 0's cards (the zoo's), the tracker's result over every seed of the encoder's configuration, as the
+    SAC cards hold theirs: ``transfer.tracker`` = mean over seeds (``tracking_error`` m², ``tracking_error_x1e3``),
+    ``_std``, ``_ci95`` (95 % bootstrap interval of the mean), ``per_seed`` (×10⁻³) and ``seeds``; seed 0's own
+    run (the tracker on these very weights) stays in ``this_encoder``."""
     import numpy as np
 
     from srlfd.registry import update_card
@@ -1035,27 +1037,34 @@ def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
     if not reg0.is_dir():
         return
     for card_path in sorted(reg0.glob("*-ballistic-*.json")):
-        card = json.loads(card_path.read_text())
-        tracker = (card.get("transfer") or {}).get("tracker")
-        if not tracker:
+        own = (json.loads(card_path.read_text()).get("transfer") or {}).get("tracker")
+        if not own or own.get("tracking_error") is None:
             continue
-        values, used = [], []
+        per_seed: dict[str, float] = {}
         for seed in range(seeds):
             path = out / "registry" / f"seed{seed}" / card_path.name
-            if not path.is_file():
-                continue
-            t = (json.loads(path.read_text()).get("transfer") or {}).get("tracker") or {}
-            if t.get("tracking_error") is not None:
-                values.append(float(t["tracking_error"]) * SCALE)
-                used.append(seed)
-        if not values:
-            continue
-        summary: dict[str, Any] = {"seeds": used, "values_x1e3": values, "mean_x1e3": float(np.mean(values))}
+            t = (
+                (json.loads(path.read_text()).get("transfer") or {}).get("tracker")
+                if path.is_file()
+                else None
+            )
+            if t and t.get("seeds") == [seed] and t.get("tracking_error") is not None:
+                per_seed[str(seed)] = float(t["tracking_error"]) * SCALE
+        values = list(per_seed.values())
+        tracker: dict[str, Any] = {
+            "tracking_error": float(np.mean(values)) / SCALE,
+            "tracking_error_x1e3": float(np.mean(values)),
+        }
         if len(values) > 1:
             ci = bootstrap_mean(values)
-            summary["std_x1e3"] = float(np.std(values, ddof=1))
-            summary["ci95_x1e3"] = [ci.low, ci.high]
-        summary["command"] = command
-        update_card(
-            card_path.stem, {"transfer": {"tracker": {**tracker, "over_seeds": summary}}}, registry=reg0
-        )
+            tracker["tracking_error_x1e3_std"] = float(np.std(values, ddof=1))
+            tracker["tracking_error_x1e3_ci95"] = [ci.low, ci.high]
+        tracker |= {
+            "per_seed": per_seed,
+            "seeds": [int(k) for k in per_seed],
+            "budget": own["budget"],
+            "metric": "mean over seeds (encoder and tracker of seed N) of " + own["metric"],
+            "this_encoder": {k: own[k] for k in ("tracking_error", "tracking_error_best", "seeds")},
+            "command": command,
+        }
+        update_card(card_path.stem, {"transfer": {"tracker": tracker}}, registry=reg0)
