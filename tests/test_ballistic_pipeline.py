@@ -502,3 +502,19 @@ def test_tracker_config_file_through_jsonargparse(tmp_path: Path, capsys: pytest
     helps = _field_help()
     assert set(helps) == {f for f in TrackerConfig.__dataclass_fields__}
     assert helps["hidden"] == "psi_new's hidden width (paper: 32)."
+
+
+def test_paper_config_is_the_paper_budget():
+    """`configs/ballistic/srlfd.yaml` trains at srlfd.ballistic_budgets PRETRAIN_BUDGETS["paper"]."""
+    import yaml
+
+    from srlfd.ballistic_budgets import PRETRAIN_BUDGETS
+
+    budget = PRETRAIN_BUDGETS["paper"]
+    cfg = yaml.safe_load(next(p for p in CONFIGS if p.name == "srlfd.yaml").read_text())
+    stop = next(c for c in cfg["trainer"]["callbacks"] if c["class_path"].endswith("EarlyStopping"))
+    assert cfg["data"]["init_args"]["iterations_per_epoch"] == budget.iterations_per_epoch
+    assert cfg["trainer"]["max_epochs"] == budget.max_epochs
+    assert stop["init_args"]["patience"] == budget.patience
+    assert cfg["model"]["init_args"]["lr"] == budget.lr
+    assert cfg["model"]["init_args"].get("lr_schedule", "constant") == budget.lr_schedule
