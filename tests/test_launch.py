@@ -88,8 +88,9 @@ def test_launcher_local_gives_the_same_table_as_jobs_1(tmp_path: Path) -> None:
     again, again_summary = _reproduce(tmp_path, "local", "--report-only")
     assert again == launched and _numbers(again_summary, "runs-local") == _numbers(seq_summary, "runs-seq")
     logs = list((tmp_path / "runs-local" / "launch" / "ballistic").glob("*_log.out"))
-    # 4 jobs: phase 1 = pretraining, the baselines' trackers, Kalman; phase 2 = the tracker on the SRLfD encoder
-    assert len(logs) == 4 and "--job" in logs[0].read_text()
+    # submitit's logs hold the `--job I` commands (one phase after the other; a job id is a pid, so the count of
+    # files is not the number of jobs)
+    assert logs and all("--job" in p.read_text() for p in logs)
 
 
 def test_launcher_flags_are_checked(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
