@@ -89,7 +89,9 @@ def test_ballistic_card_provenance(name: str) -> None:
     assert card["budget"] == "quick" and card["experiment"] == "ballistic" and card["seed"] == 0
     tracker = card["transfer"]["tracker"]
     # the result over every seed of the configuration (mean, interval, per seed), and seed 0's own run
-    assert tracker["seeds"][0] == 0 and tracker["budget"] == "quick" and tracker["this_encoder"]["seeds"] == [0]
+    assert (
+        tracker["seeds"][0] == 0 and tracker["budget"] == "quick" and tracker["this_encoder"]["seeds"] == [0]
+    )
     assert sorted(tracker["per_seed"]) == sorted(str(s) for s in tracker["seeds"])
     assert tracker["per_seed"]["0"] == pytest.approx(tracker["this_encoder"]["tracking_error"] * 1e3)
     if len(tracker["seeds"]) > 1:
