@@ -9,6 +9,7 @@ import lightning as L
 import pytest
 import torch
 
+from srlfd.ballistic_budgets import PretrainBudget
 from srlfd.callbacks import ExportEncoder
 from srlfd.cli import main
 from srlfd.datamodules.ballistic import BallisticDataModule
@@ -175,7 +176,11 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     import srlfd.reproduce.ballistic as rb
     import srlfd.transfer.tracker as tr
 
-    monkeypatch.setitem(rb.PRETRAIN_BUDGETS, "quick", rb.PretrainBudget(4, 2, 1, 1e-2))
+    monkeypatch.setitem(
+        rb.PRETRAIN_BUDGETS,
+        "quick",
+        PretrainBudget(iterations_per_epoch=4, max_epochs=2, patience=1, lr=1e-2),
+    )
     monkeypatch.setitem(tr.TRACKER_BUDGETS, "quick", TINY)
     monkeypatch.setattr(rb, "K_SWEEP", (2, 6))
     monkeypatch.setattr(rb, "SD_SWEEP", (3, 4))
@@ -185,11 +190,20 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
     )  # ships srlfd-ballistic-*: must stay untouched
     zoo_before = [p.stat().st_mtime_ns for p in repo_zoo.glob("*ballistic*")]
     tables = [
-        rb.reproduce("quick", seeds=1, sweep_seeds=1, out=tmp_path / f"runs{i}", report=tmp_path / f"rep{i}")
+        rb.reproduce(
+            "quick",
+            seeds=2,
+            sweep_seeds=1,
+            wide_seeds=1,
+            out=tmp_path / f"runs{i}",
+            report=tmp_path / f"rep{i}",
+        )
         for i in range(2)
     ]
-    assert tables[0] == tables[1]
-    assert set(tables[0]) == {"table2a", "table2b", "table2c"}
+    assert tables[0] == tables[1], "the same command twice must give identical tables"
+    assert set(tables[0]) == {"table2a", "table2a-wide", "table2b", "table2c"}
+    assert "| `ground-truth` < `srlfd-s4-k6` |" in tables[0]["table2a"]  # the orderings, with a verdict
+    assert any(v in tables[0]["table2a"] for v in ("**holds**", "**tie**", "**reversed**"))
     for key in (
         "srlfd-s4-k6",
         "kalman",
@@ -218,10 +232,14 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         "random-ballistic-s4",
     ):
         card = json.loads((reg / f"{name}.json").read_text())
-        assert card["command"] == "srlfd reproduce ballistic --budget quick --seeds 1 --sweep-seeds 1"
+        assert card["command"] == (
+            "srlfd reproduce ballistic --budget quick --seeds 2 --sweep-seeds 1 --wide-seeds 1"
+        )
         assert card["budget"] == "quick" and card["config"] and card["seed"] == 0
         tracker = card["transfer"]["tracker"]
-        assert tracker["seeds"] == [0] and tracker["command"] == card["command"]
+        seeds = [0, 1] if name in ("srlfd-ballistic-s4-k6", "random-ballistic-s4") else [0]
+        assert tracker["seeds"] == seeds and tracker["command"] == card["command"]
+        assert tracker["this_encoder"]["seeds"] == [0]  # seed 0's own run, on these very weights
         summary_dir = {
             "srlfd-ballistic-s4-k6": "ballistic/srlfd-s4-k6",
             "srlfd-ballistic-s3-k6": "ballistic-sweep-sd/srlfd-s3-k6",
@@ -231,7 +249,11 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         summary = json.loads(
             (tmp_path / "runs0" / "transfer" / summary_dir / "seed0" / "summary.json").read_text()
         )
-        assert tracker["tracking_error"] == summary["tracking_error"]
+        assert tracker["this_encoder"]["tracking_error"] == summary["tracking_error"]
+        assert tracker["per_seed"]["0"] == pytest.approx(summary["tracking_error"] * 1e3)
+        if len(seeds) > 1:  # the mean over seeds, with its interval (as the SAC cards)
+            assert tracker["tracking_error_x1e3"] == pytest.approx(sum(tracker["per_seed"].values()) / 2)
+            assert len(tracker["tracking_error_x1e3_ci95"]) == 2
     assert json.loads((reg / "srlfd-ballistic-s4-k6.json").read_text())["dataset_id"] == (
         "generated:ballistic-oracles-k6-seed0"
     )
@@ -438,16 +460,61 @@ def test_tracker_summary_says_which_encoder_file_was_loaded(registry: Path, tmp_
 
 def test_quick_config_is_the_reproductions_quick_budget():
     """One quick budget: `srlfd fit --config configs/ballistic/srlfd-quick.yaml` trains what the quick reproduction
-    (and so the shipped ballistic zoo) trains."""
+    (and so the shipped ballistic zoo) trains: the file is generated from srlfd.ballistic_budgets, and its values
+    are the budget's."""
     import yaml
 
-    from srlfd.reproduce.ballistic import PRETRAIN_BUDGETS
+    from srlfd.ballistic_budgets import PRETRAIN_BUDGETS, quick_config_yaml
 
+    path = next(p for p in CONFIGS if p.name == "srlfd-quick.yaml")
+    assert path.read_text() == quick_config_yaml(), (
+        "configs/ballistic/srlfd-quick.yaml is stale: python -m srlfd.ballistic_budgets > "
+        "configs/ballistic/srlfd-quick.yaml"
+    )
     budget = PRETRAIN_BUDGETS["quick"]
-    cfg = yaml.safe_load(next(p for p in CONFIGS if p.name == "srlfd-quick.yaml").read_text())
+    cfg = yaml.safe_load(path.read_text())
     stop = next(c for c in cfg["trainer"]["callbacks"] if c["class_path"].endswith("EarlyStopping"))
     assert cfg["data"]["init_args"]["iterations_per_epoch"] == budget.iterations_per_epoch
     assert cfg["trainer"]["max_epochs"] == budget.max_epochs
     assert stop["init_args"]["patience"] == budget.patience
     assert cfg["model"]["init_args"]["lr"] == budget.lr
     assert cfg["model"]["init_args"]["lr_schedule"] == budget.lr_schedule
+
+
+def test_tracker_config_file_through_jsonargparse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`srlfd transfer tracker --config FILE` reads TrackerConfig from YAML (flags override it); an unknown key or a
+    wrong type is one line naming it; the flags' help comes from the dataclass's docstring."""
+    from srlfd.transfer.tracker import TrackerConfig, _field_help
+
+    cfg = tmp_path / "tracker.yaml"
+    cfg.write_text(f"encoder: kalman\nseed: 3\nout: {tmp_path / 'runs'}\nkalman_position_var: 5.0\n")
+    assert main(["transfer", "tracker", "--config", str(cfg), "--kalman-position-var", "1"]) == 0
+    summary = json.loads(
+        (tmp_path / "runs" / "transfer" / "ballistic" / "kalman" / "seed3" / "summary.json").read_text()
+    )
+    assert summary["seed"] == 3 and summary["kalman_position_var"] == 1.0  # the flag beat the file
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("encoder: kalman\nbogus: 1\n")
+    capsys.readouterr()
+    assert main(["transfer", "tracker", "--config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "bogus" in err and len(err.strip().splitlines()) == 1
+    helps = _field_help()
+    assert set(helps) == {f for f in TrackerConfig.__dataclass_fields__}
+    assert helps["hidden"] == "psi_new's hidden width (paper: 32)."
+
+
+def test_paper_config_is_the_paper_budget():
+    """`configs/ballistic/srlfd.yaml` trains at srlfd.ballistic_budgets PRETRAIN_BUDGETS["paper"]."""
+    import yaml
+
+    from srlfd.ballistic_budgets import PRETRAIN_BUDGETS
+
+    budget = PRETRAIN_BUDGETS["paper"]
+    cfg = yaml.safe_load(next(p for p in CONFIGS if p.name == "srlfd.yaml").read_text())
+    stop = next(c for c in cfg["trainer"]["callbacks"] if c["class_path"].endswith("EarlyStopping"))
+    assert cfg["data"]["init_args"]["iterations_per_epoch"] == budget.iterations_per_epoch
+    assert cfg["trainer"]["max_epochs"] == budget.max_epochs
+    assert stop["init_args"]["patience"] == budget.patience
+    assert cfg["model"]["init_args"]["lr"] == budget.lr
+    assert cfg["model"]["init_args"].get("lr_schedule", "constant") == budget.lr_schedule

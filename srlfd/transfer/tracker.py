@@ -24,10 +24,11 @@ import argparse
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
+from srlfd.ballistic_budgets import TRACKER_BUDGETS, TrackerBudget  # defined once there (no torch import)
 from srlfd.errors import SrlfdError
 
 ENCODER_CARD_KEYS = ("name", "method", "experiment", "dataset_id", "sha256", "path", "shadows")
@@ -36,136 +37,155 @@ the shipped entry it hides, if any (``shadows``, see :func:`srlfd.registry.load_
 BASELINES = ("ground-truth", "position", "random", "end-to-end", "kalman")
 """Names ``--encoder`` accepts besides registry entries."""
 LAST_EPOCHS = 5
+"""The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
 TRAIN_LAWS = ("oracles", "validation")
 """Names of the tracker's training laws (:data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS`; kept here so
 ``srlfd --help`` need not import torch)."""
-"""The reported error averages this many last validation epochs (paper: "over last 5 epochs")."""
 
 
-@dataclass(frozen=True)
-class TrackerBudget:
-    """How long and how a tracker trains (the pretraining budgets of ``srlfd reproduce ballistic`` reuse it).
+@dataclass(kw_only=True)
+class TrackerConfig:
+    """One ``srlfd transfer tracker`` run (the flags are these fields; ``--config FILE`` reads them from YAML through
+    jsonargparse, and flags given beside it override the file).
 
     Attributes:
-        iterations_per_epoch: training iterations (batches of 256 paths) between two validations.
-        max_epochs: upper bound on epochs.
-        patience: early-stopping patience, in epochs, on ``val/tracking_error``.
-        lr: Adam learning rate of psi_new (and of phi for end-to-end); the peak rate under ``cosine``.
-        lr_schedule: ``constant`` (paper) or ``cosine`` (anneal to 0 over ``max_epochs x iterations_per_epoch``).
-        standardize: standardise psi_new's input states per dimension with statistics measured once on 4 096
-            training paths (``False``: the paper's raw states).
-        train_law: the tracker's training paths, a key of
-            :data:`srlfd.datamodules.ballistic.TRACKER_TRAIN_LAWS` (``validation``: v0 = 20, alpha0 ~ U[25°, 55°];
-            ``oracles``: the oracles' whole family). The paper does not say which; validation uses the paper's fixed
-            paths either way.
+        encoder: registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: ground-truth, position, random,
+            end-to-end, kalman.
+        seed: seed of the tracker's init, data and s_0.
+        budget: named budget of srlfd.ballistic_budgets.TRACKER_BUDGETS (quick, paper, smoke).
+        iterations: override: iterations per epoch.
+        epochs: override: maximum epochs.
+        patience: override: early-stopping patience (epochs).
+        lr: override: Adam learning rate.
+        lr_schedule: override: learning-rate schedule, constant or cosine (anneals to 0 over the run).
+        standardize: override: standardise the tracker's input states (quick: on; paper: off).
+        train_law: override: the tracker's training paths: validation (v0 = 20, alpha0 in [25, 55] deg) or oracles
+            (the oracles' family, v0 in [10, 30], alpha0 in [20, 70] deg).
+        hidden: psi_new's hidden width (paper: 32).
+        state_dim: state size of the random / end-to-end phi.
+        kalman_position_var: kalman: initial position variance in m² (0 = the paper's equations, exact after 2
+            points).
+        registry: look the encoder up in this folder only.
+        out: runs folder; the run goes to OUT/transfer/EXPERIMENT/...
+        experiment: experiment folder name under OUT/transfer.
+        name: method folder name (default: derived from the encoder).
     """
 
-    iterations_per_epoch: int
-    max_epochs: int
-    patience: int
-    lr: float
-    lr_schedule: str = "constant"
-    standardize: bool = False
-    train_law: str = "oracles"
+    encoder: str | None = None
+    seed: int = 0
+    budget: str = field(default="quick", metadata={"choices": tuple(sorted(TRACKER_BUDGETS))})
+    iterations: int | None = None
+    epochs: int | None = None
+    patience: int | None = None
+    lr: float | None = None
+    lr_schedule: str | None = field(default=None, metadata={"choices": ("constant", "cosine")})
+    standardize: bool | None = None
+    train_law: str | None = field(default=None, metadata={"choices": TRAIN_LAWS})
+    hidden: int = 32
+    state_dim: int = 4
+    kalman_position_var: float = 0.0
+    registry: str | None = None
+    out: str = "runs"
+    experiment: str = "ballistic"
+    name: str | None = None
 
 
-TRACKER_BUDGETS: dict[str, TrackerBudget] = {
-    # Paper: 10 000 iterations per epoch, patience 40, Adam 1e-4 (max_epochs only bounds a runaway run). The
-    # training law is not in the paper; "oracles" is the one under which the position baseline gives the paper's
-    # ~3 000e-3 (docs/notes/ballistic.md).
-    "paper": TrackerBudget(
-        iterations_per_epoch=10_000, max_epochs=1000, patience=40, lr=1e-4, train_law="oracles"
-    ),
-    # About a minute per tracker on one core: 24 000 iterations at a larger, decaying learning rate, on standardised
-    # states (at 8 000 iterations, or on raw states, the trackers were far from converged: docs/notes/ballistic.md).
-    "quick": TrackerBudget(
-        iterations_per_epoch=250,
-        max_epochs=96,
-        patience=24,
-        lr=3e-2,
-        lr_schedule="cosine",
-        standardize=True,
-        train_law="oracles",
-    ),
-    # Seconds: exercises the plumbing only (tests, `--dry-run` checks); its numbers mean nothing.
-    "smoke": TrackerBudget(iterations_per_epoch=3, max_epochs=2, patience=1, lr=1e-3),
-}
+_FLAG_TYPES: dict[str, type] = {"int": int, "float": float, "str": str}
+
+
+def _field_help() -> dict[str, str]:
+    """Each field's help text, from :class:`TrackerConfig`'s docstring (``docstring_parser``, as jsonargparse)."""
+    import docstring_parser
+
+    doc = docstring_parser.parse(TrackerConfig.__doc__ or "")
+    return {p.arg_name: " ".join((p.description or "").split()) for p in doc.params}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """One flag per :class:`TrackerConfig` field (``--kalman-position-var`` for ``kalman_position_var``), help
+    text from its docstring; every default is the dataclass's (flags not given stay unset, so ``--config``'s
+    values are not overridden by defaults)."""
+    helps = _field_help()
     parser.add_argument(
-        "--encoder",
-        required=True,
-        help=f"registry name (e.g. srlfd-ballistic-s4-k6) or a baseline: {', '.join(BASELINES)}",
+        "--config", default=None, help="YAML file of TrackerConfig fields (read by jsonargparse)"
     )
-    parser.add_argument("--seed", type=int, default=0, help="seed of the tracker's init, data and s_0")
-    parser.add_argument("--budget", choices=sorted(TRACKER_BUDGETS), default="quick")
-    parser.add_argument("--iterations", type=int, default=None, help="override: iterations per epoch")
-    parser.add_argument("--epochs", type=int, default=None, help="override: maximum epochs")
-    parser.add_argument(
-        "--patience", type=int, default=None, help="override: early-stopping patience (epochs)"
-    )
-    parser.add_argument("--lr", type=float, default=None, help="override: Adam learning rate")
-    parser.add_argument(
-        "--lr-schedule",
-        choices=("constant", "cosine"),
-        default=None,
-        help="override: learning-rate schedule (cosine anneals to 0 over the run)",
-    )
-    parser.add_argument(
-        "--standardize",
-        action=argparse.BooleanOptionalAction,
-        default=None,
-        help="override: standardise the tracker's input states (quick: on; paper: off)",
-    )
-    parser.add_argument(
-        "--train-law",
-        choices=TRAIN_LAWS,
-        default=None,
-        help="override: the tracker's training paths: v0 = 20, alpha0 in [25, 55] deg (validation) "
-        "or the oracles' family v0 in [10, 30], alpha0 in [20, 70] deg (oracles)",
-    )
-    parser.add_argument("--hidden", type=int, default=32, help="psi_new's hidden width (paper: 32)")
-    parser.add_argument("--state-dim", type=int, default=4, help="state size of the random / end-to-end phi")
-    parser.add_argument(
-        "--kalman-position-var",
-        type=float,
-        default=0.0,
-        help="kalman: initial position variance (0 = the paper's equations, exact after 2 points)",
-    )
-    parser.add_argument("--registry", default=None, help="look the encoder up in this folder only")
-    parser.add_argument(
-        "--out", default="runs", help="runs folder; the run goes to OUT/transfer/EXPERIMENT/..."
-    )
-    parser.add_argument("--experiment", default="ballistic", help="experiment folder name under OUT/transfer")
-    parser.add_argument("--name", default=None, help="method folder name (default: derived from the encoder)")
+    for f in fields(TrackerConfig):
+        flag = "--" + f.name.replace("_", "-")
+        kind = str(f.type).replace(" | None", "")
+        text = f"{helps[f.name]} (default: {f.default})"
+        if kind == "bool":
+            parser.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS, help=text
+            )
+            continue
+        parser.add_argument(
+            flag,
+            type=_FLAG_TYPES[kind],
+            choices=f.metadata.get("choices"),
+            default=argparse.SUPPRESS,
+            help=text,
+        )
+
+
+def config_from_args(args: argparse.Namespace) -> TrackerConfig:
+    """The run's :class:`TrackerConfig`: the dataclass defaults, then ``--config`` (jsonargparse validates the file
+    against the dataclass: unknown keys and wrong types are refused), then the flags given."""
+    values: dict[str, Any] = {}
+    path = getattr(args, "config", None)
+    if path:
+        from jsonargparse import ArgumentParser
+
+        reader = ArgumentParser(exit_on_error=False)
+        reader.add_class_arguments(TrackerConfig)
+        try:
+            values = reader.parse_path(path, defaults=False).as_dict()
+        except Exception as e:  # jsonargparse raises ArgumentError / ValueError with a multi-line message
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()] or [type(e).__name__]
+            first = " ".join(lines[:2])
+            raise SrlfdError(f"--config {path}: {first}; keys are TrackerConfig's fields (--help)") from None
+        values.pop("__path__", None)
+    for f in fields(TrackerConfig):
+        if hasattr(args, f.name):
+            values[f.name] = getattr(args, f.name)
+    cfg = TrackerConfig(**values)
+    if not cfg.encoder:
+        raise SrlfdError(
+            "--encoder is required (a registry name or a baseline), on the command line or in --config"
+        )
+    return cfg
 
 
 def run(args: argparse.Namespace) -> int:
+    return run_config(config_from_args(args))
+
+
+def run_config(cfg: TrackerConfig) -> int:
+    """Train one tracker from its config and print its result (``srlfd transfer tracker``)."""
     from srlfd.runs import quiet_lightning
 
     quiet_lightning()
+    assert cfg.encoder is not None
     summary = train_tracker(
-        args.encoder,
-        seed=args.seed,
+        cfg.encoder,
+        seed=cfg.seed,
         budget=resolve_budget(
-            args.budget,
-            args.iterations,
-            args.epochs,
-            args.patience,
-            args.lr,
-            args.lr_schedule,
-            args.standardize,
-            args.train_law,
+            cfg.budget,
+            cfg.iterations,
+            cfg.epochs,
+            cfg.patience,
+            cfg.lr,
+            cfg.lr_schedule,
+            cfg.standardize,
+            cfg.train_law,
         ),
-        budget_name=args.budget,
-        state_dim=args.state_dim,
-        hidden=args.hidden,
-        kalman_position_var=args.kalman_position_var,
-        registry=args.registry,
-        out=args.out,
-        experiment=args.experiment,
-        name=args.name,
+        budget_name=cfg.budget,
+        state_dim=cfg.state_dim,
+        hidden=cfg.hidden,
+        kalman_position_var=cfg.kalman_position_var,
+        registry=cfg.registry,
+        out=cfg.out,
+        experiment=cfg.experiment,
+        name=cfg.name,
     )
     if summary["diverged"]:
         raise SrlfdError(
@@ -298,6 +318,53 @@ def _build_states(encoder: str, state_dim: int, seed: int, registry: str | None)
     return EncoderStates(phi, trainable=False), state_dim_of(phi), card
 
 
+def _tracker_module(states_module: Any, s_dim: int, seed: int, budget: TrackerBudget, hidden: int) -> Any:
+    """psi_new on ``states_module``, initialised from ``torch.manual_seed(seed)`` (after the states are built)."""
+    import torch
+
+    from srlfd.transfer._tracker_impl import TrackerModule
+
+    torch.manual_seed(seed)
+    return TrackerModule(
+        states_module,
+        s_dim,
+        lr=budget.lr,
+        hidden=hidden,
+        lr_schedule=budget.lr_schedule,
+        standardize=budget.standardize,
+    )
+
+
+def build_tracker(
+    encoder: str,
+    seed: int,
+    budget: TrackerBudget,
+    state_dim: int = 4,
+    hidden: int = 32,
+    registry: str | None = None,
+) -> tuple[Any, dict[str, Any] | None]:
+    """``(TrackerModule, encoder card or None)`` exactly as :func:`train_tracker` starts it (same seeding), with its
+    standardisation fitted when the budget asks for it — the start of an ensemble member
+    (:class:`srlfd.ensemble.EnsembleTracker`). Not for ``kalman`` (nothing to train)."""
+    import lightning as L
+    import torch
+
+    from srlfd.datamodules.ballistic import BallisticTrackerDataModule
+
+    if encoder == "kalman":
+        raise SrlfdError("the Kalman baseline has no tracker to train; use train_tracker('kalman')")
+    check_inputs(seed, budget, state_dim if encoder in ("random", "end-to-end") else 4, hidden)
+    L.seed_everything(seed, workers=True, verbose=False)
+    states_module, s_dim, card = _build_states(encoder, state_dim, seed, registry)
+    module = _tracker_module(states_module, s_dim, seed, budget, hidden)
+    if budget.standardize:  # what TrackerModule.on_fit_start does in a lone run
+        data = BallisticTrackerDataModule(
+            iterations_per_epoch=budget.iterations_per_epoch, seed=seed, train_law=budget.train_law
+        )
+        module.fit_standardizer(data.standardizer_batch(), torch.Generator().manual_seed(module.val_seed + 1))
+    return module, card
+
+
 def train_tracker(
     encoder: str,
     seed: int = 0,
@@ -331,7 +398,6 @@ def train_tracker(
     import shutil
 
     import lightning as L
-    import torch
 
     from srlfd.runs import make_logger, run_dir
 
@@ -348,17 +414,7 @@ def train_tracker(
     path = run_dir(out, "transfer", experiment, method, spec_dim, spec_k, seed)
     if path.exists():
         shutil.rmtree(path)  # a re-run replaces its own folder, so the events hold one run only
-    params: dict[str, Any] = {
-        "encoder": encoder,
-        "budget": budget_name,
-        "tracker_state_dim": s_dim,
-        **asdict(budget),
-        **(hparams or {}),
-    }
-    if encoder == "kalman":
-        params["kalman_position_var"] = kalman_position_var
-    elif hidden != 32:
-        params["tracker_hidden"] = hidden
+    params = tracker_params(encoder, budget_name, budget, s_dim, hidden, kalman_position_var, hparams)
     logger = make_logger(out, "transfer", experiment, method, spec_dim, spec_k, seed, params)
     if encoder == "kalman":
         history = [_kalman_error(kalman_position_var)]
@@ -366,18 +422,9 @@ def train_tracker(
         epochs = 0
     else:
         from srlfd.datamodules.ballistic import BallisticTrackerDataModule
-        from srlfd.transfer._tracker_impl import TrackerModule
 
         assert states_module is not None
-        torch.manual_seed(seed)
-        module = TrackerModule(
-            states_module,
-            s_dim,
-            lr=budget.lr,
-            hidden=hidden,
-            lr_schedule=budget.lr_schedule,
-            standardize=budget.standardize,
-        )
+        module = _tracker_module(states_module, s_dim, seed, budget, hidden)
         data = BallisticTrackerDataModule(
             iterations_per_epoch=budget.iterations_per_epoch, seed=seed, train_law=budget.train_law
         )
@@ -399,9 +446,48 @@ def train_tracker(
         trainer.fit(module, datamodule=data)
         history = list(module.val_history)
         epochs = trainer.current_epoch
-    value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
     duration = time.perf_counter() - t0
     logger.finalize("success")
+    return write_summary(path, seed, params, history, epochs, duration, card)
+
+
+def tracker_params(
+    encoder: str,
+    budget_name: str,
+    budget: TrackerBudget,
+    s_dim: int,
+    hidden: int = 32,
+    kalman_position_var: float = 0.0,
+    hparams: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The hyperparameters a tracker run logs and writes in its summary."""
+    params: dict[str, Any] = {
+        "encoder": encoder,
+        "budget": budget_name,
+        "tracker_state_dim": s_dim,
+        **asdict(budget),
+        **(hparams or {}),
+    }
+    if encoder == "kalman":
+        params["kalman_position_var"] = kalman_position_var
+    elif hidden != 32:
+        params["tracker_hidden"] = hidden
+    return params
+
+
+def write_summary(
+    path: Path,
+    seed: int,
+    params: dict[str, Any],
+    history: list[float],
+    epochs: int,
+    duration: float,
+    card: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """Write a tracker run's ``summary.json`` into its run folder ``path`` and return it (also what an ensemble
+    member writes, :mod:`srlfd.reproduce.ballistic`). The reported error is the mean of the last
+    :data:`LAST_EPOCHS` values of ``history`` (``val/tracking_error`` per epoch, m²)."""
+    value = sum(history[-LAST_EPOCHS:]) / len(history[-LAST_EPOCHS:])
     finite = [h for h in history if math.isfinite(h)]
     summary = {
         "method": path.parent.name,
