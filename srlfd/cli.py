@@ -105,7 +105,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if command in LIGHTNING_COMMANDS:
             if rest in (["--help"], ["-h"]) and (text := _cached_lightning_help(command)) is not None:
                 sys.stdout.write(text)
-                return 0
+                raise SystemExit(
+                    0
+                )  # as the parser it stands in for (argparse/jsonargparse exit after --help)
             lightning_main(argv)
             return 0
         if command not in COMMANDS:

@@ -99,8 +99,10 @@ def test_only_the_bare_help_is_served_from_the_cache(monkeypatch, capsys):
     calls = []
     monkeypatch.setattr(cli, "lightning_main", lambda argv: calls.append(list(argv)))
     monkeypatch.setattr(cli, "_cached_lightning_help", lambda command: f"cached {command}\n")
-    assert cli.main(["fit", "--help"]) == 0 and capsys.readouterr().out == "cached fit\n"
-    assert cli.main(["test", "-h"]) == 0 and capsys.readouterr().out == "cached test\n"
+    for argv, out in ((["fit", "--help"], "cached fit\n"), (["test", "-h"], "cached test\n")):
+        with pytest.raises(SystemExit) as e:  # exits as the parser it stands in for does after --help
+            cli.main(argv)
+        assert e.value.code == 0 and capsys.readouterr().out == out
     assert calls == []
     cli.main(["fit", "--config", "x.yaml", "--help"])
     assert calls == [["fit", "--config", "x.yaml", "--help"]]
