@@ -100,7 +100,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--budget",
         choices=sorted(PRETRAIN_BUDGETS),
         default="quick",
-        help="quick: every table in minutes on 2 CPU cores (srlfd.ballistic_budgets); "
+        help="quick: every table at short schedules (srlfd.ballistic_budgets; about an hour or more on 2 CPU cores); "
         "paper: 10 000 iterations per epoch, Adam 1e-4, patience 40 (days)",
     )
     parser.add_argument(
