@@ -151,7 +151,7 @@ def _vmap(m: int, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
     models = []
     for seed in range(m):
         torch.manual_seed(seed)
-        models.append(RecurrentSRLfD(n_heads=6, state_dim=4))
+        models.append(RecurrentSRLfD(tasks=6, state_dim=4))
     params, _ = stack_module_state(models)  # type: ignore[arg-type]
     heads = copy.deepcopy(models[0].heads).to("meta")
 
@@ -195,7 +195,7 @@ def run(quick: bool) -> list[dict]:
     steps, warm, repeats = (300, 30, 3) if quick else (1500, 100, 5)
     batches = _batches(steps)
     torch.manual_seed(0)
-    base = RecurrentSRLfD(n_heads=6, state_dim=4, lr=1e-4)
+    base = RecurrentSRLfD(tasks=6, state_dim=4, lr=1e-4)
     plain, light, light_dm, bare = [], [], [], []
     for _ in range(repeats):
         plain.append(_plain(copy.deepcopy(base), batches, warm))

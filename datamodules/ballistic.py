@@ -201,7 +201,7 @@ class BallisticDataModule(_BaseBallistic):
     """SRLfD pretraining demonstrations from K ballistic oracles.
 
     Args:
-        n_oracles: K, the number of oracles (tasks, heads).
+        tasks: K, the number of oracles (tasks, heads).
         batch_size: B, paths per iteration, split evenly over the K' tasks (``P = B // K'``; 256 // 6 = 42).
         max_tasks_per_batch: cap on K' (paper: 6); ``K' = min(K, max_tasks_per_batch)``.
         iterations_per_epoch: iterations per "epoch" (paper: 10 000).
@@ -212,7 +212,7 @@ class BallisticDataModule(_BaseBallistic):
 
     def __init__(
         self,
-        n_oracles: int = 6,
+        tasks: int = 6,
         batch_size: int = 256,
         max_tasks_per_batch: int = 6,
         iterations_per_epoch: int = 10_000,
@@ -221,26 +221,26 @@ class BallisticDataModule(_BaseBallistic):
         n_positions: int = T_POSITIONS,
     ) -> None:
         super().__init__(seed, iterations_per_epoch, n_positions)
-        if n_oracles <= 0 or max_tasks_per_batch <= 0:
+        if tasks <= 0 or max_tasks_per_batch <= 0:
             raise ConfigError(
-                f"n_oracles and max_tasks_per_batch must be positive, got {n_oracles}, {max_tasks_per_batch}"
+                f"tasks and max_tasks_per_batch must be positive, got {tasks}, {max_tasks_per_batch}"
             )
-        self.n_oracles = int(n_oracles)
-        self.tasks_per_batch = min(self.n_oracles, int(max_tasks_per_batch))
+        self.tasks = int(tasks)
+        self.tasks_per_batch = min(self.tasks, int(max_tasks_per_batch))
         self.paths_per_task = int(batch_size) // self.tasks_per_batch
         if self.paths_per_task < 1:
             raise ConfigError(
                 f"batch_size {batch_size} is smaller than K' = {self.tasks_per_batch}; raise batch_size"
             )
         self.oracle_seed = int(oracle_seed)
-        self.v0, self.alpha0 = draw_oracles(self.n_oracles, self.oracle_seed)
+        self.v0, self.alpha0 = draw_oracles(self.tasks, self.oracle_seed)
         # "generated:": no stored dataset; the demonstrations are drawn on the fly (see dataset_description).
-        self.dataset_id = f"generated:ballistic-oracles-k{self.n_oracles}-seed{self.oracle_seed}"
+        self.dataset_id = f"generated:ballistic-oracles-k{self.tasks}-seed{self.oracle_seed}"
 
     def dataset_description(self) -> str:
         """One line saying how the on-the-fly demonstrations are generated (recorded on registry cards)."""
         return (
-            f"generated on the fly by srlfd.datamodules.ballistic.BallisticDataModule: K = {self.n_oracles} "
+            f"generated on the fly by srlfd.datamodules.ballistic.BallisticDataModule: K = {self.tasks} "
             f"ballistic oracles with v0 ~ U[10, 30] m/s, alpha0 ~ U[20, 70] deg drawn from oracle_seed = "
             f"{self.oracle_seed}; per iteration K' = {self.tasks_per_batch} oracles x {self.paths_per_task} "
             f"paths, y0 ~ U[0, 30] m, T = {self.n_positions} positions, path seed = {self.seed} (+ rank)"
@@ -249,7 +249,7 @@ class BallisticDataModule(_BaseBallistic):
     def draw_iteration(self, gen: torch.Generator) -> tuple[Tensor, Tensor, Tensor]:
         """The random draws of one training iteration, in order: ``heads (K',)`` (the iteration's oracles),
         ``y0 (K', P)`` launch heights in m, and the s_0 seed (:func:`draw_s0_seed`)."""
-        heads = torch.randperm(self.n_oracles, generator=gen)[: self.tasks_per_batch]
+        heads = torch.randperm(self.tasks, generator=gen)[: self.tasks_per_batch]
         y0 = _uniform((self.tasks_per_batch, self.paths_per_task), *Y0_RANGE, gen)
         return heads, y0, draw_s0_seed(gen)
 
@@ -259,16 +259,16 @@ class BallisticDataModule(_BaseBallistic):
         return {"obs": tr.pos, "heads": heads, "s0_seed": s0_seed}
 
     def _val_batch(self) -> dict[str, Tensor]:
-        y0 = torch.tensor(VAL_Y0).expand(self.n_oracles, len(VAL_Y0))
+        y0 = torch.tensor(VAL_Y0).expand(self.tasks, len(VAL_Y0))
         tr = trajectories(self.v0[:, None], self.alpha0[:, None], y0, self.n_positions)
-        return {"obs": tr.pos, "heads": torch.arange(self.n_oracles)}
+        return {"obs": tr.pos, "heads": torch.arange(self.tasks)}
 
     def _test_batch(self) -> dict[str, Tensor]:
         """Every oracle on :data:`TEST_PATHS` launch heights y0 ~ U[0, 30] m from the test stream:
         ``obs (K, TEST_PATHS, T, 2)``, ``heads (K,)``."""
-        y0 = _uniform((self.n_oracles, TEST_PATHS), *Y0_RANGE, _generator(self.seed, TEST_STREAM, 0))
+        y0 = _uniform((self.tasks, TEST_PATHS), *Y0_RANGE, _generator(self.seed, TEST_STREAM, 0))
         tr = trajectories(self.v0[:, None], self.alpha0[:, None], y0, self.n_positions)
-        return {"obs": tr.pos, "heads": torch.arange(self.n_oracles)}
+        return {"obs": tr.pos, "heads": torch.arange(self.tasks)}
 
     def oracle_table(self) -> list[tuple[float, float]]:
         """The oracles as ``(v0 m/s, alpha0 degrees)`` pairs, for cards and reports."""

@@ -42,9 +42,9 @@ class RepresentationModule(L.LightningModule):
       :func:`srlfd.nn.state_dim_of`. For a frame encoder that state is ``[φ(o_{t-1}), φ(o_t)]``, so φ outputs S/2
       per frame and S is even (the Reacher: 16 or 48); for a recurrent encoder it is ``s_t`` itself, S its latent
       size (the ballistic task: S_d = 4).
-    * K, the number of demonstrated tasks, one oracle and one imitation head each: ``tasks`` in the Reacher
-      methods, datamodules and dataset ids (``reacher-k16``); the ballistic pipeline's ``n_heads`` (model) and
-      ``n_oracles`` (data) are the same K, as is the ``k`` of run folders and cards.
+    * K, the number of demonstrated tasks, one oracle and one imitation head each: ``tasks`` in every method,
+      datamodule and card (Reacher and ballistic alike), ``k`` in dataset ids (``reacher-k16``), run folders and
+      registry names (``srlfd-ballistic-s4-k6``).
 
     Attributes:
         method: the method's short name on the card and in registry names (``"srlfd"``, ``"ae"``…); set by

@@ -70,7 +70,7 @@ class RecurrentSRLfD(RepresentationModule):
     """Multi-head SRLfD with a linear recurrent phi.
 
     Args:
-        n_heads: K, one head per oracle (must match the datamodule's ``n_oracles``).
+        tasks: K, one head per oracle (must match the datamodule's ``tasks``).
         state_dim: S_d, the size of s_t.
         hidden: hidden width of every head (paper: 32).
         lr: Adam learning rate for phi and the heads (paper: 1e-4).
@@ -83,7 +83,7 @@ class RecurrentSRLfD(RepresentationModule):
 
     def __init__(
         self,
-        n_heads: int = 6,
+        tasks: int = 6,
         state_dim: int = 4,
         hidden: int = 32,
         lr: float = 1e-4,
@@ -98,8 +98,8 @@ class RecurrentSRLfD(RepresentationModule):
         self.lr_schedule = lr_schedule
         self.save_hyperparameters()
         self.phi = LinearRecurrentEncoder(state_dim=state_dim, obs_dim=2, s0_var=s0_var)
-        self.heads = HeadBank(n_heads, state_dim, (hidden,), 2, "leaky_relu")
-        self.n_heads = n_heads
+        self.heads = HeadBank(tasks, state_dim, (hidden,), 2, "leaky_relu")
+        self.tasks = tasks
         self.val_seed = val_seed
 
     def configure_optimizers(self) -> Any:
@@ -109,11 +109,11 @@ class RecurrentSRLfD(RepresentationModule):
         return self.phi
 
     def export_name(self) -> str:
-        return f"{self.method}-{self.experiment}-s{self.hparams.state_dim}-k{self.n_heads}"
+        return f"{self.method}-{self.experiment}-s{self.hparams.state_dim}-k{self.tasks}"
 
     def card_fields(self) -> dict[str, Any]:
         fields = super().card_fields()
-        fields["n_heads"] = self.n_heads
+        fields["tasks"] = self.tasks
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
         if dm is not None and hasattr(dm, "oracle_table"):
             fields["oracles_v0_alpha_deg"] = dm.oracle_table()
@@ -126,10 +126,10 @@ class RecurrentSRLfD(RepresentationModule):
         k, p, n_t, _ = obs.shape
         if tuple(heads.shape) != (k,):
             raise ConfigError(f"heads must be (K',) = ({k},), got {tuple(heads.shape)}")
-        if int(heads.max()) >= self.n_heads:
+        if int(heads.max()) >= self.tasks:
             raise ConfigError(
-                f"batch uses head {int(heads.max())} but the model has {self.n_heads}; set "
-                f"--model.init_args.n_heads to the data's n_oracles"
+                f"batch uses head {int(heads.max())} but the model has {self.tasks}; set "
+                f"--model.init_args.tasks to the data's tasks"
             )
         states = self.phi.unroll(obs.reshape(k * p, n_t, 2), generator=generator)  # (K'P, T, S)
         x = supervised_states(states).reshape(k, p * (n_t - 2), -1)

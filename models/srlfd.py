@@ -33,10 +33,10 @@ class PerHeadMSE(torchmetrics.Metric):
     sums: Tensor
     counts: Tensor
 
-    def __init__(self, n_heads: int) -> None:
+    def __init__(self, tasks: int) -> None:
         super().__init__()
-        self.add_state("sums", torch.zeros(n_heads, dtype=torch.float64), dist_reduce_fx="sum")
-        self.add_state("counts", torch.zeros(n_heads, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("sums", torch.zeros(tasks, dtype=torch.float64), dist_reduce_fx="sum")
+        self.add_state("counts", torch.zeros(tasks, dtype=torch.float64), dist_reduce_fx="sum")
 
     def update(self, sq_err: Tensor, heads: Tensor) -> None:
         self.sums.index_add_(0, heads, sq_err.double().flatten(1).sum(1))

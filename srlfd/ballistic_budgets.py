@@ -121,7 +121,7 @@ seed_everything: 0
 model:
   class_path: srlfd.models.recurrent.RecurrentSRLfD
   init_args:
-    n_heads: 6
+    tasks: 6
     state_dim: 4
     hidden: 32
     lr: {b.lr!r}
@@ -131,7 +131,7 @@ model:
 data:
   class_path: srlfd.datamodules.ballistic.BallisticDataModule
   init_args:
-    n_oracles: 6
+    tasks: 6
     batch_size: 256
     max_tasks_per_batch: 6
     iterations_per_epoch: {b.iterations_per_epoch}

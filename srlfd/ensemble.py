@@ -124,7 +124,7 @@ def _heads_weights(banks: Sequence[HeadBank]) -> tuple[list[Tensor], list[Tensor
     ``(M, K, d_in, d_out)``, biases ``(M, K, 1, d_out)``."""
     n_layers = len(banks[0].weights)
     ws, bs = [], []
-    k_max = max(b.n_heads for b in banks)
+    k_max = max(b.tasks for b in banks)
     for i in range(n_layers):
         d_in = max(int(b.weights[i].shape[1]) for b in banks)
         d_out = max(int(b.weights[i].shape[2]) for b in banks)
@@ -368,14 +368,14 @@ class PretrainMember:
     """One SRLfD pretraining run: ``seed`` (data, init, s_0), K oracles / heads, state size S_d."""
 
     seed: int
-    n_heads: int
+    tasks: int
     state_dim: int
 
 
 def lone_srlfd(member: PretrainMember, **model_args: Any) -> RecurrentSRLfD:
     """The model a lone pretraining of ``member`` starts from: built right after ``seed_everything(seed)``."""
     L.seed_everything(member.seed, workers=True, verbose=False)
-    return RecurrentSRLfD(n_heads=member.n_heads, state_dim=member.state_dim, **model_args)
+    return RecurrentSRLfD(tasks=member.tasks, state_dim=member.state_dim, **model_args)
 
 
 class EnsembleSRLfD(_EnsembleBase):
@@ -443,10 +443,10 @@ class EnsembleSRLfD(_EnsembleBase):
         """Each member's validation tracking error on its K oracles × the 4 launch heights (the lone
         ``val/tracking_error``: s_0 from ``Generator(val_seed)``)."""
         out = torch.empty(len(self.members))
-        for k in sorted({mb.n_heads for mb in self.members}):
-            idx = [i for i, mb in enumerate(self.members) if mb.n_heads == k]
+        for k in sorted({mb.tasks for mb in self.members}):
+            idx = [i for i, mb in enumerate(self.members) if mb.tasks == k]
             if k not in self._val:
-                dm = BallisticDataModule(n_oracles=k, iterations_per_epoch=1)
+                dm = BallisticDataModule(tasks=k, iterations_per_epoch=1)
                 self._val[k] = dm._val_batch()["obs"]
             obs = self._val[k]  # (K, 4, T, 2)
             n = obs.shape[0] * obs.shape[1]
@@ -466,7 +466,7 @@ class EnsembleSRLfD(_EnsembleBase):
     def member_model(self, m: int) -> RecurrentSRLfD:
         """Member ``m``'s current weights (after :meth:`load_best`: its best) as a lone ``RecurrentSRLfD``."""
         mb = self.members[m]
-        model = RecurrentSRLfD(n_heads=mb.n_heads, state_dim=mb.state_dim, **self.model_args)
+        model = RecurrentSRLfD(tasks=mb.tasks, state_dim=mb.state_dim, **self.model_args)
         model.phi = self.phi.encoder(m)
         with torch.no_grad():
             for i, (w, b) in enumerate(zip(self.head_w, self.head_b, strict=True)):
@@ -505,7 +505,7 @@ class PretrainEnsembleData(L.LightningDataModule):
     def __init__(self, members: Sequence[PretrainMember], iterations_per_epoch: int) -> None:
         super().__init__()
         self.modules = [
-            BallisticDataModule(n_oracles=m.n_heads, iterations_per_epoch=iterations_per_epoch, seed=m.seed)
+            BallisticDataModule(tasks=m.tasks, iterations_per_epoch=iterations_per_epoch, seed=m.seed)
             for m in members
         ]
         shapes = {(d.tasks_per_batch, d.paths_per_task, d.n_positions) for d in self.modules}

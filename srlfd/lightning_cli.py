@@ -177,7 +177,7 @@ class SrlfdCLI(LightningCLI):
                 state_dim = state_dim_of(model.encoder())
             except Exception:  # noqa: BLE001 - a method without a sized encoder: no state_dim column
                 state_dim = None
-        heads = _heads(model, ("tasks", "n_heads"))
+        heads = _heads(model, "tasks")
         budgets = [cb.budget for cb in self.export_callbacks() if getattr(cb, "budget", None)]
         seed = self._subcommand_config().get("seed_everything")
         params: dict[str, Any] = {
@@ -263,18 +263,17 @@ class FitRecord(Callback):
         logger.experiment.flush()
 
 
-def _heads(obj: Any, names: tuple[str, ...]) -> tuple[str, int] | None:
-    for name in names:
-        value = getattr(obj, name, None)
-        if isinstance(value, int) and not isinstance(value, bool):
-            return name, value
+def _heads(obj: Any, name: str) -> tuple[str, int] | None:
+    value = getattr(obj, name, None)
+    if isinstance(value, int) and not isinstance(value, bool):
+        return name, value
     return None
 
 
 def check_heads_match(model: Any, datamodule: Any) -> None:
     """Refuse a model whose number of heads differs from the datamodule's number of tasks (oracles)."""
-    model_heads = _heads(model, ("tasks", "n_heads"))
-    data_tasks = _heads(datamodule, ("tasks", "n_oracles"))
+    model_heads = _heads(model, "tasks")
+    data_tasks = _heads(datamodule, "tasks")
     if model_heads is None or data_tasks is None or model_heads[1] == data_tasks[1]:
         return
     (mk, mv), (dk, dv) = model_heads, data_tasks

@@ -354,7 +354,7 @@ class HeadBank(nn.Module):
     """K independent MLP heads evaluated together with batched matmuls (no Python loop over heads).
 
     Args:
-        n_heads: K, the number of heads (one per task / oracle).
+        tasks: K, the number of heads (one per task / oracle).
         in_dim: size of the state the heads read.
         hidden: hidden layer sizes (ballistic: ``(32,)``; Reacher: ``(256, 256)``).
         out_dim: action size.
@@ -365,21 +365,21 @@ class HeadBank(nn.Module):
     """
 
     def __init__(
-        self, n_heads: int, in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu"
+        self, tasks: int, in_dim: int, hidden: Sequence[int], out_dim: int, activation: str = "relu"
     ) -> None:
         super().__init__()
-        if n_heads <= 0:
-            raise ConfigError(f"n_heads must be positive, got {n_heads}")
+        if tasks <= 0:
+            raise ConfigError(f"tasks must be positive, got {tasks}")
         if activation not in ("relu", "leaky_relu"):
             raise ConfigError(f"activation must be 'relu' or 'leaky_relu', got {activation!r}")
-        self.n_heads = n_heads
+        self.tasks = tasks
         self.activation = activation
         dims = [in_dim, *hidden, out_dim]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
         for d_in, d_out in zip(dims[:-1], dims[1:], strict=True):
-            w = torch.empty(n_heads, d_in, d_out)
-            b = torch.empty(n_heads, 1, d_out)
+            w = torch.empty(tasks, d_in, d_out)
+            b = torch.empty(tasks, 1, d_out)
             bound = 1.0 / math.sqrt(d_in)  # nn.Linear's default: U(-1/sqrt(fan_in), 1/sqrt(fan_in))
             nn.init.uniform_(w, -bound, bound)
             nn.init.uniform_(b, -bound, bound)

@@ -75,7 +75,7 @@ def test_oracle_law_is_seeded_and_in_range() -> None:
 
 @pytest.mark.parametrize(("k", "k_prime", "paths"), [(1, 1, 256), (4, 4, 64), (6, 6, 42), (8, 6, 42)])
 def test_pretrain_batch_shapes(k: int, k_prime: int, paths: int) -> None:
-    dm = BallisticDataModule(n_oracles=k, iterations_per_epoch=3, seed=0)
+    dm = BallisticDataModule(tasks=k, iterations_per_epoch=3, seed=0)
     batches = list(dm.train_dataloader())
     assert len(batches) == 3
     b = batches[0]
@@ -178,8 +178,8 @@ def test_kalman_matches_independent_conditional_gaussian(position_var: float) ->
 
 def test_recurrent_srlfd_loss_is_the_supervised_squared_error() -> None:
     torch.manual_seed(0)
-    dm = BallisticDataModule(n_oracles=3, iterations_per_epoch=1, seed=0)
-    model = RecurrentSRLfD(n_heads=3, state_dim=5)
+    dm = BallisticDataModule(tasks=3, iterations_per_epoch=1, seed=0)
+    model = RecurrentSRLfD(tasks=3, state_dim=5)
     val = next(iter(dm.val_dataloader()))
     out = model._shared_step(val, "val")
     # by hand: feed o_0..o_11 through phi from the validation s_0, predict o_{t+1} from s_t for t = 1..10

@@ -41,7 +41,7 @@ def test_config_parses(config: Path, registry: Path) -> None:
     cli = SrlfdCLI(args=["--config", str(config)], run=False)
     assert isinstance(cli.model, RecurrentSRLfD)
     assert isinstance(cli.datamodule, BallisticDataModule)
-    assert cli.model.n_heads == cli.datamodule.n_oracles
+    assert cli.model.tasks == cli.datamodule.tasks
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.name)
@@ -53,13 +53,13 @@ def test_config_fast_dev_run_exports(config: Path, registry: Path) -> None:
     )
     encoder = load_encoder("srlfd-ballistic-s4-k6", registry=registry)
     assert encoder.card["method"] == "srlfd" and encoder.card["recurrent"] is True
-    assert encoder.card["n_heads"] == 6 and len(encoder.card["oracles_v0_alpha_deg"]) == 6
+    assert encoder.card["tasks"] == 6 and len(encoder.card["oracles_v0_alpha_deg"]) == 6
 
 
 def test_fit_export_load_round_trip(registry: Path) -> None:
     L.seed_everything(0, verbose=False)
-    model = RecurrentSRLfD(n_heads=2, state_dim=3, lr=1e-2)
-    data = BallisticDataModule(n_oracles=2, iterations_per_epoch=5, seed=0)
+    model = RecurrentSRLfD(tasks=2, state_dim=3, lr=1e-2)
+    data = BallisticDataModule(tasks=2, iterations_per_epoch=5, seed=0)
     trainer = L.Trainer(
         max_epochs=1,
         logger=False,
@@ -89,7 +89,7 @@ def test_tracker_on_every_baseline(encoder: str, registry: Path, tmp_path: Path)
         save_encoder(
             LinearRecurrentEncoder(3),
             encoder,
-            {"method": "srlfd", "experiment": "ballistic", "n_heads": 2},
+            {"method": "srlfd", "experiment": "ballistic", "tasks": 2},
             registry=registry,
         )
     summary = train_tracker(encoder, seed=0, budget=TINY, out=tmp_path / "runs")
@@ -128,7 +128,7 @@ def test_tracker_frozen_encoders_stay_frozen(
     else:
         torch.manual_seed(0)
         reference = LinearRecurrentEncoder(4)
-        save_encoder(reference, encoder, {"method": "srlfd", "experiment": "ballistic", "n_heads": 2})
+        save_encoder(reference, encoder, {"method": "srlfd", "experiment": "ballistic", "tasks": 2})
     before = {k: v.clone() for k, v in reference.state_dict().items()}
     used: list = []
     real = _tracker_impl.TrackerModule
@@ -276,8 +276,8 @@ def test_exported_random_baseline_is_the_trackers(tmp_path: Path) -> None:
 
 def test_cosine_schedule_anneals_to_zero(tmp_path: Path) -> None:
     """The quick budget's ``cosine`` schedule starts at ``lr`` and reaches 0 at the run's last step."""
-    model = RecurrentSRLfD(n_heads=2, state_dim=3, lr=1e-2, lr_schedule="cosine")
-    data = BallisticDataModule(n_oracles=2, batch_size=8, iterations_per_epoch=5, seed=0)
+    model = RecurrentSRLfD(tasks=2, state_dim=3, lr=1e-2, lr_schedule="cosine")
+    data = BallisticDataModule(tasks=2, batch_size=8, iterations_per_epoch=5, seed=0)
     seen: list[float] = []
 
     class Record(L.Callback):
@@ -443,7 +443,7 @@ def test_tracker_summary_says_which_encoder_file_was_loaded(registry: Path, tmp_
 
     name = "srlfd-ballistic-s4-k6"
     path = save_encoder(
-        LinearRecurrentEncoder(4), name, {"method": "srlfd", "experiment": "ballistic", "n_heads": 6}
+        LinearRecurrentEncoder(4), name, {"method": "srlfd", "experiment": "ballistic", "tasks": 6}
     )
     with pytest.warns(ShadowedEntryWarning):
         summary = train_tracker(name, seed=0, budget=TINY, out=tmp_path / "runs")

@@ -128,7 +128,7 @@ def test_export_callback_checks_before_the_first_step(tmp_path: Path) -> None:
     from srlfd.registry import save_encoder
 
     save_encoder(LinearRecurrentEncoder(3), "srlfd-ballistic-s3-k2", {}, registry=tmp_path / "zoo")
-    model = RecurrentSRLfD(n_heads=2, state_dim=3)
+    model = RecurrentSRLfD(tasks=2, state_dim=3)
     trainer = L.Trainer(
         max_steps=3,
         logger=False,
@@ -138,7 +138,7 @@ def test_export_callback_checks_before_the_first_step(tmp_path: Path) -> None:
         callbacks=[ExportEncoder(registry=str(tmp_path / "zoo"))],
     )
     with pytest.raises(SrlfdError, match="--export.overwrite=true"):
-        trainer.fit(model, datamodule=BallisticDataModule(n_oracles=2, iterations_per_epoch=3))
+        trainer.fit(model, datamodule=BallisticDataModule(tasks=2, iterations_per_epoch=3))
     assert trainer.global_step == 0
 
 
@@ -173,7 +173,7 @@ def test_export_of_ballistic_fit_checkpoints(tmp_path: Path, capsys) -> None:
         name = f"my-ballistic-{which}"
         assert main(["export", str(ckpt), "--name", name, "--registry", str(tmp_path / "myreg")]) == 0
         exported = load_encoder(name, registry=tmp_path / "myreg")
-        model = RecurrentSRLfD(n_heads=6, state_dim=4)
+        model = RecurrentSRLfD(tasks=6, state_dim=4)
         model.load_state_dict(torch.load(ckpt, weights_only=True)["state_dict"])
         _assert_same_encoder(exported, model, obs)
         assert exported.card["checkpoint"] == str(ckpt)
@@ -247,7 +247,7 @@ def test_export_of_reacher_fit_checkpoints(config: str, demos, tmp_path: Path) -
             {
                 "srlfd_class_path": "srlfd.models.recurrent.RecurrentSRLfD",
                 "state_dict": {},
-                "hyper_parameters": {"n_heads": 2},
+                "hyper_parameters": {"tasks": 2},
             },
             "weights do not fit",
         ),
@@ -292,14 +292,14 @@ def test_predict_writes_encoder_states(tmp_path: Path, capsys) -> None:
     out = torch.load(path, weights_only=True)
     n = 6 * 16  # every oracle on the test split's launch heights
     assert out["states"].shape == (n, 12, 4) and out["obs"].shape == (n, 12, 2) and out["heads"].shape == (n,)
-    model = RecurrentSRLfD(n_heads=6, state_dim=4)
+    model = RecurrentSRLfD(tasks=6, state_dim=4)
     model.load_state_dict(torch.load(best, weights_only=True)["state_dict"])
     expected = model.phi.unroll(out["obs"], generator=torch.Generator().manual_seed(0))
     torch.testing.assert_close(out["states"], expected)
 
 
 def test_ballistic_test_split_is_held_out() -> None:
-    dm = BallisticDataModule(n_oracles=3, iterations_per_epoch=2)
+    dm = BallisticDataModule(tasks=3, iterations_per_epoch=2)
     val = next(iter(dm.val_dataloader()))
     test = next(iter(dm.test_dataloader()))  # the old code returned the validation set
     assert test["obs"].shape[1] != val["obs"].shape[1] or not torch.equal(test["obs"], val["obs"])
@@ -309,7 +309,7 @@ def test_ballistic_test_split_is_held_out() -> None:
     )
     train = next(iter(dm.train_dataloader()))
     assert not torch.isin(y0.flatten(), train["obs"][:, :, 0, 1].flatten()).any()
-    again = next(iter(BallisticDataModule(n_oracles=3, iterations_per_epoch=2).test_dataloader()))
+    again = next(iter(BallisticDataModule(tasks=3, iterations_per_epoch=2).test_dataloader()))
     assert torch.equal(again["obs"], test["obs"])  # a fixed split: a function of the seed
 
 
@@ -369,9 +369,9 @@ def test_bad_values_raise_the_projects_error(build, message: str) -> None:
 
 
 def test_batch_for_a_missing_head_raises_the_projects_error() -> None:
-    model = RecurrentSRLfD(n_heads=2, state_dim=3)
-    batch = next(iter(BallisticDataModule(n_oracles=3, iterations_per_epoch=1).val_dataloader()))
-    with pytest.raises(SrlfdError, match="n_heads"):
+    model = RecurrentSRLfD(tasks=2, state_dim=3)
+    batch = next(iter(BallisticDataModule(tasks=3, iterations_per_epoch=1).val_dataloader()))
+    with pytest.raises(SrlfdError, match="tasks"):
         model._shared_step(batch, "val")
 
 

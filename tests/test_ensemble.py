@@ -44,8 +44,8 @@ class _History(L.Callback):
 def _lone_pretrain(mb: PretrainMember, iterations: int, epochs: int) -> tuple[RecurrentSRLfD, list[float]]:
     """What ``srlfd reproduce ballistic``'s lone pretraining does (seed, data, model, cosine Adam)."""
     L.seed_everything(mb.seed, verbose=False)
-    data = BallisticDataModule(n_oracles=mb.n_heads, iterations_per_epoch=iterations, seed=mb.seed)
-    model = RecurrentSRLfD(n_heads=mb.n_heads, state_dim=mb.state_dim, lr=3e-2, lr_schedule="cosine")
+    data = BallisticDataModule(tasks=mb.tasks, iterations_per_epoch=iterations, seed=mb.seed)
+    model = RecurrentSRLfD(tasks=mb.tasks, state_dim=mb.state_dim, lr=3e-2, lr_schedule="cosine")
     hist = _History()
     trainer = L.Trainer(
         max_epochs=epochs,

@@ -17,15 +17,6 @@ from srlfd.errors import ConfigError, SrlfdError
 
 ROOT = Path(__file__).resolve().parents[1]
 PRODUCT = ("srlfd", "models", "datamodules", "configs")
-#: the ballistic side, being rewritten separately (issue 19); drop a file from here once its checks raise
-PENDING = {
-    "srlfd/envs/ballistic.py",
-    "srlfd/transfer/_tracker_impl.py",
-    "srlfd/transfer/tracker.py",
-    "srlfd/reproduce/ballistic.py",
-    "models/recurrent.py",
-    "datamodules/ballistic.py",
-}
 
 
 def _asserts_with_a_message() -> list[str]:
@@ -33,8 +24,6 @@ def _asserts_with_a_message() -> list[str]:
     for folder in PRODUCT:
         for path in sorted((ROOT / folder).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
-            if rel in PENDING:
-                continue
             for node in ast.walk(ast.parse(path.read_bytes())):
                 if isinstance(node, ast.Assert) and node.msg is not None:
                     found.append(f"{rel}:{node.lineno}")
@@ -66,6 +55,24 @@ def test_the_checks_are_the_projects_errors():
     with pytest.raises(ConfigError, match=r"expected observations of shape \(B, 64, 64, 3\)"):
         ConvEncoder(8).forward(np.zeros((1, 32, 32, 3), np.uint8))  # type: ignore[arg-type]
     assert issubclass(ConfigError, SrlfdError) and issubclass(ConfigError, ValueError)
+
+
+def test_the_ballistic_checks_are_the_projects_errors():
+    """These were ``assert``s with a message (AssertionError, stripped under ``-O``) until issue 17's last step."""
+    import torch
+
+    from srlfd.envs.ballistic import draw_oracles, kalman_predictions, trajectories
+
+    one = torch.ones(1)
+    for make in (
+        lambda: draw_oracles(0, seed=0),
+        lambda: trajectories(one * 20, one * 0.8, one, n_positions=2),
+        lambda: kalman_predictions(torch.zeros(2, 5), torch.ones(2)),
+        lambda: kalman_predictions(torch.zeros(2, 5, 2), torch.ones(3)),
+        lambda: kalman_predictions(torch.zeros(2, 5, 2), torch.ones(2), q=-1.0),
+    ):
+        with pytest.raises(ConfigError):
+            make()
 
 
 def test_the_checks_survive_python_O():

@@ -93,5 +93,5 @@ def test_ballistic_card_provenance(name: str) -> None:
     assert 0 < tracker["tracking_error"] < 10, "tracking error in m² on the tracker validation paths"
     if card["method"] == "srlfd":
         assert card["dataset_id"].startswith("generated:ballistic-oracles-k")
-        assert card["n_heads"] == int(name.rsplit("-k", 1)[1]) and "val/tracking_error" in card["metrics"]
+        assert card["tasks"] == int(name.rsplit("-k", 1)[1]) and "val/tracking_error" in card["metrics"]
         assert "RecurrentSRLfD" in card["config"] and "lr_schedule: cosine" in card["config"]

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from srlfd.errors import ConfigError
+
 __all__ = [
     "G",
     "T_POSITIONS",
@@ -82,7 +84,8 @@ def trajectories(
         v0: launch speeds, m/s; ``alpha0``: launch angles, rad; ``y0``: launch heights, m (all broadcast together).
         n_positions: T (paper: 12).
     """
-    assert n_positions >= 3, f"need at least 3 positions (2 to initialise, 1 to predict), got {n_positions}"
+    if n_positions < 3:
+        raise ConfigError(f"need at least 3 positions (2 to initialise, 1 to predict), got {n_positions}")
     v0, alpha0, y0 = torch.broadcast_tensors(v0, alpha0, y0)
     dt = flight_time(v0, alpha0, y0, g) / (n_positions - 1)
     steps = torch.arange(n_positions, dtype=dt.dtype, device=dt.device)
@@ -95,15 +98,16 @@ def trajectories(
     return Trajectories(pos=torch.stack([x, y], dim=-1), vel=torch.stack([vx, vy], dim=-1), dt=dt)
 
 
-def draw_oracles(n_oracles: int, seed: int) -> tuple[Tensor, Tensor]:
+def draw_oracles(tasks: int, seed: int) -> tuple[Tensor, Tensor]:
     """The oracle law: ``(v0 (K,) m/s, alpha0 (K,) rad)``, v0 ~ U[10, 30], alpha0 ~ U[20°, 70°], from ``seed``.
 
-    The oracles of ``n_oracles = K`` are the first K of any larger ``n_oracles`` with the same seed.
+    The oracles of ``tasks = K`` are the first K of any larger ``tasks`` with the same seed.
     """
-    assert n_oracles > 0, f"n_oracles must be positive, got {n_oracles}"
+    if tasks <= 0:
+        raise ConfigError(f"tasks must be positive, got {tasks}")
     gen = torch.Generator().manual_seed(int(seed))
     # (K, 2), drawn row by row: the first K oracles of a larger K are the same, so the K sweep's sets are nested.
-    u = torch.rand(n_oracles, 2, generator=gen, dtype=torch.float64)
+    u = torch.rand(tasks, 2, generator=gen, dtype=torch.float64)
     v0 = ORACLE_V0_RANGE[0] + (ORACLE_V0_RANGE[1] - ORACLE_V0_RANGE[0]) * u[:, 0]
     lo, hi = ORACLE_ALPHA_DEG_RANGE
     alpha0 = torch.deg2rad(lo + (hi - lo) * u[:, 1])
@@ -152,9 +156,15 @@ def kalman_predictions(
         position_var, velocity_var: initial variances of the position (m²) and velocity ((m/s)²) estimates.
         q, r: process / measurement noise variances (``Q = q I``, ``R = r I``).
     """
-    assert pos.dim() == 3 and pos.shape[-1] == 2, f"pos must be (N, T, 2), got {tuple(pos.shape)}"
-    assert dt.shape == pos.shape[:1], f"dt must be (N,) = ({pos.shape[0]},), got {tuple(dt.shape)}"
-    assert min(position_var, velocity_var, q, r) >= 0, "variances must be non-negative"
+    if pos.dim() != 3 or pos.shape[-1] != 2:
+        raise ConfigError(f"pos must be (N, T, 2), got {tuple(pos.shape)}")
+    if dt.shape != pos.shape[:1]:
+        raise ConfigError(f"dt must be (N,) = ({pos.shape[0]},), got {tuple(dt.shape)}")
+    if min(position_var, velocity_var, q, r) < 0:
+        raise ConfigError(
+            f"variances must be non-negative, got position_var={position_var}, velocity_var={velocity_var}, "
+            f"q={q}, r={r}"
+        )
     out_dtype = pos.dtype
     pos = pos.double()
     dt = dt.double()

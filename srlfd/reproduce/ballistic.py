@@ -350,10 +350,10 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
     members = [PretrainMember(m["seed"], m["k"], m["sd"]) for m in job["members"]]
     loggers = []
     for mb in members:
-        path = run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed)
+        path = run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.tasks, mb.seed)
         if path.exists():
             shutil.rmtree(path)  # one run per folder, so re-runs give the same events
-        data = BallisticDataModule(n_oracles=mb.n_heads, iterations_per_epoch=1, seed=mb.seed)
+        data = BallisticDataModule(tasks=mb.tasks, iterations_per_epoch=1, seed=mb.seed)
         params = {
             "budget": budget_name,
             **asdict(budget),
@@ -361,7 +361,7 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
             "ensemble": len(members),
         }
         loggers.append(
-            make_logger(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed, params)
+            make_logger(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.tasks, mb.seed, params)
         )
     model = EnsembleSRLfD(members, lr=budget.lr, lr_schedule=budget.lr_schedule, patience=budget.patience)
     model.epoch_hooks.append(_log_epochs(loggers, budget.iterations_per_epoch))
@@ -374,9 +374,9 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
     for m, mb in enumerate(members):
         loggers[m].finalize("success")
         lone = model.member_model(m)
-        data = BallisticDataModule(n_oracles=mb.n_heads, iterations_per_epoch=1, seed=mb.seed)
+        data = BallisticDataModule(tasks=mb.tasks, iterations_per_epoch=1, seed=mb.seed)
         metrics = lone.evaluate(data.val_dataloader())
-        name = _srlfd_name(mb.n_heads, mb.state_dim)
+        name = _srlfd_name(mb.tasks, mb.state_dim)
         registry = out / "registry" / f"seed{mb.seed}"
         card = export_module(
             lone,
@@ -386,7 +386,7 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
             metrics=metrics,
             budget=budget_name,
             config=yaml.safe_dump(
-                fit_config(mb.n_heads, mb.state_dim, mb.seed, budget_name), sort_keys=False
+                fit_config(mb.tasks, mb.state_dim, mb.seed, budget_name), sort_keys=False
             ),
             extra={
                 "command": command,
@@ -412,13 +412,13 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
                 "phase": "pretrain",
                 "name": name,
                 "seed": mb.seed,
-                "k": mb.n_heads,
+                "k": mb.tasks,
                 "state_dim": mb.state_dim,
                 "val_tracking_error_best": model.book.best[m],
                 "epochs": model.book.epochs[m],
                 "duration_s": duration,
                 "run_dir": str(
-                    run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.n_heads, mb.seed)
+                    run_dir(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.tasks, mb.seed)
                 ),
                 "card": str(card),
             }
@@ -737,7 +737,7 @@ def _tables(
     return tables, verdicts
 
 
-def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dict[str, Any]:
+def fit_config(tasks: int, state_dim: int, seed: int, budget_name: str) -> dict[str, Any]:
     """One pretraining member as an ``srlfd fit --config`` (LightningCLI) config.
 
     Recorded on the card so the setup is readable in one place; ``srlfd fit --config`` on it trains the same
@@ -751,7 +751,7 @@ def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dic
         "model": {
             "class_path": get_method("srlfd", "ballistic").class_path,
             "init_args": {
-                "n_heads": n_heads,
+                "tasks": tasks,
                 "state_dim": state_dim,
                 "lr": budget.lr,
                 "lr_schedule": budget.lr_schedule,
@@ -761,7 +761,7 @@ def fit_config(n_heads: int, state_dim: int, seed: int, budget_name: str) -> dic
         "data": {
             "class_path": "srlfd.datamodules.ballistic.BallisticDataModule",
             "init_args": {
-                "n_oracles": n_heads,
+                "tasks": tasks,
                 "iterations_per_epoch": budget.iterations_per_epoch,
                 "seed": seed,
                 "oracle_seed": 0,

@@ -13,6 +13,7 @@ import torch
 from torch import Tensor, nn
 
 from srlfd.envs.ballistic import tracking_error
+from srlfd.errors import ConfigError
 from srlfd.models.recurrent import log_this_step, s0_generator, supervised_states, supervised_targets
 from srlfd.nn import mlp
 from srlfd.optim import LR_SCHEDULES, adam_with_schedule
@@ -119,9 +120,11 @@ class TrackerModule(L.LightningModule):
     def on_fit_start(self) -> None:
         if self.standardize:
             make = getattr(getattr(self.trainer, "datamodule", None), "standardizer_batch", None)
-            assert make is not None, (
-                "standardize=True needs a datamodule with standardizer_batch() (the tracker's)"
-            )
+            if make is None:
+                raise ConfigError(
+                    "standardize=True needs a datamodule with standardizer_batch() "
+                    "(srlfd.datamodules.ballistic.BallisticTrackerDataModule), or standardize=False"
+                )
             self.fit_standardizer(make(), torch.Generator().manual_seed(self.val_seed + 1))
 
     def _error(self, batch: dict[str, Tensor], generator: torch.Generator | None) -> Tensor:

@@ -279,11 +279,11 @@ def method_spec(
     if encoder in ("random", "end-to-end"):
         return encoder, state_dim, None
     assert card is not None
-    n_heads = card.get("n_heads")
+    tasks = card.get("tasks", card.get("n_heads"))  # cards exported before the rename say n_heads
     return (
         str(card.get("method", "encoder")),
         int(card.get("state_dim", card["latent_dim"])),
-        (int(n_heads) if n_heads is not None else None),
+        (int(tasks) if tasks is not None else None),
     )
 
 
