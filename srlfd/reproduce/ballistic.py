@@ -385,9 +385,7 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
             overwrite=True,
             metrics=metrics,
             budget=budget_name,
-            config=yaml.safe_dump(
-                fit_config(mb.tasks, mb.state_dim, mb.seed, budget_name), sort_keys=False
-            ),
+            config=yaml.safe_dump(fit_config(mb.tasks, mb.state_dim, mb.seed, budget_name), sort_keys=False),
             extra={
                 "command": command,
                 "seed": mb.seed,
