@@ -8,13 +8,17 @@ only top-level cards are zoo entries.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 import torch
+import yaml
 
+from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.registry import REQUIRED_CARD_FIELDS, list_encoders, load_encoder, read_card, shipped_zoo
 
+ROOT = Path(__file__).resolve().parents[1]
 ZOO = shipped_zoo()
 CARDS = sorted(ZOO.glob("*.json"))
 #: fields a shipped card needs besides REQUIRED_CARD_FIELDS: how long it trained and the exact setup
@@ -95,3 +99,34 @@ def test_ballistic_card_provenance(name: str) -> None:
         assert card["dataset_id"].startswith("generated:ballistic-oracles-k")
         assert card["tasks"] == int(name.rsplit("-k", 1)[1]) and "val/tracking_error" in card["metrics"]
         assert "RecurrentSRLfD" in card["config"] and "lr_schedule: cosine" in card["config"]
+
+
+def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
+    """``{"a.b.c": value}`` for every leaf of a nested YAML mapping (lists are leaves)."""
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out: dict[str, object] = {}
+    for key, value in tree.items():
+        out.update(_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+REACHER_CARDS = [p for p in CARDS if json.loads(p.read_text()).get("budget") == REACHER_PRETRAIN_NAME]
+
+
+@pytest.mark.parametrize("card_path", REACHER_CARDS, ids=[p.stem for p in REACHER_CARDS])
+def test_reacher_card_command_rebuilds_its_config_from_the_repo(card_path: Path) -> None:
+    """The card's command names an in-repo config; every model, data and schedule key of that config is on the
+    card's full config with the same value (the run's overrides only touch the logger and extra callbacks)."""
+    card = json.loads(card_path.read_text())
+    match = re.search(r"--config (configs/reacher/[\w.-]+\.yaml)", card["command"])
+    assert match, f"{card_path.name}: command {card['command']!r} names no configs/reacher/*.yaml"
+    config = ROOT / match.group(1)
+    assert config.is_file(), f"{card_path.name}: {match.group(1)} is not in the repository"
+    ours = yaml.safe_load(config.read_text())
+    ran = _leaves(yaml.safe_load(card["config"]))
+    wanted = {
+        k: v for k, v in _leaves(ours).items() if not k.startswith(("trainer.logger.", "trainer.callbacks"))
+    }
+    differ = {k: (v, ran.get(k)) for k, v in wanted.items() if ran.get(k) != v}
+    assert not differ, f"{card_path.name} was not trained by {match.group(1)} as it is now: {differ}"
