@@ -42,7 +42,13 @@ from srlfd.envs.ballistic import (
 )
 from srlfd.errors import ConfigError
 
-__all__ = ["BallisticDataModule", "BallisticTrackerDataModule", "tracker_validation_set", "random_paths"]
+__all__ = [
+    "BallisticDataModule",
+    "EpochIterations",
+    "BallisticTrackerDataModule",
+    "tracker_validation_set",
+    "random_paths",
+]
 
 VAL_Y0 = (0.0, 10.0, 20.0, 30.0)
 """Launch heights of every validation set, m."""
@@ -114,26 +120,27 @@ def tracker_validation_set(
     return {"obs": tr.pos, "vel": tr.vel, "dt": tr.dt}
 
 
-class _Iterations(IterableDataset):
-    """One item = one whole training batch; ``iterations`` items per epoch, regenerated from the seed."""
+class EpochIterations(IterableDataset):
+    """One item = one whole training batch, ``batch_at(epoch, i)`` for i < ``iterations``; each pass is the next
+    epoch, so every epoch sees fresh paths that are still a pure function of (seed, epoch, i).
 
-    def __init__(
-        self, make_batch: Callable[[torch.Generator], dict[str, Tensor]], iterations: int, seed: int
-    ) -> None:
-        self.make_batch = make_batch
+    The single-model datamodules and the seed ensembles (:mod:`srlfd.ensemble`, which stack their members'
+    batches of the same (epoch, i)) share it.
+    """
+
+    def __init__(self, batch_at: Callable[[int, int], dict[str, Tensor]], iterations: int) -> None:
+        self.batch_at = batch_at
         self.iterations = iterations
-        self.seed = seed
         self.epoch = 0
 
     def __len__(self) -> int:
         return self.iterations
 
     def __iter__(self) -> Iterator[dict[str, Tensor]]:
-        # The epoch counter advances per pass so every epoch sees fresh paths, still a function of the seed.
         epoch = self.epoch
         self.epoch += 1
         for i in range(self.iterations):
-            yield self.make_batch(_generator(self.seed, epoch, i))
+            yield self.batch_at(epoch, i)
 
 
 class _Fixed(Dataset):
@@ -161,7 +168,7 @@ class _BaseBallistic(L.LightningDataModule):
         self.seed = int(seed)
         self.iterations_per_epoch = int(iterations_per_epoch)
         self.n_positions = int(n_positions)
-        self._train: _Iterations | None = None
+        self._train: EpochIterations | None = None
 
     def _rank(self) -> int:
         trainer = getattr(self, "trainer", None)
@@ -172,8 +179,9 @@ class _BaseBallistic(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         if self._train is None:
-            self._train = _Iterations(
-                self._make_train_batch, self.iterations_per_epoch, self.seed + self._rank()
+            seed = self.seed + self._rank()
+            self._train = EpochIterations(
+                lambda epoch, i: self._make_train_batch(_generator(seed, epoch, i)), self.iterations_per_epoch
             )
         # batch_size=None: the dataset already yields whole batches; generation is µs-cheap, so no workers.
         return DataLoader(self._train, batch_size=None)

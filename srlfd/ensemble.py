@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -31,9 +31,14 @@ import lightning as L
 import torch
 from torch import Tensor, nn
 from torch.nn import functional as F
-from torch.utils.data import DataLoader, IterableDataset
+from torch.utils.data import DataLoader
 
-from srlfd.datamodules.ballistic import BallisticDataModule, BallisticTrackerDataModule, _generator
+from srlfd.datamodules.ballistic import (
+    BallisticDataModule,
+    BallisticTrackerDataModule,
+    EpochIterations,
+    _generator,
+)
 from srlfd.envs.ballistic import tracking_error, trajectories
 from srlfd.errors import ConfigError
 from srlfd.models.recurrent import RecurrentSRLfD
@@ -476,24 +481,6 @@ class EnsembleSRLfD(_EnsembleBase):
         return model
 
 
-class _StackedIterations(IterableDataset):
-    """Iteration ``i`` of epoch ``e``: every data stream's batch of that iteration, stacked (member axis first)."""
-
-    def __init__(self, data: Any, iterations: int) -> None:
-        self.data = data
-        self.iterations = iterations
-        self.epoch = 0
-
-    def __len__(self) -> int:
-        return self.iterations
-
-    def __iter__(self) -> Iterator[dict[str, Tensor]]:
-        epoch = self.epoch
-        self.epoch += 1
-        for i in range(self.iterations):
-            yield self.data.stacked_batch(epoch, i)
-
-
 class PretrainEnsembleData(L.LightningDataModule):
     """The members' :class:`~srlfd.datamodules.ballistic.BallisticDataModule` streams, stacked per iteration.
 
@@ -515,7 +502,7 @@ class PretrainEnsembleData(L.LightningDataModule):
                 "by min(K, 6)"
             )
         self.iterations_per_epoch = iterations_per_epoch
-        self._train: _StackedIterations | None = None
+        self._train: EpochIterations | None = None
 
     def stacked_batch(self, epoch: int, i: int) -> dict[str, Tensor]:
         heads, y0, s0 = [], [], []
@@ -532,7 +519,7 @@ class PretrainEnsembleData(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         if self._train is None:
-            self._train = _StackedIterations(self, self.iterations_per_epoch)
+            self._train = EpochIterations(self.stacked_batch, self.iterations_per_epoch)
         return DataLoader(self._train, batch_size=None)
 
     def val_dataloader(self) -> DataLoader:
@@ -691,7 +678,7 @@ class TrackerEnsembleData(L.LightningDataModule):
             for s in sorted(set(seeds))
         ]
         self.iterations_per_epoch = iterations_per_epoch
-        self._train: _StackedIterations | None = None
+        self._train: EpochIterations | None = None
 
     def stacked_batch(self, epoch: int, i: int) -> dict[str, Tensor]:
         batches = [d._make_train_batch(_generator(d.seed, epoch, i)) for d in self.modules]
@@ -699,7 +686,7 @@ class TrackerEnsembleData(L.LightningDataModule):
 
     def train_dataloader(self) -> DataLoader:
         if self._train is None:
-            self._train = _StackedIterations(self, self.iterations_per_epoch)
+            self._train = EpochIterations(self.stacked_batch, self.iterations_per_epoch)
         return DataLoader(self._train, batch_size=None)
 
     def val_dataloader(self) -> DataLoader:
