@@ -32,18 +32,23 @@ def _batches(n: int) -> list[dict[str, torch.Tensor]]:
     return list(BallisticDataModule(iterations_per_epoch=n, seed=0).train_dataloader())
 
 
-def _plain(model, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
-    model.train()
-    opt = torch.optim.Adam(model.param_groups())
+def _timed_steps(batches, warm: int, opt, loss_of) -> float:  # type: ignore[no-untyped-def]
+    """Optimizer steps/s of ``loss_of(i, batch)`` over ``batches``, the first ``warm`` steps untimed."""
     t0 = 0.0
     for i, batch in enumerate(batches):
         if i == warm:
             t0 = time.perf_counter()
-        loss = model._shared_step(batch, "train")["loss"]
+        loss = loss_of(i, batch)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
     return (len(batches) - warm) / (time.perf_counter() - t0)
+
+
+def _plain(model, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
+    model.train()
+    opt = torch.optim.Adam(model.param_groups())
+    return _timed_steps(batches, warm, opt, lambda i, b: model._shared_step(b, "train")["loss"])
 
 
 def _lightning(model, loader, steps: int, warm: int, barebones: bool = False) -> float:  # type: ignore[no-untyped-def]
@@ -98,45 +103,14 @@ def _ensemble_plain(ens, batches, warm: int, compiled: bool = False) -> float:  
     params = [p for p, _ in ens.stacked_tensors()]
     opt = torch.optim.Adam(params, lr=1e-4)
     step = torch.compile(ens.training_step) if compiled else ens.training_step
-    t0 = 0.0
-    for i, batch in enumerate(batches):
-        if i == warm:
-            t0 = time.perf_counter()
-        loss = step(batch, i)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-    return (len(batches) - warm) / (time.perf_counter() - t0)
+    return _timed_steps(batches, warm, opt, lambda i, b: step(b, i))
 
 
 def _ensemble_lightning(ens, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
     """Stacked ensemble steps/s under ``Trainer.fit`` (no validation, logger or checkpoint)."""
-    import lightning as L
     from torch.utils.data import DataLoader
 
-    class Clock(L.Callback):
-        t0 = 0.0
-
-        def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):  # type: ignore[no-untyped-def]
-            if batch_idx == warm:
-                self.t0 = time.perf_counter()
-
-    clock = Clock()
-    trainer = L.Trainer(
-        max_steps=len(batches),
-        max_epochs=1,
-        accelerator="cpu",
-        devices=1,
-        limit_val_batches=0,
-        num_sanity_val_steps=0,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        callbacks=[clock],
-    )
-    trainer.fit(ens, train_dataloaders=DataLoader(batches, batch_size=None))
-    return (len(batches) - warm) / (time.perf_counter() - clock.t0)
+    return _lightning(ens, DataLoader(batches, batch_size=None), len(batches), warm)
 
 
 def _vmap(m: int, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
@@ -171,15 +145,7 @@ def _vmap(m: int, batches, warm: int) -> float:  # type: ignore[no-untyped-def]
     batched = torch.vmap(loss_one)
     opt = torch.optim.Adam(list(params.values()), lr=1e-4)
     s0s = [_s0(b["s0_seed"].tolist(), 252, [4] * m, [0.02**0.5] * m, 4) for b in batches]
-    t0 = 0.0
-    for i, batch in enumerate(batches):
-        if i == warm:
-            t0 = time.perf_counter()
-        loss = batched(params, batch["obs"], batch["heads"], s0s[i]).sum()
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-    return (len(batches) - warm) / (time.perf_counter() - t0)
+    return _timed_steps(batches, warm, opt, lambda i, b: batched(params, b["obs"], b["heads"], s0s[i]).sum())
 
 
 def run(quick: bool) -> list[dict]:
