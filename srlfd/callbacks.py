@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import shlex
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -14,6 +12,7 @@ import torch
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.base import RepresentationModule
 from srlfd.registry import check_name, default_write_path, is_shipped_zoo, shipped_zoo
+from srlfd.runs import invocation
 
 __all__ = ["ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
 
@@ -153,7 +152,7 @@ def export_module(
     fields["metrics"] = dict(metrics or {})
     fields["quality"] = pl_module.quality_metrics()
     fields["budget"] = budget
-    fields["command"] = shlex.join(["srlfd", *sys.argv[1:]])
+    fields["command"] = invocation()
     fields["config"] = config
     fields.update(extra or {})
     return save_encoder(

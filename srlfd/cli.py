@@ -16,6 +16,7 @@ from collections.abc import Sequence
 
 from srlfd._subcommands import own_parser
 from srlfd.errors import SrlfdError
+from srlfd.runs import record_invocation
 
 LIGHTNING_COMMANDS = {
     "fit": "train a representation method from a config (LightningCLI): srlfd fit --config configs/...yaml",
@@ -100,6 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not argv or argv[0] in ("-h", "--help", "--version"):
         _top_parser().parse_args(argv or ["--help"])
         return 0
+    record_invocation(argv)
     command, rest = argv[0], argv[1:]
     try:
         if command in LIGHTNING_COMMANDS:

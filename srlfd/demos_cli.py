@@ -5,11 +5,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
-from collections.abc import Sequence
 
 from srlfd import demos
+from srlfd.runs import invocation
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,8 +36,6 @@ def run(args: argparse.Namespace) -> int:
     if args.action == "info":
         print(json.dumps(demos.dataset_info(args.dataset), indent=2))
         return 0
-    argv: Sequence[str] = sys.argv[1:] if sys.argv and sys.argv[0].endswith("srlfd") else []
-    command = "srlfd " + " ".join(shlex.quote(a) for a in argv) if argv else None
     ids = demos.generate_demos(
         args.experiment,
         args.tasks,
@@ -52,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
         image_size=args.image_size,
         registry=args.registry,
         progress=not args.no_progress,
-        command=command,
+        command=invocation(),
     )
     for did in ids:
         print(did)

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import shlex
-import sys
 import time
 from typing import Any
 
 from srlfd.errors import SrlfdError
+from srlfd.runs import invocation
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps({"oracle": oracle.name, **result}))
         return 0
     torch.set_num_threads(1)  # 2 shared cores: one thread per run, parallelise over seeds instead
-    command = "srlfd " + " ".join(shlex.quote(a) for a in ["oracle", *sys.argv[2:]])
+    command = invocation()
     result = oracles.train_sac(
         steps=args.steps,
         seed=args.seed,

@@ -19,6 +19,8 @@ same tags across methods (``val/tracking_error``, ``eval/success_rate``, …).
 from __future__ import annotations
 
 import re
+import shlex
+import sys
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -34,6 +36,8 @@ if TYPE_CHECKING:  # heavy imports stay out of `srlfd --help`
 __all__ = [
     "SEED_DIR",
     "group_name",
+    "invocation",
+    "record_invocation",
     "make_logger",
     "progress_enabled",
     "quiet_lightning",
@@ -46,6 +50,24 @@ __all__ = [
 #: the last folder of a run: ``seed{N}``; ``srlfd compare`` strips it to form the group key
 SEED_DIR = re.compile(r"^seed(\d+)$")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+=-]*$")
+
+
+_INVOKED: list[str] | None = None
+
+
+def record_invocation(argv: Sequence[str]) -> None:
+    """Remember the arguments ``srlfd.cli.main`` was given (after ``srlfd``): what :func:`invocation` reports."""
+    global _INVOKED
+    _INVOKED = list(argv)
+
+
+def invocation() -> str:
+    """The command line this process runs, for the ``command`` field of cards, datasets and summaries:
+    ``srlfd …`` as ``srlfd.cli.main`` received it (also under ``python -m srlfd.cli`` or ``main([...])``), else
+    this process's own ``sys.argv`` (a script calling the library)."""
+    if _INVOKED is not None:
+        return shlex.join(["srlfd", *_INVOKED])
+    return shlex.join([Path(sys.argv[0]).name if sys.argv else "python", *sys.argv[1:]])
 
 
 def _check_name(what: str, value: str) -> str:

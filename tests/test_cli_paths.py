@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import shutil
+import sys
 from pathlib import Path
 
 import lightning as L
@@ -397,3 +398,18 @@ def test_zoo_show_into_a_closed_pipe(tmp_path: Path) -> None:
     )
     assert proc.stdout == '{\n  "'
     assert "Traceback" not in proc.stderr and "BrokenPipeError" not in proc.stderr, proc.stderr
+
+
+def test_the_recorded_command_is_what_main_received(monkeypatch, tmp_path, capsys) -> None:
+    """Cards, datasets and oracles record ``srlfd.runs.invocation()``: the arguments ``srlfd.cli.main`` got, not
+    the host process's ``sys.argv`` (under pytest or ``python -m srlfd.cli`` that is not an srlfd command line;
+    the oracle command used to write ``srlfd <sys.argv[2:]>`` whatever ran it)."""
+    import srlfd.runs
+    from srlfd.cli import main
+    from srlfd.runs import invocation
+
+    monkeypatch.setattr(srlfd.runs, "_INVOKED", None)
+    monkeypatch.setattr(sys, "argv", ["/usr/bin/myscript.py", "--flag", "a b"])
+    assert invocation() == "myscript.py --flag 'a b'"  # a script calling the library: its own command line
+    assert main(["zoo", "list", "--registry", str(tmp_path / "my zoo")]) == 0
+    assert invocation() == f"srlfd zoo list --registry '{tmp_path / 'my zoo'}'"
