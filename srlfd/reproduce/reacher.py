@@ -700,7 +700,8 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
         ax.grid(alpha=0.3)
         ax.set_ylim(-0.02, 1.02)
     axes[0][0].set_ylabel("success rate (50 episodes)")
-    axes[0][-1].legend(loc="lower right", fontsize=8)
+    for ax in axes[0]:  # one legend per panel: a cell can have other seed counts on each experiment
+        ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
