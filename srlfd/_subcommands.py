@@ -11,6 +11,21 @@ from collections.abc import Sequence
 from types import ModuleType
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """``(default: X)`` after an option's help, except where it says nothing: no default (``None``), an off
+    switch (``store_true``), or a help text that already states its default."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if (
+            action.default is None
+            or "default" in text.lower()
+            or isinstance(action, argparse._StoreTrueAction)
+        ):
+            return text
+        return super()._get_help_string(action)
+
+
 def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str, str]]) -> None:
     """``table``: name -> (module, help). The chosen module's ``run`` is stored as ``args._run``."""
     sub = parser.add_subparsers(dest="subcommand", required=True, metavar="SUBCOMMAND")
@@ -26,9 +41,7 @@ def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str,
         ):  # listed in the help only: `srlfd.cli` routes its command line to module.main
             sub.add_parser(name, help=help_, add_help=False)
             continue
-        p = sub.add_parser(
-            name, help=help_, description=help_, formatter_class=argparse.ArgumentDefaultsHelpFormatter
-        )
+        p = sub.add_parser(name, help=help_, description=help_, formatter_class=HelpFormatter)
         module.add_arguments(p)
         p.set_defaults(_run=module.run)
 

@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from srlfd._subcommands import own_parser
+from srlfd._subcommands import HelpFormatter, own_parser
 from srlfd.errors import SrlfdError
 from srlfd.runs import record_invocation
 
@@ -127,7 +127,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser = argparse.ArgumentParser(
             prog=f"srlfd {command}",
             description=COMMANDS[command][1],
-            formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+            formatter_class=HelpFormatter,
         )
         module.add_arguments(parser)
         args = parser.parse_args(rest)

@@ -7,6 +7,7 @@ import argparse
 import json
 
 from srlfd import demos
+from srlfd._subcommands import HelpFormatter
 from srlfd.runs import invocation
 
 
@@ -15,7 +16,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r = sub.add_parser(
         "reacher",
         help="generate the Reacher demonstrations (train + val Minari datasets)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     r.add_argument("--experiment", default="reacher", choices=list(demos.EXPERIMENTS))
     r.add_argument("--tasks", type=int, default=16, help="number of tasks K (goals)")

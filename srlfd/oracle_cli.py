@@ -8,6 +8,7 @@ import json
 import time
 from typing import Any
 
+from srlfd._subcommands import HelpFormatter
 from srlfd.errors import SrlfdError
 from srlfd.runs import invocation
 
@@ -17,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ev = sub.add_parser(
         "eval",
         help="success rate of an oracle within 50 steps (sparse reward, paper's metric)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     ev.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name")
     ev.add_argument("--episodes", type=int, default=500, help="random starts and goals")
@@ -27,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     tr = sub.add_parser(
         "train",
         help="train the SAC oracle on state+goal (SB3) and save it to the registry",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     tr.add_argument("--steps", type=int, default=200_000, help="environment steps")
     tr.add_argument("--seed", type=int, default=0)

@@ -5,6 +5,7 @@ pre-rendered help (:mod:`srlfd.lightning_help`) that must match the real parser'
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 
@@ -63,6 +64,9 @@ def test_help_does_not_import_torch(command):
     result = json.loads(last)
     assert result["rc"] in (0, None), proc.stderr
     assert "usage:" in "\n".join(help_lines)
+    text = " ".join(" ".join(help_lines).split())  # argparse wraps lines anywhere
+    assert "(default: None)" not in text, "an option without a default says so"
+    assert not re.search(r"\(default: [^)]*\) \(default:", text), "an option states its default twice"
     assert result["heavy"] == [], f"`srlfd {' '.join(command)} --help` imported {result['heavy']}"
 
 

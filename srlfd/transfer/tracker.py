@@ -112,7 +112,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     for f in fields(TrackerConfig):
         flag = "--" + f.name.replace("_", "-")
         kind = str(f.type).replace(" | None", "")
-        text = f"{helps[f.name]} (default: {f.default})"
+        # None means "the budget's value" (the help says so): only a real default is worth printing
+        text = helps[f.name] if f.default is None else f"{helps[f.name]} (default: {f.default})"
         if kind == "bool":
             parser.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS, help=text
