@@ -258,6 +258,24 @@ def test_reproduce_small_plan_is_deterministic(tmp_path: Path, monkeypatch: pyte
         "generated:ballistic-oracles-k6-seed0"
     )
 
+    # An interrupted reproduction resumes: the same command on the same --out reruns only the jobs that did not
+    # record their runs (here: none, then the one whose record is deleted), and gives the same tables.
+    calls: list[str] = []
+    real_run_job = rb.run_job
+
+    def counting_run_job(job, *args, **kwargs):  # type: ignore[no-untyped-def]
+        calls.append(job["kind"])
+        return real_run_job(job, *args, **kwargs)
+
+    monkeypatch.setattr(rb, "run_job", counting_run_job)
+    again = dict(seeds=2, sweep_seeds=1, wide_seeds=1, out=tmp_path / "runs0", report=tmp_path / "rep-again")
+    assert rb.reproduce("quick", **again) == tables[0] and calls == []
+    (tmp_path / "runs0" / rb.JOB_SUMMARY.format(i=0)).unlink()
+    assert rb.reproduce("quick", **again) == tables[0] and len(calls) == 1
+    assert rb.reproduce("quick", **again, restart=True) == tables[0] and len(calls) == 1 + len(
+        [j for ph in rb.plan(2, 1, 1) for j in ph]
+    )
+
 
 def test_exported_random_baseline_is_the_trackers(tmp_path: Path) -> None:
     """``random-ballistic-s4`` in the registry holds exactly the phi ``--encoder random`` trains on (same seed)."""

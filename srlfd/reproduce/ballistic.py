@@ -150,6 +150,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run only job I of the plan (what --dry-run prints), no tables",
     )
     parser.add_argument(
+        "--restart",
+        action="store_true",
+        help="run every job again, ignoring the jobs an interrupted or earlier run of the same command recorded "
+        "under --out (by default those are skipped)",
+    )
+    parser.add_argument(
         "--report-only",
         action="store_true",
         help="run nothing: write the tables and plots from the runs already under --out",
@@ -221,6 +227,7 @@ def run(args: argparse.Namespace) -> int:
         timeout_min=args.timeout_min,
         slurm=slurm,
         wide_seeds=wide_seeds,
+        restart=args.restart,
     )
     return 0
 
@@ -544,33 +551,54 @@ def _execute(
     out: str,
     n_jobs: int,
     kalman_position_var: float,
-    command: str | None = None,
+    command: str,
     first: int = 0,
+    restart: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run independent jobs, ``n_jobs`` processes at once; ``first`` numbers them in the whole plan."""
-    results: list[dict[str, Any]] = []
+    """Run independent jobs, ``n_jobs`` processes at once; ``first`` numbers them in the whole plan.
+
+    Each finished job records its runs in ``<out>/jobs/job<I>.json`` (with the command, the job and the budget's
+    numbers); a later call skips a job whose record matches (an interrupted reproduction resumes where it
+    stopped) unless ``restart``. Returns the runs in plan order, whatever order the jobs finished in."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    runs: dict[int, list[dict[str, Any]]] = {}
+    todo: list[int] = []
+    for i, job in enumerate(jobs):
+        rec = None if restart else _job_record(Path(out), first + i, command, job, budget_name)
+        if rec is None:
+            todo.append(i)
+        else:
+            runs[i] = rec
+            print(
+                f"[job {first + i}] {_describe(job)}: skip, done before ({Path(out) / JOB_SUMMARY.format(i=first + i)})"
+            )
     t0 = time.perf_counter()
 
-    def done(i: int, job: dict[str, Any], res: list[dict[str, Any]]) -> None:
-        results.extend(res)
+    def done(i: int, res: list[dict[str, Any]]) -> None:
+        _write_job_summary(Path(out), first + i, command, jobs[i], res, budget_name)
+        runs[i] = res
         print(
-            f"[job {first + i} {time.perf_counter() - t0:6.1f} s] {_describe(job)}: {len(res)} runs done",
+            f"[job {first + i} {time.perf_counter() - t0:6.1f} s] {_describe(jobs[i])}: {len(res)} runs done",
             flush=True,
         )
 
-    if n_jobs == 1 or len(jobs) == 1:
-        for i, job in enumerate(jobs):
-            done(i, job, run_job(job, budget_name, out, kalman_position_var, command))
-        return results
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    if n_jobs == 1 or len(todo) <= 1:
+        for i in todo:
+            done(i, run_job(jobs[i], budget_name, out, kalman_position_var, command))
+    else:
+        import multiprocessing as mp
 
-    # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for several jobs.
-    with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
-        futures = [pool.submit(run_job, job, budget_name, out, kalman_position_var, command) for job in jobs]
-        for i, fut in enumerate(futures):  # in plan order, so summaries.json does not depend on scheduling
-            done(i, jobs[i], fut.result())
-    return results
+        # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for several jobs.
+        with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
+            futures = {
+                pool.submit(run_job, jobs[i], budget_name, out, kalman_position_var, command): i for i in todo
+            }
+            for fut in as_completed(
+                futures
+            ):  # record each job as it ends: an interruption loses only the running
+                done(futures[fut], fut.result())
+    return [r for i in range(len(jobs)) for r in runs[i]]
 
 
 def _copy_main_point(out: Path, sweep_seeds: int) -> None:
@@ -852,14 +880,39 @@ JOB_SUMMARY = "jobs/job{i}.json"
 """Where ``--job I`` writes the summaries of its runs, under ``--out``."""
 
 
+def _budget_numbers(budget_name: str) -> dict[str, Any]:
+    """The budget's values, so that a job record from an edited budget is never reused."""
+    return {
+        "pretrain": asdict(PRETRAIN_BUDGETS[budget_name]),
+        "tracker": asdict(TRACKER_BUDGETS[budget_name]),
+    }
+
+
 def _write_job_summary(
-    out: Path, i: int, command: str, job: dict[str, Any], res: list[dict[str, Any]]
+    out: Path, i: int, command: str, job: dict[str, Any], res: list[dict[str, Any]], budget_name: str
 ) -> None:
     path = out / JOB_SUMMARY.format(i=i)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"command": command, "job": job, "runs": res}, indent=2) + "\n")
+    record = {"command": command, "job": job, "budget": _budget_numbers(budget_name), "runs": res}
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
     tmp.replace(path)
+
+
+def _job_record(
+    out: Path, i: int, command: str, job: dict[str, Any], budget_name: str | None = None
+) -> list[dict[str, Any]] | None:
+    """The runs job ``i`` recorded under ``out`` if the record is of this command and job (and, given
+    ``budget_name``, of the budget's current values); else ``None``."""
+    try:
+        rec = json.loads((out / JOB_SUMMARY.format(i=i)).read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return None
+    if rec.get("command") != command or rec.get("job") != job:
+        return None
+    if budget_name is not None and rec.get("budget") != _budget_numbers(budget_name):
+        return None
+    return list(rec.get("runs", []))
 
 
 def _gather_job_summaries(
@@ -867,16 +920,7 @@ def _gather_job_summaries(
 ) -> list[dict[str, Any]]:
     """The runs recorded by ``--job I`` for these jobs (numbered from ``first``; same command and job), in plan
     order; others ignored."""
-    results: list[dict[str, Any]] = []
-    for i, job in enumerate(jobs, start=first):
-        path = out / JOB_SUMMARY.format(i=i)
-        try:
-            rec = json.loads(path.read_text())
-        except (FileNotFoundError, json.JSONDecodeError):
-            continue
-        if rec.get("command") == command and rec.get("job") == job:
-            results.extend(rec.get("runs", []))
-    return results
+    return [r for i, job in enumerate(jobs, start=first) for r in (_job_record(out, i, command, job) or [])]
 
 
 def _launch(
@@ -930,12 +974,14 @@ def reproduce(
     timeout_min: int = 24 * 60,
     slurm: dict[str, Any] | None = None,
     wide_seeds: int | None = None,
+    restart: bool = False,
 ) -> dict[str, str]:
     """Run every job, then write and print the tables; returns table name -> markdown (table and orderings).
 
     ``dry_run`` prints the plan as independent commands (``--job I`` each, phase by phase, then ``--report-only``)
     for a cluster scheduler; ``only_job`` runs one of them; ``report_only`` only writes the tables from existing
-    runs. ``launcher`` (``local`` or ``slurm``) submits the ``--job I`` commands through submitit, ``n_jobs`` at
+    runs. Jobs already recorded under ``out`` by an earlier call of the same command and budget are skipped
+    (``restart``: run them again). ``launcher`` (``local`` or ``slurm``) submits the ``--job I`` commands through submitit, ``n_jobs`` at
     once, one phase after the other, with its files under ``launch_folder`` (default ``<out>/launch/ballistic``).
 
     Every encoder is exported to ``<out>/registry/seed<N>/`` with the command, its config and the error its
@@ -965,7 +1011,7 @@ def reproduce(
         if not 0 <= only_job < len(jobs):
             raise SrlfdError(f"--job must be in [0, {len(jobs)}) for this plan; `--dry-run` lists the jobs")
         res = run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command)
-        _write_job_summary(out, only_job, command, jobs[only_job], res)
+        _write_job_summary(out, only_job, command, jobs[only_job], res, budget_name)
         return {}
     where = f"submitit {launcher} jobs" if launcher else f"process{'es' if n_jobs > 1 else ''}"
     n_members = sum(len(j["members"]) for j in jobs)
@@ -988,7 +1034,9 @@ def reproduce(
         results = []
         first = 0
         for ph in phases:
-            results += _execute(ph, budget_name, str(out), n_jobs, kalman_position_var, command, first)
+            results += _execute(
+                ph, budget_name, str(out), n_jobs, kalman_position_var, command, first, restart
+            )
             first += len(ph)
     duration = time.perf_counter() - t0
     if sweep_seeds:
@@ -1021,6 +1069,21 @@ def reproduce(
     return tables
 
 
+_OVER_SEEDS = "mean over seeds (encoder and tracker of seed N) of "
+
+
+def _own_tracker(tracker: dict[str, Any] | None) -> dict[str, Any] | None:
+    """A card's own tracker run: ``tracker`` itself, or, once :func:`_record_over_seeds` has put the mean over
+    seeds there, the run it kept in ``this_encoder`` (so recording again, e.g. after a resumed run, is exact)."""
+    if not tracker or "this_encoder" not in tracker:
+        return tracker
+    return {
+        **tracker["this_encoder"],
+        "budget": tracker["budget"],
+        "metric": str(tracker["metric"]).removeprefix(_OVER_SEEDS),
+    }
+
+
 def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
     """On seed 0's cards (the zoo's), the tracker's result over every seed of the encoder's configuration, as the
     SAC cards hold theirs: ``transfer.tracker`` = mean over seeds (``tracking_error`` m², ``tracking_error_x1e3``),
@@ -1035,13 +1098,13 @@ def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
     if not reg0.is_dir():
         return
     for card_path in sorted(reg0.glob("*-ballistic-*.json")):
-        own = (json.loads(card_path.read_text()).get("transfer") or {}).get("tracker")
+        own = _own_tracker((json.loads(card_path.read_text()).get("transfer") or {}).get("tracker"))
         if not own or own.get("tracking_error") is None:
             continue
         per_seed: dict[str, float] = {}
         for seed in range(seeds):
             path = out / "registry" / f"seed{seed}" / card_path.name
-            t = (
+            t = _own_tracker(
                 (json.loads(path.read_text()).get("transfer") or {}).get("tracker")
                 if path.is_file()
                 else None
@@ -1061,7 +1124,7 @@ def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
             "per_seed": per_seed,
             "seeds": [int(k) for k in per_seed],
             "budget": own["budget"],
-            "metric": "mean over seeds (encoder and tracker of seed N) of " + own["metric"],
+            "metric": _OVER_SEEDS + own["metric"],
             "this_encoder": {k: own[k] for k in ("tracking_error", "tracking_error_best", "seeds")},
             "command": command,
         }
