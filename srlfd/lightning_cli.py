@@ -177,7 +177,7 @@ class SrlfdCLI(LightningCLI):
                 state_dim = state_dim_of(model.encoder())
             except Exception:  # noqa: BLE001 - a method without a sized encoder: no state_dim column
                 state_dim = None
-        heads = _heads(model, "tasks")
+        tasks = _tasks(model)
         budgets = [cb.budget for cb in self.export_callbacks() if getattr(cb, "budget", None)]
         seed = self._subcommand_config().get("seed_everything")
         params: dict[str, Any] = {
@@ -185,7 +185,7 @@ class SrlfdCLI(LightningCLI):
             "experiment": getattr(model, "experiment", None),
             "method": getattr(model, "method", type(model).__name__),
             "state_dim": state_dim,
-            "k": heads[1] if heads else None,
+            "k": tasks,
             "seed": seed if isinstance(seed, int) and not isinstance(seed, bool) else None,
             "budget": budgets[0] if budgets else None,
             "lr": hp.get("lr", getattr(model, "lr", None)),
@@ -263,23 +263,21 @@ class FitRecord(Callback):
         logger.experiment.flush()
 
 
-def _heads(obj: Any, name: str) -> tuple[str, int] | None:
-    value = getattr(obj, name, None)
-    if isinstance(value, int) and not isinstance(value, bool):
-        return name, value
-    return None
+def _tasks(obj: Any) -> int | None:
+    """K, the number of tasks (oracles) of a model's heads or a datamodule's demonstrations; ``None`` if it has
+    none (e.g. an autoencoder)."""
+    value = getattr(obj, "tasks", None)
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
 
 
 def check_heads_match(model: Any, datamodule: Any) -> None:
     """Refuse a model whose number of heads differs from the datamodule's number of tasks (oracles)."""
-    model_heads = _heads(model, "tasks")
-    data_tasks = _heads(datamodule, "tasks")
-    if model_heads is None or data_tasks is None or model_heads[1] == data_tasks[1]:
+    heads, tasks = _tasks(model), _tasks(datamodule)
+    if heads is None or tasks is None or heads == tasks:
         return
-    (mk, mv), (dk, dv) = model_heads, data_tasks
     raise ConfigError(
-        f"the model has {mk}={mv} heads but the data has {dk}={dv} tasks; set both, e.g. "
-        f"--model.init_args.{mk}={dv} --data.init_args.{dk}={dv}"
+        f"the model has tasks={heads} heads but the data has tasks={tasks} tasks; set both, e.g. "
+        f"--model.init_args.tasks={tasks} --data.init_args.tasks={tasks}"
     )
 
 
