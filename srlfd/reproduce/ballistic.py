@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import shutil
 import time
@@ -331,6 +332,31 @@ def _srlfd_name(k: int, sd: int) -> str:
     return f"srlfd-ballistic-s{sd}-k{k}"
 
 
+PROGRESS_EVERY_S = 60.0
+"""Seconds between two progress lines of a running job (its first epoch always prints one)."""
+
+
+def _progress(label: str, max_epochs: int, every_s: float = PROGRESS_EVERY_S) -> Any:
+    """An ensemble epoch hook printing ``[label] epoch e/E, a/M members training, t s`` at most every ``every_s``
+    seconds: a job trains for minutes, and the pool's own line comes only when it ends."""
+    t0 = time.perf_counter()
+    last = [-math.inf]
+
+    def hook(module: Any, errors: list[float]) -> None:
+        now = time.perf_counter() - t0
+        if now - last[0] < every_s and module.current_epoch > 0:
+            return
+        last[0] = now
+        active = sum(module.book.active)
+        print(
+            f"[{label}] epoch {module.current_epoch + 1}/{max_epochs}, {active}/{len(errors)} members "
+            f"training, {now:.0f} s",
+            flush=True,
+        )
+
+    return hook
+
+
 def _log_epochs(loggers: list[Any], iterations_per_epoch: int) -> Any:
     """An ensemble epoch hook writing each active member's ``val/tracking_error`` to its own TensorBoard run."""
 
@@ -343,7 +369,9 @@ def _log_epochs(loggers: list[Any], iterations_per_epoch: int) -> Any:
     return hook
 
 
-def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str) -> list[dict[str, Any]]:
+def _pretrain_job(
+    job: dict[str, Any], budget_name: str, out: Path, command: str, label: str = "pretraining"
+) -> list[dict[str, Any]]:
     """One pretraining ensemble: train, export every member's best weights with its card, log its curve."""
     import yaml
 
@@ -371,7 +399,10 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
             make_logger(out, "pretrain", "ballistic", "srlfd", mb.state_dim, mb.tasks, mb.seed, params)
         )
     model = EnsembleSRLfD(members, lr=budget.lr, lr_schedule=budget.lr_schedule, patience=budget.patience)
-    model.epoch_hooks.append(_log_epochs(loggers, budget.iterations_per_epoch))
+    model.epoch_hooks += [
+        _log_epochs(loggers, budget.iterations_per_epoch),
+        _progress(label, budget.max_epochs),
+    ]
     trainer = fit_ensemble(
         model, PretrainEnsembleData(members, budget.iterations_per_epoch), budget.max_epochs
     )
@@ -431,7 +462,9 @@ def _pretrain_job(job: dict[str, Any], budget_name: str, out: Path, command: str
     return results
 
 
-def _tracker_job(job: dict[str, Any], budget_name: str, out: Path, command: str) -> list[dict[str, Any]]:
+def _tracker_job(
+    job: dict[str, Any], budget_name: str, out: Path, command: str, label: str = "trackers"
+) -> list[dict[str, Any]]:
     """One tracker ensemble: every member's curve in its own run folder, its ``summary.json``, and the result on
     its encoder's card (SRLfD encoders; the random baseline's phi is exported with it)."""
     from srlfd.ensemble import EnsembleTracker, TrackerEnsembleData, TrackerMember, fit_ensemble
@@ -468,7 +501,10 @@ def _tracker_job(job: dict[str, Any], budget_name: str, out: Path, command: str)
         loggers.append(
             make_logger(out, "transfer", spec["experiment"], method, spec_dim, spec_k, mb.seed, params)
         )
-    model.epoch_hooks.append(_log_epochs(loggers, budget.iterations_per_epoch))
+    model.epoch_hooks += [
+        _log_epochs(loggers, budget.iterations_per_epoch),
+        _progress(label, budget.max_epochs),
+    ]
     data = TrackerEnsembleData(
         [mb.seed for mb in model.members], budget.iterations_per_epoch, budget.train_law
     )
@@ -520,11 +556,17 @@ def _kalman_job(
 
 
 def run_job(
-    job: dict[str, Any], budget_name: str, out: str, kalman_position_var: float, command: str | None = None
+    job: dict[str, Any],
+    budget_name: str,
+    out: str,
+    kalman_position_var: float,
+    command: str | None = None,
+    label: str | None = None,
 ) -> list[dict[str, Any]]:
     """One job (a process-pool task): returns the summaries it produced.
 
     ``command`` is the ``srlfd reproduce ballistic …`` line being run; it goes on every card this job writes.
+    ``label`` (e.g. ``job 3``) starts the job's progress lines.
     """
     import torch
 
@@ -532,7 +574,7 @@ def run_job(
     quiet_lightning()
     command = command or f"srlfd reproduce ballistic --budget {budget_name}"
     if job["kind"] == "pretrain":
-        res = _pretrain_job(job, budget_name, Path(out), command)
+        res = _pretrain_job(job, budget_name, Path(out), command, label or "pretraining")
         for r in res:
             print(
                 f"pretrained {r['name']} seed {r['seed']}: val tracking error "
@@ -541,7 +583,7 @@ def run_job(
             )
         return res
     if job["kind"] == "trackers":
-        return _tracker_job(job, budget_name, Path(out), command)
+        return _tracker_job(job, budget_name, Path(out), command, label or "trackers")
     return _kalman_job(job, budget_name, Path(out), kalman_position_var)
 
 
@@ -585,14 +627,17 @@ def _execute(
 
     if n_jobs == 1 or len(todo) <= 1:
         for i in todo:
-            done(i, run_job(jobs[i], budget_name, out, kalman_position_var, command))
+            done(i, run_job(jobs[i], budget_name, out, kalman_position_var, command, f"job {first + i}"))
     else:
         import multiprocessing as mp
 
         # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for several jobs.
         with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
             futures = {
-                pool.submit(run_job, jobs[i], budget_name, out, kalman_position_var, command): i for i in todo
+                pool.submit(
+                    run_job, jobs[i], budget_name, out, kalman_position_var, command, f"job {first + i}"
+                ): i
+                for i in todo
             }
             for fut in as_completed(
                 futures
@@ -1010,7 +1055,7 @@ def reproduce(
     if only_job is not None:
         if not 0 <= only_job < len(jobs):
             raise SrlfdError(f"--job must be in [0, {len(jobs)}) for this plan; `--dry-run` lists the jobs")
-        res = run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command)
+        res = run_job(jobs[only_job], budget_name, str(out), kalman_position_var, command, f"job {only_job}")
         _write_job_summary(out, only_job, command, jobs[only_job], res, budget_name)
         return {}
     where = f"submitit {launcher} jobs" if launcher else f"process{'es' if n_jobs > 1 else ''}"
