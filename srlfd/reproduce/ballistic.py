@@ -101,7 +101,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--budget",
         choices=sorted(PRETRAIN_BUDGETS),
         default="quick",
-        help="quick: every table at short schedules (srlfd.ballistic_budgets; about an hour or more on 2 CPU cores); "
+        help="quick: every table at short schedules (srlfd.ballistic_budgets; ~2.5 h on 2 CPU cores, ~4 h of CPU; "
+        "re-run the same command to resume); "
         "paper: 10 000 iterations per epoch, Adam 1e-4, patience 40 (days)",
     )
     parser.add_argument(

@@ -1,0 +1,16 @@
+budget: quick
+encoder: position
+ensemble: 6
+experiment: ballistic-wide
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: position
+patience: 24
+phase: transfer
+seed: 1
+standardize: true
+tracker_hidden: 128
+tracker_state_dim: 2
+train_law: oracles

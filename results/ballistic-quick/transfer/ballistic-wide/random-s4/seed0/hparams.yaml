@@ -1,0 +1,17 @@
+budget: quick
+encoder: random
+ensemble: 6
+experiment: ballistic-wide
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: random
+patience: 24
+phase: transfer
+seed: 0
+standardize: true
+state_dim: 4
+tracker_hidden: 128
+tracker_state_dim: 4
+train_law: oracles

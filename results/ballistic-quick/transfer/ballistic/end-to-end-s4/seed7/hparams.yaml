@@ -1,0 +1,16 @@
+budget: quick
+encoder: end-to-end
+ensemble: 20
+experiment: ballistic
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: end-to-end
+patience: 24
+phase: transfer
+seed: 7
+standardize: true
+state_dim: 4
+tracker_state_dim: 4
+train_law: oracles

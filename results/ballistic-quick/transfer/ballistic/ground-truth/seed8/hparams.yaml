@@ -1,0 +1,15 @@
+budget: quick
+encoder: ground-truth
+ensemble: 20
+experiment: ballistic
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: ground-truth
+patience: 24
+phase: transfer
+seed: 8
+standardize: true
+tracker_state_dim: 4
+train_law: oracles

@@ -1,0 +1,15 @@
+budget: quick
+encoder: position
+ensemble: 20
+experiment: ballistic
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: position
+patience: 24
+phase: transfer
+seed: 5
+standardize: true
+tracker_state_dim: 2
+train_law: oracles

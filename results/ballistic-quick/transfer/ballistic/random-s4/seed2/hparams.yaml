@@ -1,0 +1,16 @@
+budget: quick
+encoder: random
+ensemble: 20
+experiment: ballistic
+iterations_per_epoch: 250
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: random
+patience: 24
+phase: transfer
+seed: 2
+standardize: true
+state_dim: 4
+tracker_state_dim: 4
+train_law: oracles

@@ -1,0 +1,70 @@
+"""The committed ballistic quick runs (`results/ballistic-quick/`, the `--out` of `srlfd reproduce ballistic
+--budget quick`) are what the reproduction resumes from: every job record matches today's plan, command and budget
+(so a re-run skips it), its runs are there with every seed, and its encoders' cards hold the config the
+reproduction writes today."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+import srlfd.reproduce.ballistic as rb
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "ballistic-quick"
+SEEDS = (rb.DEFAULT_SEEDS["quick"], rb.DEFAULT_SWEEP_SEEDS["quick"], rb.DEFAULT_WIDE_SEEDS["quick"])
+COMMAND = rb.reproduce_command("quick", SEEDS[0], SEEDS[1], 0.0, SEEDS[2])
+JOBS = [job for phase in rb.plan(*SEEDS) for job in phase]
+RECORDS = sorted(RESULTS.glob("jobs/job*.json"))
+
+
+def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out: dict[str, object] = {}
+    for key, value in tree.items():
+        out.update(_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def test_there_are_committed_records() -> None:
+    assert RECORDS, f"no job records under {RESULTS}/jobs"
+
+
+@pytest.mark.parametrize("record", RECORDS, ids=[p.stem for p in RECORDS])
+def test_a_committed_job_is_skipped_by_a_rerun_and_has_its_runs(record: Path) -> None:
+    i = int(record.stem.removeprefix("job"))
+    runs = rb._job_record(RESULTS, i, COMMAND, JOBS[i], "quick")
+    assert runs is not None, (
+        f"{record.name} is not job {i} of `{COMMAND}` at today's budget: a re-run would redo it"
+    )
+    assert len(runs) == len(JOBS[i]["members"])
+    for run in runs:
+        if run.get("run_dir"):  # <out>/{pretrain,transfer}/…/seed<N>, committed with its TensorBoard file
+            parts = Path(run["run_dir"]).parts
+            k = max(j for j, part in enumerate(parts) if part in ("pretrain", "transfer"))
+            folder = RESULTS.joinpath(*parts[k:])
+            assert list(folder.glob("events.out.tfevents.*")), (
+                f"{folder}: missing or without a TensorBoard file"
+            )
+        if run.get("phase") != "pretrain":
+            assert run["budget"] == "quick"
+
+
+SRLFD_CARDS = sorted(RESULTS.glob("registry/seed*/srlfd-ballistic-*.json"))
+
+
+@pytest.mark.parametrize("card_path", SRLFD_CARDS, ids=[f"{p.parent.name}-{p.stem}" for p in SRLFD_CARDS])
+def test_an_exported_card_holds_the_config_the_reproduction_writes_today(card_path: Path) -> None:
+    card = json.loads(card_path.read_text())
+    match = re.fullmatch(r"srlfd-ballistic-s(\d+)-k(\d+)", card_path.stem)
+    assert match and card["command"] == COMMAND and card["budget"] == "quick"
+    ours = rb.fit_config(int(match.group(2)), int(match.group(1)), card["seed"], "quick")
+    assert _leaves(yaml.safe_load(card["config"])) == _leaves(ours), (
+        f"{card_path}: config differs from today's"
+    )
+    assert card["tasks"] == int(match.group(2)) and card["state_dim"] == int(match.group(1))
