@@ -1,0 +1,14 @@
+budget: quick
+dataset_id: generated:ballistic-oracles-k4-seed0
+ensemble: 3
+experiment: ballistic
+iterations_per_epoch: 500
+k: 4
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 72
+method: srlfd
+patience: 72
+phase: pretrain
+seed: 2
+state_dim: 4

@@ -1,0 +1,15 @@
+budget: quick
+encoder: kalman
+experiment: ballistic-wide
+iterations_per_epoch: 250
+kalman_position_var: 0.0
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: kalman
+patience: 24
+phase: transfer
+seed: 0
+standardize: true
+tracker_state_dim: 4
+train_law: oracles

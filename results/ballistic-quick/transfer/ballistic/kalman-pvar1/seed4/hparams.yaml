@@ -1,0 +1,15 @@
+budget: quick
+encoder: kalman
+experiment: ballistic
+iterations_per_epoch: 250
+kalman_position_var: 1.0
+lr: 0.03
+lr_schedule: cosine
+max_epochs: 96
+method: kalman-pvar1
+patience: 24
+phase: transfer
+seed: 4
+standardize: true
+tracker_state_dim: 4
+train_law: oracles
