@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from test_zoo import _leaves  # one flattening of a nested config, shared with the zoo's card tests
 
 import srlfd.reproduce.ballistic as rb
 
@@ -20,15 +21,6 @@ SEEDS = (rb.DEFAULT_SEEDS["quick"], rb.DEFAULT_SWEEP_SEEDS["quick"], rb.DEFAULT_
 COMMAND = rb.reproduce_command("quick", SEEDS[0], SEEDS[1], 0.0, SEEDS[2])
 JOBS = [job for phase in rb.plan(*SEEDS) for job in phase]
 RECORDS = sorted(RESULTS.glob("jobs/job*.json"))
-
-
-def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
-    if not isinstance(tree, dict):
-        return {prefix: tree}
-    out: dict[str, object] = {}
-    for key, value in tree.items():
-        out.update(_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
-    return out
 
 
 def test_there_are_committed_records() -> None:
