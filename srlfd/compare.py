@@ -368,7 +368,7 @@ def markdown_table(
         "seeded); IQM: interquartile mean of the seeds (Agarwal et al., 2021); no std or interval for a "
         "single seed.",
     ]
-    notes = [(r.path, n) for s in stats for r in s.runs for n in r.notes]
+    notes = _grouped_notes(stats)
     if notes:
         lines += ["", "Notes:"] + [f"- `{p}`: {n}" for p, n in notes]
     if skipped:
@@ -376,6 +376,23 @@ def markdown_table(
     if unmatched_paper:
         lines += ["", "Paper values matching no group: " + ", ".join(f"`{k}`" for k in unmatched_paper)]
     return "\n".join(lines) + "\n"
+
+
+def _grouped_notes(stats: Sequence[GroupStats]) -> list[tuple[str, str]]:
+    """The runs' notes, one line per (group, note) when every seed of a group has the same note (e.g. a Kalman
+    filter evaluated once per seed), else one line per run."""
+    out: list[tuple[str, str]] = []
+    for s in stats:
+        per_note: dict[str, list[str]] = {}
+        for r in s.runs:
+            for n in r.notes:
+                per_note.setdefault(n, []).append(r.path)
+        for note, paths in per_note.items():
+            if len(paths) > 1 and len(paths) == len(s.runs):
+                out.append((s.group, f"all {len(paths)} seeds: {note}"))
+            else:
+                out.extend((p, note) for p in paths)
+    return out
 
 
 def write_csv(path: Path, stats: Sequence[GroupStats], metric: str, last: int, scale: float) -> None:

@@ -536,3 +536,20 @@ def test_paper_config_is_the_paper_budget():
     assert stop["init_args"]["patience"] == budget.patience
     assert cfg["model"]["init_args"]["lr"] == budget.lr
     assert cfg["model"]["init_args"].get("lr_schedule", "constant") == budget.lr_schedule
+
+
+def test_report_flags_tracker_runs_that_have_not_ended(tmp_path: Path) -> None:
+    """A report written while jobs still run (or after an interrupt) must say which rows are partial."""
+    from srlfd.reproduce.ballistic import _unfinished_runs
+
+    for name, done in (("srlfd-s4-k6/seed0", True), ("srlfd-s4-k6/seed1", False), ("position/seed0", False)):
+        d = tmp_path / "transfer" / "ballistic" / name
+        d.mkdir(parents=True)
+        (d / "events.out.tfevents.1.host.1.0").write_bytes(b"")
+        if done:
+            (d / "summary.json").write_text("{}")
+    (tmp_path / "transfer" / "ballistic" / "kalman" / "seed0").mkdir(parents=True)  # no events: not a run yet
+    assert _unfinished_runs(tmp_path, ["ballistic", "ballistic-wide"]) == [
+        "ballistic/position/seed0",
+        "ballistic/srlfd-s4-k6/seed1",
+    ]

@@ -747,6 +747,17 @@ def orderings(
     return "\n".join(lines) + "\n", rows
 
 
+def _unfinished_runs(out: Path, experiments: list[str]) -> list[str]:
+    """Tracker run folders (``transfer/<exp>/<method>/seed<N>``) with TensorBoard events but no ``summary.json``,
+    the file a run writes when it ends."""
+    return [
+        d.relative_to(out / "transfer").as_posix()
+        for exp in experiments
+        for d in sorted((out / "transfer" / exp).glob("*/seed*"))
+        if d.is_dir() and not (d / "summary.json").is_file() and any(d.glob("events.out.tfevents.*"))
+    ]
+
+
 def _tables(
     out: Path, report: Path, seeds: int, sweep_seeds: int, wide_seeds: int
 ) -> tuple[dict[str, str], dict[str, Any]]:
@@ -790,6 +801,13 @@ def _tables(
         ]
     tables: dict[str, str] = {}
     verdicts: dict[str, Any] = {}
+    unfinished = _unfinished_runs(out, [exp for _, exp, *_ in specs])
+    if unfinished:
+        print(
+            f"warning: {len(unfinished)} tracker runs under {out / 'transfer'} have no summary.json (still running "
+            f"or interrupted: {', '.join(unfinished[:3])}{', …' if len(unfinished) > 3 else ''}); their rows use the "
+            "epochs logged so far. Re-run the same command without --report-only to finish them."
+        )
     for key, exp, paper, pairs, title in specs:
         table = compare_report(
             out / "transfer" / exp,
