@@ -101,7 +101,9 @@ def test_table_numbers_grouping_and_last(runs_root: Path, tmp_path: Path) -> Non
     assert "only 4 evaluations (< --last 10)" in md
     # a note every seed of a group shares is one line for the group, not one per seed
     notes = md.split("Notes:")[1].split("\n\n")[0].strip().splitlines()
-    assert len(notes) == len(set(notes)) and len(notes) < sum(1 for _ in (runs_root / "transfer").rglob("seed*"))
+    assert len(notes) == len(set(notes)) and len(notes) < sum(
+        1 for _ in (runs_root / "transfer").rglob("seed*")
+    )
     assert any(line.startswith("- `srlfd-s4-k6`: all 3 seeds: only") for line in notes), notes
 
 
