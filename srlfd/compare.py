@@ -219,7 +219,9 @@ def load_runs(
         values = values * scale
         tail = values[-last:]
         if len(values) < last:
-            notes.append(f"only {len(values)} evaluations (< --last {last}): averaged them all")
+            notes.append(
+                f"only {len(values)} evaluation{'' if len(values) == 1 else 's'} (< --last {last}): averaged them all"
+            )
         if not np.all(np.isfinite(tail)):
             skipped.append(
                 (

@@ -15,11 +15,16 @@ import pytest
 import torch
 import yaml
 
+import srlfd.reproduce.ballistic as rb
 from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.registry import REQUIRED_CARD_FIELDS, list_encoders, load_encoder, read_card, shipped_zoo
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = shipped_zoo()
+BALLISTIC_RESULTS = ROOT / "results" / "ballistic-quick"
+BALLISTIC_COMMAND = rb.reproduce_command(
+    "quick", rb.DEFAULT_SEEDS["quick"], rb.DEFAULT_SWEEP_SEEDS["quick"], 0.0, rb.DEFAULT_WIDE_SEEDS["quick"]
+)
 CARDS = sorted(ZOO.glob("*.json"))
 #: fields a shipped card needs besides REQUIRED_CARD_FIELDS: how long it trained and the exact setup
 SHIPPED_FIELDS = ("budget", "config")
@@ -88,17 +93,28 @@ def test_shipped_entry(card_path: Path) -> None:
 
 @pytest.mark.parametrize("name", [n for n in BALLISTIC if (ZOO / f"{n}.json").is_file()])
 def test_ballistic_card_provenance(name: str) -> None:
+    """A shipped ballistic entry is seed 0 of the committed quick reproduction (`results/ballistic-quick`): the
+    same weights, today's fit config (so `srlfd fit` on it rebuilds the run), and the tracker over every seed."""
     card = json.loads((ZOO / f"{name}.json").read_text())
-    assert card["command"].startswith("srlfd reproduce ballistic --budget quick")
+    assert card["command"] == BALLISTIC_COMMAND, f"{name}: not exported by `{BALLISTIC_COMMAND}`"
     assert card["budget"] == "quick" and card["experiment"] == "ballistic" and card["seed"] == 0
+    reproduced = BALLISTIC_RESULTS / "registry" / "seed0" / f"{name}.json"
+    assert reproduced.is_file() and json.loads(reproduced.read_text())["sha256"] == card["sha256"], (
+        f"{name}: the shipped weights are not seed 0 of {BALLISTIC_RESULTS}; copy registry/seed0 again"
+    )
     tracker = card["transfer"]["tracker"]
-    assert tracker["seeds"] == [0] and tracker["budget"] == "quick"
+    assert tracker["seeds"][0] == 0 and len(tracker["seeds"]) >= 3 and tracker["budget"] == "quick"
+    assert tracker["this_encoder"]["seeds"] == [0]
     assert tracker["tracking_error_x1e3"] == pytest.approx(tracker["tracking_error"] * 1e3)
+    assert tracker["tracking_error_x1e3_ci95"][0] <= tracker["tracking_error_x1e3"]
     assert 0 < tracker["tracking_error"] < 10, "tracking error in m² on the tracker validation paths"
     if card["method"] == "srlfd":
-        assert card["dataset_id"].startswith("generated:ballistic-oracles-k")
-        assert card["tasks"] == int(name.rsplit("-k", 1)[1]) and "val/tracking_error" in card["metrics"]
-        assert "RecurrentSRLfD" in card["config"] and "lr_schedule: cosine" in card["config"]
+        s_d, k = (int(v) for v in re.fullmatch(r"srlfd-ballistic-s(\d+)-k(\d+)", name).groups())
+        assert card["dataset_id"] == f"generated:ballistic-oracles-k{k}-seed0"
+        assert card["tasks"] == k and card["state_dim"] == s_d and "val/tracking_error" in card["metrics"]
+        assert _leaves(yaml.safe_load(card["config"])) == _leaves(rb.fit_config(k, s_d, 0, "quick")), (
+            f"{name}: its config is not what `srlfd reproduce ballistic` writes today"
+        )
 
 
 def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
