@@ -46,3 +46,11 @@ def test_committed_results_are_finished_runs_of_the_zoo_budget():
         assert len(s["eval"]) == budget.timesteps // budget.eval_every, path
     cells = load_results(RESULTS, timesteps=budget.timesteps)
     assert all(len(c.finals) == len(c.curves) >= 1 for c in cells)
+
+
+def test_methods_flag_names_the_budgets_methods_on_a_typo(capsys):
+    from srlfd.cli import main
+
+    assert main(["reproduce", "reacher", "--budget", "zoo", "--methods", "srlfd", "pcaa", "--dry-run"]) != 0
+    err = capsys.readouterr().err
+    assert "--methods: pcaa not in the zoo budget; choose from ae, pca, random, srlfd, vae" in err

@@ -932,9 +932,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)"
     )
-    parser.add_argument("--methods", nargs="+", default=None, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="run only these methods of the budget, e.g. `--methods srlfd pca`; "
+        "ground truth runs unless --no-ground-truth (default: every method of the budget)",
+    )
     parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
-    parser.add_argument("--no-ground-truth", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--no-ground-truth", action="store_true", help="skip the ground-truth SAC runs")
     parser.add_argument(
         "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
     )
@@ -944,6 +951,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     budget = BUDGETS[args.budget]
     if args.methods:
+        known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
+        unknown = sorted(set(args.methods) - set(known))
+        if unknown:
+            raise SrlfdError(
+                f"--methods: {', '.join(unknown)} not in the {args.budget} budget; choose from {', '.join(known)}"
+            )
         budget = replace(
             budget,
             sac=tuple(c for c in budget.sac if c[0] in args.methods),
