@@ -54,3 +54,22 @@ def test_methods_flag_names_the_budgets_methods_on_a_typo(capsys):
     assert main(["reproduce", "reacher", "--budget", "zoo", "--methods", "srlfd", "pcaa", "--dry-run"]) != 0
     err = capsys.readouterr().err
     assert "--methods: pcaa not in the zoo budget; choose from ae, pca, random, srlfd, vae" in err
+
+
+def test_comparisons_put_srlfd_48_against_srlfd_16():
+    """The issue's bar "SRLfD-48 at least as good as SRLfD-16" is a row of the comparisons, with its verdict."""
+    from srlfd.reproduce.reacher import Cell, comparisons
+
+    def cell(method: str, size: int, finals: list[float]) -> Cell:
+        return Cell("reacher", method, size, dict(enumerate(finals)), {}, set(), 20000)
+
+    text = comparisons(
+        [
+            cell("srlfd", 16, [0.8, 0.9, 0.85]),
+            cell("srlfd", 48, [0.95, 1.0, 0.97]),
+            cell("pca", 16, [0.5] * 3),
+        ]
+    )
+    rows = [line.split(" | ") for line in text.splitlines()[2:]]
+    assert [(r[1], r[2], r[-1]) for r in rows] == [("PCA", "16", "holds |"), ("SRLfD-16", "48", "holds |")]
+    assert rows[1][3].startswith("0.123 ")  # mean(48) − mean(16)

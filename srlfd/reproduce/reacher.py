@@ -635,27 +635,34 @@ def table1(cells: list[Cell]) -> str:
 
 
 def comparisons(cells: list[Cell]) -> str:
-    """SRLfD minus every other pixel method of the same size, per experiment: difference of the mean final
-    success rates with its 95 % bootstrap interval and a verdict (holds / tie / reversed)."""
+    """SRLfD minus every other pixel method of the same size, per experiment, then each larger SRLfD state minus
+    the next smaller one: difference of the mean final success rates with its 95 % bootstrap interval and a
+    verdict (holds / tie / reversed)."""
     lines = ["| experiment | SRLfD − | dim | difference [95 % CI] | verdict |", "|---|---|---|---|---|"]
     by_key = {(c.experiment, c.method, c.size): c for c in cells}
-    for c in cells:
-        if c.method in ("srlfd", "ground-truth"):
-            continue
-        ours = by_key.get((c.experiment, "srlfd", c.size))
+    pairs = [
+        (by_key.get((c.experiment, "srlfd", c.size)), c, labels().get(c.method, c.method)) for c in cells
+    ]
+    pairs = [(ours, c, label) for ours, c, label in pairs if c.method not in ("srlfd", "ground-truth")]
+    # the larger SRLfD state against the smaller one (the paper's 48 is at least as good as its 16)
+    sizes = sorted({c.size for c in cells if c.method == "srlfd"})
+    for e in EXPERIMENTS:
+        for small, big in zip(sizes, sizes[1:], strict=False):
+            if (e, "srlfd", small) in by_key:
+                pairs.append((by_key.get((e, "srlfd", big)), by_key[(e, "srlfd", small)], f"SRLfD-{small}"))
+    for ours, c, label in pairs:
         if ours is None:
             continue
         a, b = list(ours.finals.values()), list(c.finals.values())
-        label = labels().get(c.method, c.method)
         if min(len(a), len(b)) < MIN_SEEDS_FOR_INTERVALS:
             diff = sum(a) / len(a) - sum(b) / len(b)
             lines.append(
-                f"| {c.experiment} | {label} | {c.size} | {diff:.3f} | too few seeds ({len(a)} vs {len(b)}; "
+                f"| {c.experiment} | {label} | {ours.size} | {diff:.3f} | too few seeds ({len(a)} vs {len(b)}; "
                 f"a verdict needs {MIN_SEEDS_FOR_INTERVALS} each) |"
             )
             continue
         d = bootstrap_diff(a, b)
-        lines.append(f"| {c.experiment} | {label} | {c.size} | {d} | {verdict(d)} |")
+        lines.append(f"| {c.experiment} | {label} | {ours.size} | {d} | {verdict(d)} |")
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
@@ -835,8 +842,9 @@ def report(
     comp = comparisons(cells)
     if comp:
         text += (
-            "\nSRLfD minus each baseline of the same state size (difference of mean final success rates, 95 % "
-            "bootstrap interval; holds = interval above 0):\n\n" + comp
+            "\nSRLfD minus each baseline of the same state size, and SRLfD-48 minus SRLfD-16 (difference of mean "
+            "final success rates, 95 % bootstrap interval; holds = interval above 0, tie = it contains 0):\n\n"
+            + comp
         )
     out.mkdir(parents=True, exist_ok=True)
     (out / "table1.md").write_text(text)
