@@ -42,7 +42,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 EPILOG = """\
 examples:
-  srlfd reproduce ballistic --budget quick         # the paper's Table 2, in minutes on a laptop
+  srlfd reproduce ballistic --budget smoke         # the paper's Table 2 pipeline end to end in ~20 s
+  srlfd reproduce ballistic --budget quick         # Table 2 over 10 seeds: ~2.5 h on 2 cores, resumable
   srlfd fit --config configs/ballistic/srlfd.yaml  # train one method (LightningCLI; --help for every key)
   srlfd zoo list                                   # encoders in the registry, with their cards
   srlfd transfer tracker --encoder srlfd-ballistic-s4-k6
