@@ -66,6 +66,7 @@ def test_help_does_not_import_torch(command):
     assert "usage:" in "\n".join(help_lines)
     text = " ".join(" ".join(help_lines).split())  # argparse wraps lines anywhere
     assert "(default: None)" not in text, "an option without a default says so"
+    assert "%%" not in text, "a percent sign shows as itself, not escaped"
     assert not re.search(r"\(default: [^)]*\) \(default:", text), "an option states its default twice"
     assert result["heavy"] == [], f"`srlfd {' '.join(command)} --help` imported {result['heavy']}"
 

@@ -77,9 +77,10 @@ class HelpFormatter(DefaultHelpFormatter):
 
 
 def _docs() -> dict[str, str]:
-    """Field name -> its docstring on one line, ``%`` escaped for argparse."""
+    """Field name -> its docstring on one line (jsonargparse expands ``%(name)s`` templates only, so a ``%`` is
+    printed as written)."""
     params = docstring_parser.parse_from_object(SacConfig).params
-    return {p.arg_name: " ".join((p.description or "").split()).replace("%", "%%") for p in params}
+    return {p.arg_name: " ".join((p.description or "").split()) for p in params}
 
 
 def _default(f: dataclasses.Field[Any]) -> Any:

@@ -75,7 +75,7 @@ class SacConfig:
     """Env steps (per env) between updates (SB3 default)."""
     gradient_steps: int = 1
     """Gradient steps per update (SB3 default: 1 per env step). The authors' released code takes 64 every 2
-    episodes of at most 50 steps, ~0.64 per env step: ``--train-freq 100 --gradient-steps 64``, ~36 % fewer
+    episodes of at most 50 steps, ~0.64 per env step: ``--train-freq 100 --gradient-steps 64``, about a third fewer
     updates (not measured here against SB3's default, which every committed run uses)."""
     gamma: float = 0.99
     """Discount (SB3 default)."""
