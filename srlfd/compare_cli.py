@@ -1,10 +1,11 @@
-"""``srlfd compare RUNDIR --out DIR``: the parser of the comparison command; the work is
+"""``srlfd compare RUNDIR [--out DIR]``: the parser of the comparison command; the work is
 :func:`srlfd.compare.report` (whose module imports numpy only; TensorBoard's reader and matplotlib load when a
 report is made)."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from srlfd.compare import DEFAULT_METRIC, report
 
@@ -20,7 +21,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 5)"
     )
     parser.add_argument(
-        "--out", required=True, help="output folder for table.md, table.csv, curves.png, boxplot.png"
+        "--out",
+        default=None,
+        help="output folder for table.md, table.csv, curves.png, boxplot.png (default: report/<RUNDIR's name>)",
     )
     parser.add_argument(
         "--scale", type=float, default=1.0, help="multiply values, e.g. 1e3 for Table 2's 10^-3 units"
@@ -39,9 +42,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    out = Path(args.out) if args.out else Path("report") / (Path(args.rundir).resolve().name or "compare")
     table = report(
         args.rundir,
-        args.out,
+        out,
         metric=args.metric,
         last=args.last,
         paper=args.paper,
@@ -52,5 +56,5 @@ def run(args: argparse.Namespace) -> int:
         logy=args.logy,
     )
     print(table, end="")
-    print(f"\nwrote table.md, table.csv, curves.png, boxplot.png to {args.out}")
+    print(f"\nwrote table.md, table.csv, curves.png, boxplot.png to {out}")
     return 0

@@ -208,7 +208,9 @@ def test_table_gives_iqm_and_bootstrap_interval(tmp_path: Path) -> None:
     assert "percentile-bootstrap" in md and "interquartile mean" in md
 
 
-def test_cli(runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli(
+    runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     paper = tmp_path / "paper.json"
     paper.write_text('{"ballistic/random-s4": 6.0, "ballistic/nope": 1}')
     rc = main(
@@ -229,6 +231,11 @@ def test_cli(runs_root: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert "Paper values matching no group: `ballistic/nope`" in out
     assert main(["compare", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "does not exist" in capsys.readouterr().err
+    # without --out the report goes to report/<the run folder's name> under the working directory
+    monkeypatch.chdir(tmp_path)
+    assert main(["compare", str(runs_root / "transfer"), "--last", "2"]) == 0
+    assert (tmp_path / "report" / "transfer" / "table.md").is_file()
+    assert "to report/transfer" in capsys.readouterr().out
 
 
 def _hparams_session(path: Path) -> tuple[str, dict[str, object]]:
