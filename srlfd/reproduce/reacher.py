@@ -948,7 +948,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="run only these methods of the budget, e.g. `--methods srlfd pca`; "
         "ground truth runs unless --no-ground-truth (default: every method of the budget)",
     )
-    parser.add_argument("--timesteps", type=int, default=None, help=argparse.SUPPRESS)
+    parser.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="SAC steps per run (default: the budget's); runs of another length are neither skipped nor "
+        "reported, so give them their own --results and --runs, e.g. `--timesteps 40000 --results "
+        "results/reacher-sac40k --runs runs/reacher-sac40k`",
+    )
     parser.add_argument("--no-ground-truth", action="store_true", help="skip the ground-truth SAC runs")
     parser.add_argument(
         "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
