@@ -104,6 +104,15 @@ TRACKER_BUDGETS: dict[str, TrackerBudget] = {
 }
 
 
+#: seeds per table of ``srlfd reproduce ballistic`` at each budget: Table 2a (the paper's 10), the K and S_d sweeps,
+#: Table 2a-wide
+DEFAULT_SEEDS = {"quick": 10, "paper": 10, "smoke": 1}
+DEFAULT_SWEEP_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
+DEFAULT_WIDE_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
+WIDE_HIDDEN = 128
+"""Hidden width of Table 2a-wide's trackers (the paper's is 32): the capacity effect on ground truth."""
+
+
 def quick_config_yaml(name: str = "quick") -> str:
     """``configs/ballistic/srlfd-quick.yaml``: ``srlfd fit`` of SRLfD (K = 6, S_d = 4, seed 0) at
     ``PRETRAIN_BUDGETS[name]`` — the pretraining of the quick reproduction's seed 0 (the shipped zoo entry).

@@ -13,11 +13,12 @@ import pytest
 import yaml
 from test_zoo import _leaves  # one flattening of a nested config, shared with the zoo's card tests
 
+import srlfd.ballistic_budgets as bb
 import srlfd.reproduce.ballistic as rb
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "ballistic-quick"
-SEEDS = (rb.DEFAULT_SEEDS["quick"], rb.DEFAULT_SWEEP_SEEDS["quick"], rb.DEFAULT_WIDE_SEEDS["quick"])
+SEEDS = (bb.DEFAULT_SEEDS["quick"], bb.DEFAULT_SWEEP_SEEDS["quick"], bb.DEFAULT_WIDE_SEEDS["quick"])
 COMMAND = rb.reproduce_command("quick", SEEDS[0], SEEDS[1], 0.0, SEEDS[2])
 JOBS = [job for phase in rb.plan(*SEEDS) for job in phase]
 RECORDS = sorted(RESULTS.glob("jobs/job*.json"))

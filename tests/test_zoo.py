@@ -15,6 +15,7 @@ import pytest
 import torch
 import yaml
 
+import srlfd.ballistic_budgets as bb
 import srlfd.reproduce.ballistic as rb
 from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.registry import REQUIRED_CARD_FIELDS, list_encoders, load_encoder, read_card, shipped_zoo
@@ -23,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 ZOO = shipped_zoo()
 BALLISTIC_RESULTS = ROOT / "results" / "ballistic-quick"
 BALLISTIC_COMMAND = rb.reproduce_command(
-    "quick", rb.DEFAULT_SEEDS["quick"], rb.DEFAULT_SWEEP_SEEDS["quick"], 0.0, rb.DEFAULT_WIDE_SEEDS["quick"]
+    "quick", bb.DEFAULT_SEEDS["quick"], bb.DEFAULT_SWEEP_SEEDS["quick"], 0.0, bb.DEFAULT_WIDE_SEEDS["quick"]
 )
 CARDS = sorted(ZOO.glob("*.json"))
 #: fields a shipped card needs besides REQUIRED_CARD_FIELDS: how long it trained and the exact setup

@@ -7,7 +7,10 @@ import argparse
 from srlfd import _subcommands
 
 SUBCOMMANDS = {
-    "ballistic": ("srlfd.reproduce.ballistic", "paper §5 / Table 2: SRLfD vs baselines, K and S_d sweeps"),
+    "ballistic": (
+        "srlfd.reproduce.ballistic_cli",
+        "paper §5 / Table 2: SRLfD vs baselines, K and S_d sweeps",
+    ),
     "reacher": ("srlfd.reproduce.reacher", "paper §4 / Table 1: oracles → demos → methods → SAC transfer"),
 }
 

@@ -25,24 +25,48 @@ local|slurm`` submits the same jobs (the ``--job I`` lines of ``--dry-run``) thr
 (:func:`srlfd.launch.launch`), one phase after the other. Each ``--job I`` run leaves its summaries in
 ``<out>/jobs/job<I>.json``, which ``--report-only`` and the launcher gather into ``summaries.json``.
 
-Import-light: torch and Lightning are imported inside the functions.
+The command line is :mod:`srlfd.reproduce.ballistic_cli` (import-light); this module imports torch and Lightning.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
-import os
+import multiprocessing as mp
+import shlex
 import shutil
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-from srlfd.ballistic_budgets import PRETRAIN_BUDGETS, TRACKER_BUDGETS
+import numpy as np
+import torch
+import yaml
+
+from srlfd.ballistic_budgets import DEFAULT_WIDE_SEEDS, PRETRAIN_BUDGETS, TRACKER_BUDGETS, WIDE_HIDDEN
+from srlfd.callbacks import export_module
+from srlfd.compare import load_runs
+from srlfd.compare import report as compare_report
+from srlfd.datamodules.ballistic import BallisticDataModule
+from srlfd.ensemble import (
+    EnsembleSRLfD,
+    EnsembleTracker,
+    PretrainEnsembleData,
+    PretrainMember,
+    TrackerEnsembleData,
+    TrackerMember,
+    fit_ensemble,
+)
 from srlfd.errors import SrlfdError
-from srlfd.runs import quiet_lightning
+from srlfd.launch import launch, python_command
+from srlfd.models.registry import get_method
+from srlfd.nn import LinearRecurrentEncoder
+from srlfd.registry import save_encoder, update_card
+from srlfd.runs import make_logger, quiet_lightning, run_dir
+from srlfd.stats import bootstrap_diff, bootstrap_mean, verdict
+from srlfd.transfer.tracker import build_tracker, method_spec, tracker_params, train_tracker, write_summary
 
 K_SWEEP = (1, 2, 4, 6, 8)
 """Numbers of oracles of Table 2b (S_d = 4)."""
@@ -55,8 +79,6 @@ KALMAN_ALT_NAME, KALMAN_ALT_VAR = "kalman-pvar1", 1.0
 SCALE = 1e3
 """Tables report tracking errors in 10⁻³ m², as the paper does."""
 
-WIDE_HIDDEN = 128
-"""Hidden width of Table 2a-wide's trackers (the paper's is 32): the capacity effect on ground truth."""
 BASELINE_TRACKERS = ("ground-truth", "position", "random", "end-to-end")
 """The baselines that train a tracker (Kalman needs none)."""
 
@@ -89,149 +111,6 @@ PAPER_TABLE2C: dict[str, list[float]] = {
     "srlfd-s14-k6": [1.44, 0.44],
     "srlfd-s20-k6": [1.38, 0.432],
 }
-
-
-DEFAULT_SEEDS = {"quick": 10, "paper": 10, "smoke": 1}
-DEFAULT_SWEEP_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
-DEFAULT_WIDE_SEEDS = {"quick": 3, "paper": 10, "smoke": 0}
-
-
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--budget",
-        choices=sorted(PRETRAIN_BUDGETS),
-        default="quick",
-        help="quick: every table at short schedules (srlfd.ballistic_budgets; ~2.5 h on 2 CPU cores, ~4 h of CPU; "
-        "re-run the same command to resume); "
-        "paper: 10 000 iterations per epoch, Adam 1e-4, patience 40 (days)",
-    )
-    parser.add_argument(
-        "--seeds", type=int, default=None, help="seeds 0..N-1 for Table 2a (default: 10, the paper's)"
-    )
-    parser.add_argument(
-        "--sweep-seeds",
-        type=int,
-        default=None,
-        help="seeds of the K and S_d sweeps (default: 3 quick, 10 paper); 0 skips the sweeps",
-    )
-    parser.add_argument(
-        "--wide-seeds",
-        type=int,
-        default=None,
-        help=f"seeds of Table 2a-wide, the same rows with {WIDE_HIDDEN}-unit trackers (default: 3 quick, 10 "
-        "paper); 0 skips it",
-    )
-    parser.add_argument(
-        "--out", default="runs", help="runs folder (pretrain/, transfer/, registry/ go under it)"
-    )
-    parser.add_argument("--report", default="report/ballistic", help="tables and box plots go here")
-    parser.add_argument(
-        "--jobs",
-        type=int,
-        default=max(1, min(2, os.cpu_count() or 1)),
-        help="independent runs as this many processes, one torch thread each (the tables do not "
-        "depend on it)",
-    )
-    parser.add_argument(
-        "--kalman-position-var",
-        type=float,
-        default=0.0,
-        help="Kalman filter's initial position variance (0 = the paper's equations)",
-    )
-    parser.add_argument(
-        "--dry-run",
-        action="store_true",
-        help="print one command per independent job (then the report command) and stop: hand them "
-        "to a SLURM array or a Ray cluster",
-    )
-    parser.add_argument(
-        "--job",
-        type=int,
-        default=None,
-        metavar="I",
-        help="run only job I of the plan (what --dry-run prints), no tables",
-    )
-    parser.add_argument(
-        "--restart",
-        action="store_true",
-        help="run every job again, ignoring the jobs an interrupted or earlier run of the same command recorded "
-        "under --out (by default those are skipped)",
-    )
-    parser.add_argument(
-        "--report-only",
-        action="store_true",
-        help="run nothing: write the tables and plots from the runs already under --out",
-    )
-    from srlfd.launch import LAUNCHERS
-
-    parser.add_argument(
-        "--launcher",
-        choices=LAUNCHERS,
-        default=None,
-        help="submit the --job I commands through submitit instead of a process pool: local (processes on "
-        "this machine) or slurm (a SLURM array, --jobs tasks at once); then write the tables",
-    )
-    parser.add_argument(
-        "--launch-folder",
-        default=None,
-        help="submitit's folder (job pickles, one log per job); default <out>/launch/ballistic",
-    )
-    parser.add_argument(
-        "--timeout-min", type=int, default=24 * 60, help="--launcher: wall-clock limit of one job (minutes)"
-    )
-    parser.add_argument(
-        "--slurm",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="--launcher slurm: a submitit SLURM parameter without its slurm_ prefix, e.g. partition=cpu, "
-        "account=abc, qos=normal (repeat the flag for several)",
-    )
-
-
-def run(args: argparse.Namespace) -> int:
-    seeds = DEFAULT_SEEDS[args.budget] if args.seeds is None else args.seeds
-    sweep_seeds = DEFAULT_SWEEP_SEEDS[args.budget] if args.sweep_seeds is None else args.sweep_seeds
-    if seeds <= 0:
-        raise SrlfdError(f"--seeds must be positive, got {seeds}")
-    if sweep_seeds < 0:
-        raise SrlfdError(f"--sweep-seeds must be non-negative, got {sweep_seeds}")
-    wide_seeds = DEFAULT_WIDE_SEEDS[args.budget] if args.wide_seeds is None else args.wide_seeds
-    if wide_seeds < 0:
-        raise SrlfdError(f"--wide-seeds must be non-negative, got {wide_seeds}")
-    if args.jobs <= 0:
-        raise SrlfdError(f"--jobs must be positive, got {args.jobs}")
-    if args.kalman_position_var < 0:
-        raise SrlfdError(f"--kalman-position-var must be non-negative, got {args.kalman_position_var}")
-    if args.launcher and (args.dry_run or args.job is not None or args.report_only):
-        raise SrlfdError(
-            "--launcher runs the whole plan: it does not go with --dry-run, --job or --report-only"
-        )
-    slurm: dict[str, str] = {}
-    for item in args.slurm:
-        key, eq, value = item.partition("=")
-        if not eq or not key:
-            raise SrlfdError(f"--slurm takes KEY=VALUE (e.g. partition=cpu), got {item!r}")
-        slurm[key.removeprefix("slurm_")] = value
-    reproduce(
-        args.budget,
-        seeds,
-        sweep_seeds,
-        args.out,
-        args.report,
-        args.jobs,
-        args.kalman_position_var,
-        dry_run=args.dry_run,
-        only_job=args.job,
-        report_only=args.report_only,
-        launcher=args.launcher,
-        launch_folder=args.launch_folder,
-        timeout_min=args.timeout_min,
-        slurm=slurm,
-        wide_seeds=wide_seeds,
-        restart=args.restart,
-    )
-    return 0
 
 
 def _plan_pretrain(seeds: int, sweep_seeds: int) -> list[list[dict[str, Any]]]:
@@ -374,12 +253,6 @@ def _pretrain_job(
     job: dict[str, Any], budget_name: str, out: Path, command: str, label: str = "pretraining"
 ) -> list[dict[str, Any]]:
     """One pretraining ensemble: train, export every member's best weights with its card, log its curve."""
-    import yaml
-
-    from srlfd.callbacks import export_module
-    from srlfd.datamodules.ballistic import BallisticDataModule
-    from srlfd.ensemble import EnsembleSRLfD, PretrainEnsembleData, PretrainMember, fit_ensemble
-    from srlfd.runs import make_logger, run_dir
 
     budget = PRETRAIN_BUDGETS[budget_name]
     t0 = time.perf_counter()
@@ -468,9 +341,6 @@ def _tracker_job(
 ) -> list[dict[str, Any]]:
     """One tracker ensemble: every member's curve in its own run folder, its ``summary.json``, and the result on
     its encoder's card (SRLfD encoders; the random baseline's phi is exported with it)."""
-    from srlfd.ensemble import EnsembleTracker, TrackerEnsembleData, TrackerMember, fit_ensemble
-    from srlfd.runs import make_logger, run_dir
-    from srlfd.transfer.tracker import build_tracker, method_spec, tracker_params, write_summary
 
     budget = TRACKER_BUDGETS[budget_name]
     t0 = time.perf_counter()
@@ -536,7 +406,6 @@ def _tracker_job(
 def _kalman_job(
     job: dict[str, Any], budget_name: str, out: Path, kalman_position_var: float
 ) -> list[dict[str, Any]]:
-    from srlfd.transfer.tracker import train_tracker
 
     results = []
     for spec in job["members"]:
@@ -569,7 +438,6 @@ def run_job(
     ``command`` is the ``srlfd reproduce ballistic …`` line being run; it goes on every card this job writes.
     ``label`` (e.g. ``job 3``) starts the job's progress lines.
     """
-    import torch
 
     torch.set_num_threads(1)  # one thread per job: same numbers whatever --jobs is, and no oversubscription
     quiet_lightning()
@@ -603,7 +471,6 @@ def _execute(
     Each finished job records its runs in ``<out>/jobs/job<I>.json`` (with the command, the job and the budget's
     numbers); a later call skips a job whose record matches (an interrupted reproduction resumes where it
     stopped) unless ``restart``. Returns the runs in plan order, whatever order the jobs finished in."""
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     runs: dict[int, list[dict[str, Any]]] = {}
     todo: list[int] = []
@@ -630,8 +497,6 @@ def _execute(
         for i in todo:
             done(i, run_job(jobs[i], budget_name, out, kalman_position_var, command, f"job {first + i}"))
     else:
-        import multiprocessing as mp
-
         # spawn: fresh interpreters, no forked torch/OpenMP state; each worker is reused for several jobs.
         with ProcessPoolExecutor(max_workers=n_jobs, mp_context=mp.get_context("spawn")) as pool:
             futures = {
@@ -712,8 +577,6 @@ def orderings(
     its 95 % percentile-bootstrap interval (:func:`srlfd.stats.bootstrap_diff`, seeded) and a verdict
     (:func:`srlfd.stats.verdict`): ``holds`` (interval above 0), ``reversed`` (below 0) or ``tie``; the paper's
     difference of means beside. Returns the markdown table and the rows."""
-    from srlfd.compare import load_runs
-    from srlfd.stats import bootstrap_diff, verdict
 
     runs, _ = load_runs(rundir, "val/tracking_error", last, SCALE)
     finals: dict[str, list[float]] = {}
@@ -761,7 +624,6 @@ def _unfinished_runs(out: Path, experiments: list[str]) -> list[str]:
 def _tables(
     out: Path, report: Path, seeds: int, sweep_seeds: int, wide_seeds: int
 ) -> tuple[dict[str, str], dict[str, Any]]:
-    from srlfd.compare import report as compare_report
 
     specs = [
         (
@@ -833,7 +695,6 @@ def fit_config(tasks: int, state_dim: int, seed: int, budget_name: str) -> dict[
     Recorded on the card so the setup is readable in one place; ``srlfd fit --config`` on it trains the same
     model on the same data with the same budget (the card's ``command`` is what produced the weights).
     """
-    from srlfd.models.registry import get_method
 
     budget = PRETRAIN_BUDGETS[budget_name]
     return {
@@ -891,8 +752,6 @@ def export_random_baseline(
     """Save the random-network baseline's phi — exactly the module ``srlfd transfer tracker --encoder random``
     builds for this seed (:class:`~srlfd.nn.LinearRecurrentEncoder`, weights ~ N(0, 0.02), biases 0, seeded by
     ``seed``) — to ``registry`` as ``random-ballistic-s<S>``; returns the name."""
-    from srlfd.nn import LinearRecurrentEncoder
-    from srlfd.registry import save_encoder
 
     name = RANDOM_NAME.format(state_dim=state_dim)
     phi = LinearRecurrentEncoder(state_dim, init_std=0.02, seed=seed)
@@ -919,7 +778,6 @@ def export_random_baseline(
 
 def _record_transfer(name: str, tracker: dict[str, Any], registry: Path, command: str) -> None:
     """Write the tracker's measured error on the encoder's card (``transfer.tracker``)."""
-    from srlfd.registry import update_card
 
     update_card(
         name,
@@ -1000,9 +858,6 @@ def _launch(
 ) -> list[dict[str, Any]]:
     """The ``--job I`` lines of one phase (jobs ``first``, ``first + 1``, …) through submitit
     (:func:`srlfd.launch.launch`); the runs they recorded."""
-    import shlex
-
-    from srlfd.launch import launch, python_command
 
     args = shlex.split(command)[1:]  # drop "srlfd": the jobs run `python -m srlfd.cli` of this interpreter
     numbers = range(first, first + len(jobs))
@@ -1153,10 +1008,6 @@ def _record_over_seeds(out: Path, seeds: int, command: str) -> None:
     SAC cards hold theirs: ``transfer.tracker`` = mean over seeds (``tracking_error`` m², ``tracking_error_x1e3``),
     ``_std``, ``_ci95`` (95 % bootstrap interval of the mean), ``per_seed`` (×10⁻³) and ``seeds``; seed 0's own
     run (the tracker on these very weights) stays in ``this_encoder``."""
-    import numpy as np
-
-    from srlfd.registry import update_card
-    from srlfd.stats import bootstrap_mean
 
     reg0 = out / "registry" / "seed0"
     if not reg0.is_dir():
