@@ -1,8 +1,9 @@
 """Seed ensembles (:mod:`srlfd.ensemble`): a member is the lone run of its seed.
 
-Measured on this machine the member's validation curve and weights are bit-identical to the lone run's (the
-batched kernels happen to sum in the same order); the tests allow a relative 1e-5 (``TOL``), the float32 rounding
-a different BLAS blocking could introduce over a few hundred Adam steps.
+On a Xeon with AVX-512 the member's validation curve and weights are bit-identical to the lone run's (the batched
+kernels happen to sum in the same order); on an AMD EPYC (AVX2) they sum in another order and the float32 rounding
+differs. The tests allow a relative 1e-5 (``TOL``) for the pretraining, and for the trackers 1e-4 at the quick
+budget's learning rate (measured there: ≤ 1.3e-5) — see the tracker test for the chaotic case.
 """
 
 from __future__ import annotations
@@ -82,14 +83,24 @@ def test_pretrain_member_equals_lone_run() -> None:
     assert ens.book.history[0] != ens.book.history[1]
 
 
-def test_tracker_members_equal_lone_runs(tmp_path) -> None:  # type: ignore[no-untyped-def]
+@pytest.mark.parametrize(
+    ("lr", "rel", "early_stops"),
+    [
+        # the quick budget's peak learning rate: rounding stays at the float32 level (AMD EPYC: ≤ 1.3e-5)
+        (3e-2, 1e-4, False),
+        # 10x that, so that members stop at different epochs: Adam at 0.3 amplifies the kernels' rounding into
+        # percent-level curve differences on AVX2 (AMD EPYC: ≤ 3.6e-2; Xeon AVX-512: 0); the epochs still agree
+        (3e-1, 1e-1, True),
+    ],
+)
+def test_tracker_members_equal_lone_runs(tmp_path, lr: float, rel: float, early_stops: bool) -> None:  # type: ignore[no-untyped-def]
     """Every tracker kind (ground truth, position, frozen random phi, end-to-end) over two seeds, 4 epochs x 50
-    iterations with patience 1 (so members stop at different epochs): same curves and stopping epochs as the lone
-    ``train_tracker`` runs."""
+    iterations with patience 1: same curves (within ``rel``) and stopping epochs as the lone ``train_tracker``
+    runs."""
     quiet_lightning()
     torch.set_num_threads(1)
     budget = TrackerBudget(
-        iterations_per_epoch=50, max_epochs=4, patience=1, lr=3e-1, lr_schedule="constant", standardize=True
+        iterations_per_epoch=50, max_epochs=4, patience=1, lr=lr, lr_schedule="constant", standardize=True
     )
     specs = [("ground-truth", 0), ("position", 0), ("random", 0), ("end-to-end", 0), ("end-to-end", 1)]
     members = []
@@ -103,9 +114,13 @@ def test_tracker_members_equal_lone_runs(tmp_path) -> None:  # type: ignore[no-u
     fit_ensemble(ens, TrackerEnsembleData([s for _, s in specs], 50, budget.train_law), budget.max_epochs)
     for m, mb in enumerate(ens.members):
         enc, seed = mb.key
-        lone = train_tracker(enc, seed=seed, budget=budget, out=tmp_path)
-        assert ens.book.history[m] == pytest.approx(lone["val_history"], rel=TOL), (enc, seed)
+        lone = train_tracker(enc, seed=seed, budget=budget, out=tmp_path / f"lr{lr}")
+        assert ens.book.history[m] == pytest.approx(lone["val_history"], rel=rel), (enc, seed)
         assert ens.book.epochs[m] == lone["epochs"], (enc, seed)
+    # the seeds differ, so the members do: a curve copied to every member would not pass
+    assert ens.book.history[3] != ens.book.history[4]
+    if not early_stops:
+        return
     assert len(set(ens.book.epochs)) > 1, "no member stopped early: the test no longer checks frozen members"
 
 
