@@ -16,9 +16,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r = sub.add_parser(
         "reacher",
         help="generate the Reacher demonstrations (train + val Minari datasets)",
+        description="Generate the Reacher demonstrations: K oracle policies (one per goal) rendered to 64x64 frames, "
+        "written as two Minari datasets (train, val) under $MINARI_DATASETS_PATH (default ~/.minari/datasets). "
+        "The paper's size (16 tasks, 238 + 60 paths) takes ~10 min per experiment on one core.",
         formatter_class=HelpFormatter,
     )
-    r.add_argument("--experiment", default="reacher", choices=list(demos.EXPERIMENTS))
+    r.add_argument(
+        "--experiment",
+        default="reacher",
+        choices=list(demos.EXPERIMENTS),
+        help="reacher: clean frames; reacher-noisy: pixel noise and a moving distractor",
+    )
     r.add_argument("--tasks", type=int, default=16, help="number of tasks K (goals)")
     r.add_argument("--train-paths", type=int, default=238, help="paths per task, training split")
     r.add_argument("--val-paths", type=int, default=60, help="paths per task, validation split")

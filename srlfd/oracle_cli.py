@@ -23,7 +23,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ev.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name")
     ev.add_argument("--episodes", type=int, default=500, help="random starts and goals")
     ev.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
-    ev.add_argument("--experiment", default="reacher", choices=["reacher", "reacher-noisy"])
+    ev.add_argument(
+        "--experiment",
+        default="reacher",
+        choices=["reacher", "reacher-noisy"],
+        help="which Reacher the oracle acts in (it observes the true state and goal, not the pixels)",
+    )
     ev.add_argument("--registry", default=None, help="only this registry folder")
     tr = sub.add_parser(
         "train",
@@ -31,18 +36,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         formatter_class=HelpFormatter,
     )
     tr.add_argument("--steps", type=int, default=200_000, help="environment steps")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=int, default=0, help="seeds SB3, torch and the training env")
     tr.add_argument("--name", default="reacher-sac", help="registry name")
     tr.add_argument(
         "--registry", default=None, help="target folder (default: $SRLFD_REGISTRY or ./checkpoints/oracles)"
     )
     tr.add_argument("--lr", type=float, default=1e-3, help="learning rate")
-    tr.add_argument("--batch-size", type=int, default=256)
-    tr.add_argument("--learning-starts", type=int, default=1000)
+    tr.add_argument("--batch-size", type=int, default=256, help="transitions per gradient step")
+    tr.add_argument(
+        "--learning-starts", type=int, default=1000, help="random-action env steps before the first update"
+    )
     tr.add_argument("--gradient-steps", type=int, default=1, help="gradient steps per env step")
-    tr.add_argument("--eval-episodes", type=int, default=200)
+    tr.add_argument(
+        "--eval-episodes", type=int, default=200, help="episodes of the success-rate check after training"
+    )
     tr.add_argument("--device", default="auto", help="torch device for SAC (auto = cuda if available)")
-    tr.add_argument("--overwrite", action="store_true")
+    tr.add_argument("--overwrite", action="store_true", help="replace a registry entry of the same name")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,8 +28,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     ls.add_argument("--markdown", action="store_true", help="print a Markdown table (the README's zoo table)")
     ls.add_argument("--registry", default=None, help="only this folder instead of the search path")
     show = sub.add_parser("show", help="print one card as JSON")
-    show.add_argument("name")
-    show.add_argument("--registry", default=None)
+    show.add_argument("name", help="registry name, e.g. srlfd-reacher-s16 (`srlfd zoo list` prints them)")
+    show.add_argument("--registry", default=None, help="only this folder instead of the search path")
 
 
 def _fmt(v: Any) -> str:

@@ -4,6 +4,8 @@ pre-rendered help (:mod:`srlfd.lightning_help`) that must match the real parser'
 
 from __future__ import annotations
 
+import argparse
+import importlib
 import json
 import re
 import subprocess
@@ -111,3 +113,24 @@ def test_only_the_bare_help_is_served_from_the_cache(monkeypatch, capsys):
     assert calls == []
     cli.main(["fit", "--config", "x.yaml", "--help"])
     assert calls == [["fit", "--config", "x.yaml", "--help"]]
+
+
+def _undocumented(parser: argparse.ArgumentParser, path: tuple[str, ...]) -> list[str]:
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                out += _undocumented(sub, (*path, name))
+        elif not action.help and action.dest != "help":
+            out.append(f"srlfd {' '.join(path)} {'/'.join(action.option_strings) or action.dest}")
+    return out
+
+
+def test_every_option_says_what_it_does():
+    """Every flag and positional of the argparse commands has a help text (``--help`` lists none bare)."""
+    missing = []
+    for name, (module, _) in cli.COMMANDS.items():
+        parser = argparse.ArgumentParser()
+        importlib.import_module(module).add_arguments(parser)
+        missing += _undocumented(parser, (name,))
+    assert missing == []

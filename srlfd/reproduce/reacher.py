@@ -184,7 +184,20 @@ BUDGETS: dict[str, Budget] = {
     ),
     "zoo": Budget(
         EXPERIMENTS,
-        (("srlfd", 16), ("pca", 16), ("random", 16), ("vae", 16), ("srlfd", 48), ("pca", 48), ("vae", 48)),
+        # every shipped Reacher encoder gets its transfer result; the paper's rows first, AE (not in the paper's
+        # Table 1) last in each size
+        (
+            ("srlfd", 16),
+            ("pca", 16),
+            ("random", 16),
+            ("vae", 16),
+            ("ae", 16),
+            ("srlfd", 48),
+            ("pca", 48),
+            ("vae", 48),
+            ("random", 48),
+            ("ae", 48),
+        ),
         True,
         5,
         20_000,
@@ -192,7 +205,6 @@ BUDGETS: dict[str, Budget] = {
         50,
         (238, 60),
         100,
-        fit_only=(("ae", 16), ("ae", 48), ("random", 48)),
     ),
     "paper": Budget(
         EXPERIMENTS, _ALL, True, 8, 100_000, 5_000, 50, (238, 60), 500, fit_only=(("ae", 16), ("ae", 48))
