@@ -9,9 +9,17 @@ How the numbers were chosen (measured curves of validation loss and representati
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-__all__ = ["ReacherPretrain", "REACHER_PRETRAIN", "REACHER_PRETRAIN_NAME"]
+__all__ = [
+    "ReacherPretrain",
+    "REACHER_PRETRAIN",
+    "REACHER_PRETRAIN_NAME",
+    "ReacherBudget",
+    "REACHER_BUDGETS",
+    "REACHER_EXPERIMENTS",
+    "SAC_ONLY_STATES",
+]
 
 
 @dataclass(frozen=True)
@@ -43,4 +51,132 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     "srlfd": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, lr_heads=1e-3),
     "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
     "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
+}
+
+
+# ------------------------------------------------------------------------------------- the Reacher reproduction
+REACHER_EXPERIMENTS = ("reacher", "reacher-noisy")
+"""The two Reacher experiments: clean frames, and frames with pixel noise and a moving distractor."""
+SAC_ONLY_STATES = ("raw-pixels", "ground-truth")
+"""SAC states of Table 1 that are not registry encoders (nothing to pretrain)."""
+
+
+@dataclass(frozen=True)
+class ReacherBudget:
+    """What one budget runs."""
+
+    experiments: tuple[str, ...]
+    """``reacher`` and/or ``reacher-noisy``."""
+    sac: tuple[tuple[str, int], ...]
+    """(method, state size) SAC configurations per experiment, in priority order; ``raw-pixels`` is SAC on
+    the frames; ground truth is separate."""
+    ground_truth: bool
+    """Also run SAC on the ground-truth state (clean experiment only: the state has no pixels)."""
+    seeds: int
+    """Default number of seeds (SAC runs per configuration; the paper: 8)."""
+    timesteps: int
+    """SAC env steps per run."""
+    eval_every: int
+    """SAC evaluation period (env steps)."""
+    eval_episodes: int
+    """Episodes per evaluation (the paper: 50)."""
+    demo_paths: tuple[int, int]
+    """Demonstration paths per task (train, val); the paper: 238 + 60."""
+    oracle_episodes: int
+    """Episodes of the oracle check."""
+    fit_only: tuple[tuple[str, int], ...] = ()
+    """Encoders trained for the zoo without a SAC run (after every SAC configuration's)."""
+    fit_args: dict[str, tuple[str, ...]] = field(default_factory=dict)
+    """Extra ``srlfd fit`` arguments per method (``*`` = every method); only the smoke budget uses them."""
+    sac_args: tuple[str, ...] = ()
+    """Extra ``srlfd transfer sac`` arguments."""
+
+    def encoders(self) -> list[tuple[str, int]]:
+        """(method, size) of every encoder to fit, SAC configurations first."""
+        out = [c for c in self.sac if c[0] not in SAC_ONLY_STATES]
+        return out + [c for c in self.fit_only if c not in out]
+
+
+_REACHER_ALL = (
+    ("srlfd", 16),
+    ("pca", 16),
+    ("vae", 16),
+    ("random", 16),
+    ("raw-pixels", 16),
+    ("srlfd", 48),
+    ("pca", 48),
+    ("vae", 48),
+    ("random", 48),
+    ("raw-pixels", 48),
+)
+REACHER_BUDGETS: dict[str, ReacherBudget] = {
+    "smoke": ReacherBudget(
+        ("reacher",),
+        (("random", 16),),
+        True,
+        1,
+        200,
+        100,
+        2,
+        (2, 1),
+        5,
+        fit_args={
+            "*": (
+                "--data.init_args.dataset=srlfd/reacher-k16-p2v1-train-v0",  # demo_paths (2, 1): its own id
+                "--trainer.max_epochs=1",
+                "--data.init_args.steps_per_epoch=2",
+                "--trainer.limit_val_batches=2",
+            )
+        },
+        sac_args=(
+            "--learning-starts",
+            "50",
+            "--batch-size",
+            "32",
+            "--buffer-size",
+            "1000",
+            "--net-arch",
+            "32",
+            "32",
+        ),
+    ),
+    "quick": ReacherBudget(
+        ("reacher",), (("srlfd", 16), ("pca", 16), ("random", 16)), True, 2, 20_000, 2_500, 50, (238, 60), 100
+    ),
+    "zoo": ReacherBudget(
+        REACHER_EXPERIMENTS,
+        # every shipped Reacher encoder gets its transfer result; the paper's rows first, AE (not in the paper's
+        # Table 1) last in each size
+        (
+            ("srlfd", 16),
+            ("pca", 16),
+            ("random", 16),
+            ("vae", 16),
+            ("ae", 16),
+            ("srlfd", 48),
+            ("pca", 48),
+            ("vae", 48),
+            ("random", 48),
+            ("ae", 48),
+        ),
+        True,
+        5,
+        20_000,
+        2_500,
+        50,
+        (238, 60),
+        100,
+    ),
+    "paper": ReacherBudget(
+        REACHER_EXPERIMENTS,
+        _REACHER_ALL,
+        True,
+        8,
+        100_000,
+        5_000,
+        50,
+        (238, 60),
+        500,
+        fit_only=(("ae", 16), ("ae", 48)),
+    ),
 }

@@ -316,19 +316,21 @@ def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):
 def _reproduce(argv):
     import argparse
 
-    from srlfd.reproduce import reacher
+    from srlfd.reproduce import reacher_cli
 
     parser = argparse.ArgumentParser()
-    reacher.add_arguments(parser)
-    return reacher.run(parser.parse_args(argv))
+    reacher_cli.add_arguments(parser)
+    return reacher_cli.run(parser.parse_args(argv))
 
 
 def _isolated_registry(tmp_path, monkeypatch):
     """Only tmp_path/reg is searched: the shipped zoo may hold the very encoders these tests expect to be missing."""
     import srlfd.registry
+    import srlfd.reproduce.reacher
 
     (tmp_path / "empty-zoo").mkdir()
-    monkeypatch.setattr(srlfd.registry, "shipped_zoo", lambda: tmp_path / "empty-zoo")
+    for module in (srlfd.registry, srlfd.reproduce.reacher):  # the reproduction imports the function by name
+        monkeypatch.setattr(module, "shipped_zoo", lambda: tmp_path / "empty-zoo")
     monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "reg"))
     monkeypatch.chdir(tmp_path)
 

@@ -11,7 +11,10 @@ SUBCOMMANDS = {
         "srlfd.reproduce.ballistic_cli",
         "paper §5 / Table 2: SRLfD vs baselines, K and S_d sweeps",
     ),
-    "reacher": ("srlfd.reproduce.reacher", "paper §4 / Table 1: oracles → demos → methods → SAC transfer"),
+    "reacher": (
+        "srlfd.reproduce.reacher_cli",
+        "paper §4 / Table 1: oracles → demos → methods → SAC transfer",
+    ),
 }
 
 

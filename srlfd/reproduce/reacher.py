@@ -1,4 +1,4 @@
-"""``srlfd reproduce reacher``: the paper's §4 / Table 1 end to end — oracles → demos → methods → SAC transfer.
+"""``srlfd reproduce reacher`` (its command line: :mod:`srlfd.reproduce.reacher_cli`): the paper's §4 / Table 1 end to end — oracles → demos → methods → SAC transfer.
 
 Every stage is a ``srlfd`` command run as a subprocess, its output a name on disk, so any stage can be re-run
 alone and an interrupted reproduction resumes where it stopped:
@@ -25,14 +25,13 @@ SRLfD − baseline with their intervals and a verdict, the learning curves of bo
 Figure 3) and the ``transfer`` field of every card whose encoder (same sha256) the summaries name.
 
 Budgets: ``quick`` (clean experiment, state size 16, SRLfD, PCA, random network and ground truth, 2 seeds, 20 000
-SAC steps), ``zoo`` (what the shipped Reacher cards carry: both experiments, every method at 16, SRLfD, PCA and
-VAE at 48, 5 seeds, 20 000 steps; every Reacher encoder of the zoo is trained), ``paper`` (everything, 8 seeds,
+SAC steps), ``zoo`` (what the shipped Reacher cards carry: both experiments, every pixel method at 16 and 48, 5 seeds,
+20 000 steps), ``paper`` (everything, 8 seeds,
 100 000 SAC steps) and a hidden ``smoke`` budget (tiny everything) that tests the plumbing.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import functools
 import json
@@ -44,13 +43,23 @@ import subprocess
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+import srlfd.configs
+from srlfd.budgets import REACHER_BUDGETS as BUDGETS
+from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
 from srlfd.budgets import REACHER_PRETRAIN_NAME
+from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
+from srlfd.budgets import ReacherBudget as Budget
+from srlfd.compare import _read_scalars
 from srlfd.errors import RegistryError, SrlfdError
+from srlfd.models.registry import method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
+from srlfd.registry import find_entry, list_encoders, load_encoder, read_card, shipped_zoo, update_card
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
 from srlfd.transfer.sac_config import SacConfig, run_dir_for
 
@@ -61,15 +70,13 @@ __all__ = [
     "labels",
     "Job",
     "plan",
-    "add_arguments",
-    "run",
+    "reproduce",
     "load_results",
     "table1",
     "comparisons",
     "report",
 ]
 
-EXPERIMENTS = ("reacher", "reacher-noisy")
 #: Table 1 (mean, std): (method, state size) -> {experiment: (mean, std)}
 PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("srlfd", 48): {"reacher": (0.992, 0.0080), "reacher-noisy": (0.928, 0.029)},
@@ -84,7 +91,6 @@ PAPER_TABLE1: dict[tuple[str, int], dict[str, tuple[float, float]]] = {
     ("random", 16): {"reacher": (0.239, 0.13), "reacher-noisy": (0.0863, 0.037)},
     ("ground-truth", 4): {"reacher": (0.995, 0.0054), "reacher-noisy": (0.995, 0.0054)},
 }
-SPECIAL = ("raw-pixels", "ground-truth")  # SAC states that are not registry encoders
 MIN_SEEDS_FOR_INTERVALS = 3
 """Fewer seeds than this get no bootstrap interval and no verdict: 1 or 2 values resample to a meaningless band."""
 _SPECIAL_LABELS = {"raw-pixels": "raw pixels", "ground-truth": "ground truth"}
@@ -94,122 +100,8 @@ _SPECIAL_LABELS = {"raw-pixels": "raw pixels", "ground-truth": "ground truth"}
 def labels() -> dict[str, str]:
     """Table label of every registered method (``srlfd.models.registry``) and of the two special SAC states.
 
-    A function, not a constant: the registry imports the models (torch, Lightning), which ``--help`` must not."""
-    from srlfd.models.registry import method_labels
-
+    A function, not a constant: the labels are the registered methods', known once the models are imported."""
     return {**method_labels(), **_SPECIAL_LABELS}
-
-
-@dataclass(frozen=True)
-class Budget:
-    """What one budget runs."""
-
-    experiments: tuple[str, ...]
-    """``reacher`` and/or ``reacher-noisy``."""
-    sac: tuple[tuple[str, int], ...]
-    """(method, state size) SAC configurations per experiment, in priority order; ``raw-pixels`` is SAC on
-    the frames; ground truth is separate."""
-    ground_truth: bool
-    """Also run SAC on the ground-truth state (clean experiment only: the state has no pixels)."""
-    seeds: int
-    """Default number of seeds (SAC runs per configuration; the paper: 8)."""
-    timesteps: int
-    """SAC env steps per run."""
-    eval_every: int
-    """SAC evaluation period (env steps)."""
-    eval_episodes: int
-    """Episodes per evaluation (the paper: 50)."""
-    demo_paths: tuple[int, int]
-    """Demonstration paths per task (train, val); the paper: 238 + 60."""
-    oracle_episodes: int
-    """Episodes of the oracle check."""
-    fit_only: tuple[tuple[str, int], ...] = ()
-    """Encoders trained for the zoo without a SAC run (after every SAC configuration's)."""
-    fit_args: dict[str, tuple[str, ...]] = field(default_factory=dict)
-    """Extra ``srlfd fit`` arguments per method (``*`` = every method); only the smoke budget uses them."""
-    sac_args: tuple[str, ...] = ()
-    """Extra ``srlfd transfer sac`` arguments."""
-
-    def encoders(self) -> list[tuple[str, int]]:
-        """(method, size) of every encoder to fit, SAC configurations first."""
-        out = [c for c in self.sac if c[0] not in SPECIAL]
-        return out + [c for c in self.fit_only if c not in out]
-
-
-_ALL = (
-    ("srlfd", 16),
-    ("pca", 16),
-    ("vae", 16),
-    ("random", 16),
-    ("raw-pixels", 16),
-    ("srlfd", 48),
-    ("pca", 48),
-    ("vae", 48),
-    ("random", 48),
-    ("raw-pixels", 48),
-)
-BUDGETS: dict[str, Budget] = {
-    "smoke": Budget(
-        ("reacher",),
-        (("random", 16),),
-        True,
-        1,
-        200,
-        100,
-        2,
-        (2, 1),
-        5,
-        fit_args={
-            "*": (
-                "--data.init_args.dataset=srlfd/reacher-k16-p2v1-train-v0",  # demo_paths (2, 1): its own id
-                "--trainer.max_epochs=1",
-                "--data.init_args.steps_per_epoch=2",
-                "--trainer.limit_val_batches=2",
-            )
-        },
-        sac_args=(
-            "--learning-starts",
-            "50",
-            "--batch-size",
-            "32",
-            "--buffer-size",
-            "1000",
-            "--net-arch",
-            "32",
-            "32",
-        ),
-    ),
-    "quick": Budget(
-        ("reacher",), (("srlfd", 16), ("pca", 16), ("random", 16)), True, 2, 20_000, 2_500, 50, (238, 60), 100
-    ),
-    "zoo": Budget(
-        EXPERIMENTS,
-        # every shipped Reacher encoder gets its transfer result; the paper's rows first, AE (not in the paper's
-        # Table 1) last in each size
-        (
-            ("srlfd", 16),
-            ("pca", 16),
-            ("random", 16),
-            ("vae", 16),
-            ("ae", 16),
-            ("srlfd", 48),
-            ("pca", 48),
-            ("vae", 48),
-            ("random", 48),
-            ("ae", 48),
-        ),
-        True,
-        5,
-        20_000,
-        2_500,
-        50,
-        (238, 60),
-        100,
-    ),
-    "paper": Budget(
-        EXPERIMENTS, _ALL, True, 8, 100_000, 5_000, 50, (238, 60), 500, fit_only=(("ae", 16), ("ae", 48))
-    ),
-}
 
 
 @dataclass
@@ -257,8 +149,6 @@ def _srlfd() -> list[str]:
 def _config_path(method: str, experiment: str, size: int) -> Path:
     """The config of (method, experiment, size), relative to the working directory when it is inside it (so the
     command recorded on the card is the one a clone of the repository runs)."""
-    import srlfd.configs
-
     path = Path(srlfd.configs.__file__).parent / "reacher" / f"{method}-{experiment}-s{size}.yaml"
     if not path.is_file():
         raise SrlfdError(
@@ -293,8 +183,6 @@ def _group(method: str, experiment: str, size: int) -> str:
 
 def _fit_skip(name: str, registry: Path) -> str | None:
     """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget."""
-    from srlfd.registry import find_entry, read_card, shipped_zoo
-
     try:
         return f"in the registry ({find_entry(name, registry=registry).parent})"
     except RegistryError:
@@ -501,8 +389,6 @@ def _run(label: str, argv: list[str], log: Path, registry: Path) -> float:
 
 def _save_fit_curves(job: Job, runs: Path) -> None:
     """The fit's TensorBoard scalars (validation loss, quality, wall time per epoch) as a small CSV result."""
-    from srlfd.compare import _read_scalars
-
     group = runs / "pretrain" / job.experiment / f"{job.method}-s{job.size}"
     versions = sorted(
         group.glob("version_*"),
@@ -614,8 +500,6 @@ def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> 
 
 
 def _fmt_cell(values: list[float]) -> str:
-    import numpy as np
-
     m, sd = float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
     if len(values) < MIN_SEEDS_FOR_INTERVALS:
         return f"{m:.3f} ± {sd:.3f} (n={len(values)})" if len(values) > 1 else f"{m:.3f} (n=1)"
@@ -681,11 +565,10 @@ def comparisons(cells: list[Cell]) -> str:
 def plot_curves(cells: list[Cell], path: Path) -> None:
     """The paper's Figure 3: success rate against env steps, one panel per experiment, mean line and shaded
     95 % bootstrap band over seeds for every configuration."""
-    import matplotlib
+    import matplotlib  # only the figures need it (~1 s to import): plans and dry runs do not pay it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    import numpy as np
 
     exps = [e for e in EXPERIMENTS if any(c.experiment == e for c in cells)]
     if not exps:
@@ -789,8 +672,6 @@ def plot_pretraining(results: Path, path: Path) -> bool:
 
 def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
     """The ``transfer`` entry a card gets from one configuration's runs."""
-    import numpy as np
-
     vals = [cell.finals[s] for s in sorted(cell.finals)]
     ci = bootstrap_mean(vals) if len(vals) >= MIN_SEEDS_FOR_INTERVALS else None
     return {
@@ -812,8 +693,6 @@ def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
 def update_cards(cells: list[Cell], budget: str, command: str, registries: list[Path]) -> list[str]:
     """Write each configuration's transfer result onto the cards of the very encoder its runs used (same
     sha256) in ``registries``; returns the names updated."""
-    from srlfd.registry import list_encoders, update_card
-
     updated = []
     for folder in registries:
         if not folder.is_dir():
@@ -869,11 +748,9 @@ def report(
     return text
 
 
-def ship(registry: Path) -> list[str]:
+def ship_to_zoo(registry: Path) -> list[str]:
     """Copy every Reacher entry of ``registry`` into the shipped zoo (``srlfd.checkpoints``), weights first and the
     card last, each by an atomic rename; returns the names. Entries are checked (sha256) before they are copied."""
-    from srlfd.registry import list_encoders, load_encoder, shipped_zoo
-
     zoo = shipped_zoo()
     names = []
     for card in list_encoders(registry=registry):
@@ -900,121 +777,36 @@ def ship(registry: Path) -> list[str]:
     return names
 
 
-# ----------------------------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--budget",
-        choices=("quick", "zoo", "paper", "smoke"),
-        default="quick",
-        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
-        "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
-        "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing",
-    )
-    parser.add_argument(
-        "--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)"
-    )
-    parser.add_argument(
-        "--jobs",
-        type=int,
-        default=max(1, min(2, os.cpu_count() or 1)),
-        help="fits and SAC runs (and demo workers) side by side, one thread each",
-    )
-    parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
-    parser.add_argument(
-        "--results",
-        default=None,
-        help="where each finished run's summary is copied, to commit; runs found there are skipped "
-        "(default: results/reacher-{budget})",
-    )
-    parser.add_argument(
-        "--registry",
-        default=None,
-        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry)",
-    )
-    parser.add_argument(
-        "--report-only",
-        action="store_true",
-        help="run nothing: rebuild Table 1, the curves and the cards' transfer fields from --results",
-    )
-    parser.add_argument(
-        "--cards",
-        nargs="*",
-        default=None,
-        help="registry folders whose cards get the transfer results (matched by sha256; default: "
-        "the reproduction's registry, and the shipped zoo for --budget zoo)",
-    )
-    parser.add_argument(
-        "--ship",
-        action="store_true",
-        help="maintainers: copy the reproduction's Reacher encoders into the shipped zoo folder "
-        "(replacing entries of the same name), then write their transfer results",
-    )
-    parser.add_argument(
-        "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)"
-    )
-    parser.add_argument(
-        "--methods",
-        nargs="+",
-        default=None,
-        metavar="METHOD",
-        help="run only these methods of the budget, e.g. `--methods srlfd pca`; "
-        "ground truth runs unless --no-ground-truth (default: every method of the budget)",
-    )
-    parser.add_argument(
-        "--timesteps",
-        type=int,
-        default=None,
-        help="SAC steps per run (default: the budget's); runs of another length are neither skipped nor "
-        "reported, so give them their own --results and --runs, e.g. `--timesteps 40000 --results "
-        "results/reacher-sac40k --runs runs/reacher-sac40k`",
-    )
-    parser.add_argument("--no-ground-truth", action="store_true", help="skip the ground-truth SAC runs")
-    parser.add_argument(
-        "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
-    )
-    parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
-
-
-def run(args: argparse.Namespace) -> int:
-    budget = BUDGETS[args.budget]
-    if args.methods:
-        known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
-        unknown = sorted(set(args.methods) - set(known))
-        if unknown:
-            raise SrlfdError(
-                f"--methods: {', '.join(unknown)} not in the {args.budget} budget; choose from {', '.join(known)}"
-            )
-        budget = replace(
-            budget,
-            sac=tuple(c for c in budget.sac if c[0] in args.methods),
-            fit_only=tuple(c for c in budget.fit_only if c[0] in args.methods),
-        )
-    if args.timesteps:
-        budget = replace(budget, timesteps=args.timesteps, eval_every=min(budget.eval_every, args.timesteps))
-    if args.no_ground_truth:
-        budget = replace(budget, ground_truth=False)
-    seeds = args.seeds or budget.seeds
-    if seeds < 1 or args.jobs < 1:
-        raise SrlfdError("--seeds and --jobs must be at least 1")
-    runs = Path(args.runs or f"runs/reproduce-reacher-{args.budget}")
-    results = Path(args.results or f"results/reacher-{args.budget}")
-    registry = Path(args.registry) if args.registry else runs / "registry"
-    if args.cards is not None:
-        cards = [Path(c) for c in args.cards]
-    else:
-        from srlfd.registry import shipped_zoo
-
-        cards = [registry] + ([shipped_zoo()] if args.budget == "zoo" else [])
+def reproduce(
+    budget: Budget,
+    budget_name: str,
+    *,
+    seeds: int,
+    jobs: int,
+    runs: Path,
+    results: Path,
+    registry: Path,
+    cards: list[Path] | None = None,
+    report_only: bool = False,
+    ship: bool = False,
+    last: int = 1,
+    fit_args: list[str] | None = None,
+    dry_run: bool = False,
+) -> int:
+    """Run every stage of ``budget`` not done yet (``jobs`` at a time), then write the report under
+    ``<runs>/report``; returns 0. ``cards``: registry folders whose cards get the transfer results (``None``: the
+    reproduction's registry, and the shipped zoo for the ``zoo`` budget). ``ship``: copy the reproduction's
+    Reacher encoders into the shipped zoo first (maintainers)."""
+    if cards is None:
+        cards = [registry] + ([shipped_zoo()] if budget_name == "zoo" else [])
     t_start = time.perf_counter()
-    if not args.report_only:
-        p = plan(
-            budget, seeds, runs, args.jobs, shlex.split(args.fit_args), registry=registry, results=results
-        )
+    if not report_only:
+        p = plan(budget, seeds, runs, jobs, fit_args or [], registry=registry, results=results)
         logs = runs / "logs"
         for title, items in (("oracles", p.oracle), ("demos", p.demos)):
             print(f"[{title}]", flush=True)
             for label, argv, skip in items:
-                if args.dry_run or skip:
+                if dry_run or skip:
                     print(
                         f"  {label}: {'skip, ' + skip if skip else 'would run'}: {shlex.join(argv)}",
                         flush=True,
@@ -1028,23 +820,23 @@ def run(args: argparse.Namespace) -> int:
         n_fit = sum(j.kind == "fit" for j in todo)
         print(
             f"[methods + sac] {len(p.fits)} fits ({n_fit} to run), {len(p.sac)} SAC runs "
-            f"({len(p.sac) - len(todo) + n_fit} done already, {len(todo) - n_fit} to run), {args.jobs} at a time",
+            f"({len(p.sac) - len(todo) + n_fit} done already, {len(todo) - n_fit} to run), {jobs} at a time",
             flush=True,
         )
-        if args.dry_run:
+        if dry_run:
             for j in p.jobs:
                 print(f"  {j.label}: {'skip, ' + j.skip if j.skip else 'would run'}: {shlex.join(j.argv)}")
             return 0
         for j in p.fits:
             if j.skip:
                 print(f"  {j.label}: skip, {j.skip}", flush=True)
-        errors = _execute(p.jobs, args.jobs, registry, runs)
+        errors = _execute(p.jobs, jobs, registry, runs)
         if errors:
             raise SrlfdError(f"{len(errors)} jobs failed; first: {errors[0]}")
-    if args.ship:
-        shipped = ship(registry)
+    if ship:
+        shipped = ship_to_zoo(registry)
         print(f"shipped {len(shipped)} encoders into the zoo: {', '.join(shipped)}", flush=True)
-    text = report(results, runs / "report", args.budget, args.last, budget.timesteps, cards)
+    text = report(results, runs / "report", budget_name, last, budget.timesteps, cards)
     print("\n" + text, flush=True)
     print(f"wrote {runs / 'report'}/table1.md and curves.png ({time.perf_counter() - t_start:.0f} s)")
     return 0

@@ -1,0 +1,139 @@
+"""``srlfd reproduce reacher``: its command line. The work is :func:`srlfd.reproduce.reacher.reproduce`, imported
+when the command runs, so that ``--help`` needs neither torch nor Lightning."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+from dataclasses import replace
+from pathlib import Path
+
+from srlfd.budgets import REACHER_BUDGETS, ReacherBudget
+from srlfd.errors import SrlfdError
+
+__all__ = ["add_arguments", "run", "resolve_budget"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--budget",
+        choices=tuple(REACHER_BUDGETS),
+        default="quick",
+        help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
+        "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
+        "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing",
+    )
+    parser.add_argument(
+        "--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)"
+    )
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=max(1, min(2, os.cpu_count() or 1)),
+        help="fits and SAC runs (and demo workers) side by side, one thread each",
+    )
+    parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
+    parser.add_argument(
+        "--results",
+        default=None,
+        help="where each finished run's summary is copied, to commit; runs found there are skipped "
+        "(default: results/reacher-{budget})",
+    )
+    parser.add_argument(
+        "--registry",
+        default=None,
+        help="where the reproduction's encoders are exported and looked up (default: <runs>/registry)",
+    )
+    parser.add_argument(
+        "--report-only",
+        action="store_true",
+        help="run nothing: rebuild Table 1, the curves and the cards' transfer fields from --results",
+    )
+    parser.add_argument(
+        "--cards",
+        nargs="*",
+        default=None,
+        help="registry folders whose cards get the transfer results (matched by sha256; default: "
+        "the reproduction's registry, and the shipped zoo for --budget zoo)",
+    )
+    parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="maintainers: copy the reproduction's Reacher encoders into the shipped zoo folder "
+        "(replacing entries of the same name), then write their transfer results",
+    )
+    parser.add_argument(
+        "--last", type=int, default=1, help="average the last N evaluations of each run (paper: 1)"
+    )
+    parser.add_argument(
+        "--methods",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="run only these methods of the budget, e.g. `--methods srlfd pca`; "
+        "ground truth runs unless --no-ground-truth (default: every method of the budget)",
+    )
+    parser.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="SAC steps per run (default: the budget's); runs of another length are neither skipped nor "
+        "reported, so give them their own --results and --runs, e.g. `--timesteps 40000 --results "
+        "results/reacher-sac40k --runs runs/reacher-sac40k`",
+    )
+    parser.add_argument("--no-ground-truth", action="store_true", help="skip the ground-truth SAC runs")
+    parser.add_argument(
+        "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
+    )
+    parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
+
+
+def resolve_budget(
+    name: str, methods: list[str] | None, timesteps: int | None, ground_truth: bool = True
+) -> ReacherBudget:
+    """Budget ``name`` narrowed to ``methods`` (``None``: all of them), with ``timesteps`` SAC steps per run
+    (``None``: the budget's), without ground truth unless ``ground_truth``. Raises on a method the budget lacks."""
+    budget = REACHER_BUDGETS[name]
+    if methods:
+        known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
+        unknown = sorted(set(methods) - set(known))
+        if unknown:
+            raise SrlfdError(
+                f"--methods: {', '.join(unknown)} not in the {name} budget; choose from {', '.join(known)}"
+            )
+        budget = replace(
+            budget,
+            sac=tuple(c for c in budget.sac if c[0] in methods),
+            fit_only=tuple(c for c in budget.fit_only if c[0] in methods),
+        )
+    if timesteps:
+        budget = replace(budget, timesteps=timesteps, eval_every=min(budget.eval_every, timesteps))
+    if not ground_truth:
+        budget = replace(budget, ground_truth=False)
+    return budget
+
+
+def run(args: argparse.Namespace) -> int:
+    budget = resolve_budget(args.budget, args.methods, args.timesteps, not args.no_ground_truth)
+    seeds = args.seeds or budget.seeds
+    if seeds < 1 or args.jobs < 1:
+        raise SrlfdError("--seeds and --jobs must be at least 1")
+    runs = Path(args.runs or f"runs/reproduce-reacher-{args.budget}")
+    from srlfd.reproduce.reacher import reproduce  # torch, Lightning: only once the command runs
+
+    return reproduce(
+        budget,
+        args.budget,
+        seeds=seeds,
+        jobs=args.jobs,
+        runs=runs,
+        results=Path(args.results or f"results/reacher-{args.budget}"),
+        registry=Path(args.registry) if args.registry else runs / "registry",
+        cards=[Path(c) for c in args.cards] if args.cards is not None else None,
+        report_only=args.report_only,
+        ship=args.ship,
+        last=args.last,
+        fit_args=shlex.split(args.fit_args),
+        dry_run=args.dry_run,
+    )
