@@ -38,7 +38,7 @@ import numpy as np
 from srlfd.errors import SrlfdError
 from srlfd.runs import SEED_DIR
 
-__all__ = ["GroupStats", "Run", "aggregate", "load_runs", "report"]
+__all__ = ["GroupStats", "Run", "aggregate", "load_runs", "read_scalars", "report"]
 
 log = logging.getLogger(__name__)
 EVENT_GLOB = "events.out.tfevents.*"
@@ -123,7 +123,7 @@ def _check_event_file(path: Path) -> tuple[int, str | None]:
     return n, None
 
 
-def _read_scalars(run_path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+def read_scalars(run_path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """All scalar series of a run folder (all its event files), deduplicated by step keeping the latest write."""
     from tensorboard.backend.event_processing import event_accumulator as ea
 
@@ -201,7 +201,7 @@ def load_runs(
             skipped.append((name, "; ".join(notes) or "no records"))
             continue
         try:
-            scalars = _read_scalars(d)
+            scalars = read_scalars(d)
         except Exception as e:  # noqa: BLE001 - a reader failure on one run must not sink the report
             skipped.append((name, f"TensorBoard could not read it: {type(e).__name__}: {e}"))
             continue

@@ -104,7 +104,7 @@ def _session(run: Path) -> tuple[str, dict[str, object]]:
 
 
 def test_fit_logs_to_seed_folder_with_hparams_and_test_logs_beside(workdir: Path) -> None:
-    from srlfd.compare import _read_scalars
+    from srlfd.compare import read_scalars
 
     assert main(["fit", "--config", str(BALLISTIC), "--seed_everything", "3", "--quiet", *TINY]) == 0
     group = workdir / "runs" / "pretrain" / "ballistic" / "srlfd-s4-k6"
@@ -122,7 +122,7 @@ def test_fit_logs_to_seed_folder_with_hparams_and_test_logs_beside(workdir: Path
         "budget": "paper",
     }
     assert hp["lr"] == pytest.approx(1e-4)
-    scalars = _read_scalars(run)
+    scalars = read_scalars(run)
     val = scalars["val/tracking_error"][1]
     assert scalars["final/val/tracking_error"][1][-1] == pytest.approx(val[-1])
     assert scalars["best/val/tracking_error"][1][-1] == pytest.approx(val.min())
@@ -134,8 +134,8 @@ def test_fit_logs_to_seed_folder_with_hparams_and_test_logs_beside(workdir: Path
     assert main(["test", *args]) == 0
     assert main(["validate", *args]) == 0
     assert sorted(run.glob("events.out.tfevents.*")) == events  # nothing new inside the fit's folder
-    assert "test/tracking_error" in _read_scalars(group / "test" / "seed3")
-    assert "val/tracking_error" in _read_scalars(group / "validate" / "seed3")
+    assert "test/tracking_error" in read_scalars(group / "test" / "seed3")
+    assert "val/tracking_error" in read_scalars(group / "validate" / "seed3")
 
 
 def test_sac_prints_progress_unless_no_progress(

@@ -55,7 +55,7 @@ from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
 from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
-from srlfd.compare import _read_scalars
+from srlfd.compare import read_scalars
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.registry import method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
@@ -398,7 +398,7 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
     versions += sorted((p for p in group.glob("seed*") if p.is_dir()), key=lambda p: p.stat().st_mtime)
     if not versions or job.result is None:
         return
-    scalars = _read_scalars(versions[-1])
+    scalars = read_scalars(versions[-1])
     keep = sorted(t for t in scalars if t.startswith(("val/loss", "quality/", "time/")) and "head" not in t)
     if "val/loss" not in keep:
         return
