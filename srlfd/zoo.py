@@ -69,6 +69,14 @@ def _row(card: dict[str, Any]) -> list[str]:
     return [card["name"], card["method"], card["experiment"], str(card["state_dim"]), *cells]
 
 
+def markdown_table(cards: list[dict[str, Any]]) -> str:
+    """The cards as the README's zoo table (``srlfd zoo list --markdown``), one row per card, newline-terminated."""
+    header = ["name", "method", "experiment", "state", *TABLE_METRICS]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
+    lines += ["| " + " | ".join(_row(c)) + " |" for c in cards]
+    return "\n".join(lines) + "\n"
+
+
 def run(args: argparse.Namespace) -> int:
     from srlfd import registry  # torch: only once a command runs, so `srlfd zoo --help` stays fast
 
@@ -78,14 +86,11 @@ def run(args: argparse.Namespace) -> int:
     cards, skipped = registry.scan_cards(args.pattern, registry=args.registry)
     for path, reason in skipped:  # one bad card never hides the others
         print(f"srlfd zoo: skipped {path}: {reason}", file=sys.stderr)
+    if args.markdown:
+        print(markdown_table(cards), end="")
+        return 0
     header = ["name", "method", "experiment", "state", *TABLE_METRICS]
     rows = [_row(c) for c in cards]
-    if args.markdown:
-        print("| " + " | ".join(header) + " |")
-        print("|" + "|".join(" --- " for _ in header) + "|")
-        for r in rows:
-            print("| " + " | ".join(r) + " |")
-        return 0
     if not rows:
         print("no encoders found (search path: $SRLFD_REGISTRY, ./checkpoints, the shipped zoo)")
         return 0

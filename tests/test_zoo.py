@@ -147,3 +147,18 @@ def test_reacher_card_command_rebuilds_its_config_from_the_repo(card_path: Path)
     }
     differ = {k: (v, ran.get(k)) for k, v in wanted.items() if ran.get(k) != v}
     assert not differ, f"{card_path.name} was not trained by {match.group(1)} as it is now: {differ}"
+
+
+def test_readme_zoo_table_is_the_zoo_list_of_the_shipped_cards():
+    """The README's zoo table is ``srlfd zoo list --markdown`` of the shipped zoo (regenerate: run it and paste
+    between the ``<!-- zoo:list -->`` markers)."""
+    from srlfd.registry import scan_cards
+    from srlfd.zoo import markdown_table
+
+    block = re.search(r"<!-- zoo:list -->\n(.*?)<!-- /zoo:list -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None, "README.md lacks the <!-- zoo:list --> block"
+    cards, skipped = scan_cards(None, registry=ZOO)
+    assert skipped == []
+    assert block.group(1) == markdown_table(cards), (
+        "README's zoo table is stale: paste `srlfd zoo list --markdown`"
+    )
