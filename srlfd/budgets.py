@@ -5,6 +5,9 @@ every ``configs/reacher/*.yaml``, ``srlfd reproduce reacher`` runs those configs
 the shipped Reacher zoo was exported by them, so a card's budget, its config and a fresh reproduction agree.
 How the numbers were chosen (measured curves of validation loss and representation quality against wall time):
 ``docs/notes/reacher-pretraining.md``.
+
+``REACHER_BUDGETS`` are the budgets of ``srlfd reproduce reacher`` (which experiments, methods, seeds and SAC steps
+each runs); its command line reads them for ``--budget`` and ``--methods``, the reproduction for its plan.
 """
 
 from __future__ import annotations
@@ -63,7 +66,7 @@ SAC_ONLY_STATES = ("raw-pixels", "ground-truth")
 
 @dataclass(frozen=True)
 class ReacherBudget:
-    """What one budget runs."""
+    """What one ``srlfd reproduce reacher`` budget runs."""
 
     experiments: tuple[str, ...]
     """``reacher`` and/or ``reacher-noisy``."""
