@@ -48,6 +48,22 @@ def test_committed_results_are_finished_runs_of_the_zoo_budget():
     assert all(len(c.finals) == len(c.curves) >= 1 for c in cells)
 
 
+def test_the_zoo_budget_transfers_every_shipped_reacher_encoder():
+    """Every Reacher card of the shipped zoo is a SAC configuration of ``--budget zoo``, on its experiment: a
+    reproduction leaves no shipped card without its transfer result."""
+    from srlfd.registry import list_encoders, shipped_zoo
+
+    budget = BUDGETS["zoo"]
+    shipped = {
+        (c["experiment"], c["method"], c["state_dim"])
+        for c in list_encoders(registry=shipped_zoo())
+        if c["experiment"] in budget.experiments
+    }
+    assert shipped, "no shipped Reacher encoders"
+    planned = {(e, m, s) for e in budget.experiments for m, s in budget.sac}
+    assert shipped - planned == set()
+
+
 def test_methods_flag_names_the_budgets_methods_on_a_typo(capsys):
     from srlfd.cli import main
 
