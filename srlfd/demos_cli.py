@@ -18,7 +18,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="generate the Reacher demonstrations (train + val Minari datasets)",
         description="Generate the Reacher demonstrations: K oracle policies (one per goal) rendered to 64x64 frames, "
         "written as two Minari datasets (train, val) under $MINARI_DATASETS_PATH (default ~/.minari/datasets). "
-        "The paper's size (16 tasks, 238 + 60 paths) takes ~10 min per experiment on one core.",
+        "The paper's size (16 tasks, 238 + 60 paths) takes ~5 min per experiment on one core (measured: 4.6 min, noisy).",
         formatter_class=HelpFormatter,
     )
     r.add_argument(
