@@ -53,7 +53,7 @@ def _fmt_transfer(transfer: Any) -> str:
         for key, suffix in TRANSFER_KEYS:
             if key in result:
                 seeds = result.get("seeds")
-                n = f" ({len(seeds)} seeds)" if isinstance(seeds, list) else ""
+                n = f" ({len(seeds)} seed{'s' * (len(seeds) != 1)})" if isinstance(seeds, list) else ""
                 ci = result.get(f"{key}_ci95")
                 band = f" [{_fmt(ci[0])}, {_fmt(ci[1])}]" if isinstance(ci, list) and len(ci) == 2 else ""
                 parts.append(f"{runner} {_fmt(result[key])}{suffix}{band}{n}")

@@ -162,3 +162,12 @@ def test_readme_zoo_table_is_the_zoo_list_of_the_shipped_cards():
     assert block.group(1) == markdown_table(cards), (
         "README's zoo table is stale: paste `srlfd zoo list --markdown`"
     )
+
+
+def test_zoo_list_transfer_column_counts_seeds_in_words():
+    from srlfd.zoo import _fmt_transfer
+
+    one = {"sac": {"success_rate": 0.32, "seeds": [0]}}
+    five = {"sac": {"success_rate": 0.8, "success_rate_ci95": [0.676, 0.884], "seeds": [0, 1, 2, 3, 4]}}
+    assert _fmt_transfer(one) == "sac 0.32 (1 seed)"
+    assert _fmt_transfer(five) == "sac 0.8 [0.676, 0.884] (5 seeds)"
