@@ -403,7 +403,7 @@ def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_p
     # and the report rebuilds from the results alone
     shutil.rmtree(tmp_path / "r")
     assert _reproduce([*argv, "--report-only"]) == 0
-    assert (tmp_path / "r" / "report" / "table1.md").read_text().count("random network") == 1
+    assert (tmp_path / "r" / "report" / "table1.md").read_text().count("| random network |") == 1
 
 
 def _summary(seed, rates, encoder="srlfd-reacher-s16", method="srlfd", experiment="reacher", sha="a" * 64):
@@ -455,3 +455,49 @@ def test_report_gives_no_interval_or_verdict_below_three_seeds(tmp_path):
     text = report(res, tmp_path / "out", "zoo", timesteps=200)
     assert "| 0.900 ± 0.000 (n=2) |" in text and "IQM 0" not in text
     assert "too few seeds (2 vs 2" in text and "| holds |" not in text
+
+
+def test_report_refuses_seeds_of_one_configuration_with_other_sac_settings(tmp_path):
+    """A run made with the authors' update schedule copied beside default-SAC seeds would silently blend two
+    experiments into one cell: the report names the runs and the setting instead."""
+    from srlfd.errors import SrlfdError
+    from srlfd.reproduce.reacher import report
+
+    res = tmp_path / "res"
+    for seed, (freq, steps) in enumerate(((1, 1), (1, 1), (100, 64))):
+        path = res / "reacher" / "ground-truth" / f"seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        s = _summary(seed, [0.5, 1.0], "ground-truth", "ground-truth")
+        s["config"] = {"seed": seed, "out": f"runs/{seed}", "train_freq": freq, "gradient_steps": steps}
+        path.write_text(json.dumps(s))
+    with pytest.raises(
+        SrlfdError, match=r"gradient_steps: 1 vs 64, train_freq: 1 vs 100.*own --results folder"
+    ):
+        report(res, tmp_path / "out", "zoo", timesteps=200)
+    # one setting for every seed (seed and out differ per run): reported, and the header says how SAC differed
+    (res / "reacher" / "ground-truth" / "seed2.json").unlink()
+    for seed in range(2):
+        path = res / "reacher" / "ground-truth" / f"seed{seed}.json"
+        s = json.loads(path.read_text())
+        s["config"].update(train_freq=100, gradient_steps=64)
+        path.write_text(json.dumps(s))
+    text = report(res, tmp_path / "out", "zoo", timesteps=200)
+    assert (
+        "other than `srlfd transfer sac`'s defaults: ground truth: train_freq=100, gradient_steps=64" in text
+    )
+
+
+def test_reproduce_reacher_sac_args_reach_every_sac_run(tmp_path, monkeypatch, capsys):
+    _isolated_registry(tmp_path, monkeypatch)
+    argv = [
+        "--budget",
+        "quick",
+        "--dry-run",
+        "--runs",
+        "r",
+        "--sac-args",
+        "--train-freq 100 --gradient-steps 64",
+    ]
+    assert _reproduce(argv) == 0
+    sac = [line for line in capsys.readouterr().out.splitlines() if line.lstrip().startswith("sac ")]
+    assert len(sac) == 8 and all(line.endswith("--train-freq 100 --gradient-steps 64") for line in sac)

@@ -43,7 +43,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -468,11 +468,51 @@ class Cell:
     """seed → (env steps, success rate) of every evaluation."""
     encoder_sha256: set[str]
     timesteps: int
+    sac_settings: dict[str, Any] = field(default_factory=dict)
+    """The runs' SAC settings that differ from :class:`SacConfig`'s defaults (the same for every seed)."""
+
+
+_PER_RUN_FIELDS = frozenset(
+    (
+        "encoder",
+        "experiment",
+        "seed",
+        "out",
+        "registry",
+        "threads",
+        "device",
+        "verbose",
+        "overwrite",
+        "progress",
+    )
+)
+"""SacConfig fields that name a run or where it runs, not how SAC learns: seeds of one cell may differ in them."""
+
+
+def _sac_settings(summary: dict[str, Any]) -> dict[str, Any]:
+    """How the run's SAC learned: its config without the per-run fields (older summaries: what they recorded)."""
+    return {k: v for k, v in (summary.get("config") or {}).items() if k not in _PER_RUN_FIELDS}
+
+
+def _non_default(settings: dict[str, Any]) -> dict[str, Any]:
+    defaults = {f.name: getattr(SacConfig(), f.name) for f in fields(SacConfig) if f.name in settings}
+    skip = (
+        "timesteps",
+        "eval_every",
+        "eval_episodes",
+        "latent_dim",
+        "buffer_size",
+    )  # in the header / per state
+    return {k: v for k, v in settings.items() if k not in skip and k in defaults and defaults[k] != v}
 
 
 def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> list[Cell]:
-    """Every finished SAC summary under ``results`` (``{experiment}/{group}/seed{N}.json``), by configuration."""
+    """Every finished SAC summary under ``results`` (``{experiment}/{group}/seed{N}.json``), by configuration.
+
+    Raises if the seeds of one configuration were trained with different SAC settings (e.g. another
+    ``--gradient-steps``): such runs measure different things and belong in separate results folders."""
     cells: dict[tuple[str, str, int], Cell] = {}
+    settings_seen: dict[tuple[str, str, int], tuple[dict[str, Any], Path]] = {}
     for path in sorted(results.glob("*/*/seed*.json")):
         s = _read_json(path)
         if not s or s.get("status") != "done" or not s.get("eval"):
@@ -484,7 +524,19 @@ def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> 
         method = card.get("method") or ("ground-truth" if enc == "ground-truth" else enc)
         size = int(s.get("state_dim") or 0)
         key = (str(s["experiment"]), str(method), size)
-        cell = cells.setdefault(key, Cell(*key, {}, {}, set(), int(s.get("timesteps_done", 0))))
+        settings = _sac_settings(s)
+        first = settings_seen.setdefault(key, (settings, path))
+        # keys only one summary has come from another srlfd version: compare what both recorded
+        diff = sorted(k for k in settings.keys() & first[0].keys() if settings[k] != first[0][k])
+        if diff:
+            raise SrlfdError(
+                f"{path} and {first[1]} are runs of one configuration with different SAC settings "
+                f"({', '.join(f'{k}: {first[0].get(k)} vs {settings.get(k)}' for k in diff)}); keep each setting "
+                "in its own --results folder"
+            )
+        cell = cells.setdefault(
+            key, Cell(*key, {}, {}, set(), int(s.get("timesteps_done", 0)), _non_default(settings))
+        )
         evals = s["eval"]
         rates = [float(e["success_rate"]) for e in evals]
         cell.finals[int(s["seed"])] = sum(rates[-last:]) / len(rates[-last:])
@@ -729,6 +781,19 @@ def report(
         f"after {'/'.join(map(str, steps))} SAC steps; mean ± std [95 % bootstrap CI of the mean], IQM (seeds) "
         f"(budget {budget}; last {last} evaluation(s); from {results})\n\n"
     )
+    other = {
+        f"{labels().get(c.method, c.method)}-{c.size} on {c.experiment}"
+        if c.method != "ground-truth"
+        else "ground truth": c.sac_settings
+        for c in cells
+        if c.sac_settings
+    }
+    if other:
+        header += (
+            "SAC settings other than `srlfd transfer sac`'s defaults: "
+            + "; ".join(f"{name}: {', '.join(f'{k}={v}' for k, v in s.items())}" for name, s in other.items())
+            + "\n\n"
+        )
     text = header + table1(cells)
     comp = comparisons(cells)
     if comp:

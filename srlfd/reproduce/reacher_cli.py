@@ -86,14 +86,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--fit-args", default="", help="extra `srlfd fit` arguments for every method, one string"
     )
+    parser.add_argument(
+        "--sac-args",
+        default="",
+        help="extra `srlfd transfer sac` arguments for every SAC run, one string, e.g. the authors' update "
+        "schedule `--sac-args '--train-freq 100 --gradient-steps 64'`; runs with other SAC settings are other "
+        "runs, so give them their own --results and --runs",
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
 
 
 def resolve_budget(
-    name: str, methods: list[str] | None, timesteps: int | None, ground_truth: bool = True
+    name: str,
+    methods: list[str] | None,
+    timesteps: int | None,
+    ground_truth: bool = True,
+    sac_args: list[str] | None = None,
 ) -> ReacherBudget:
     """Budget ``name`` narrowed to ``methods`` (``None``: all of them), with ``timesteps`` SAC steps per run
-    (``None``: the budget's), without ground truth unless ``ground_truth``. Raises on a method the budget lacks."""
+    (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args`` after the budget's own
+    ``srlfd transfer sac`` arguments. Raises on a method the budget lacks."""
     budget = REACHER_BUDGETS[name]
     if methods:
         known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
@@ -111,11 +123,15 @@ def resolve_budget(
         budget = replace(budget, timesteps=timesteps, eval_every=min(budget.eval_every, timesteps))
     if not ground_truth:
         budget = replace(budget, ground_truth=False)
+    if sac_args:
+        budget = replace(budget, sac_args=(*budget.sac_args, *sac_args))
     return budget
 
 
 def run(args: argparse.Namespace) -> int:
-    budget = resolve_budget(args.budget, args.methods, args.timesteps, not args.no_ground_truth)
+    budget = resolve_budget(
+        args.budget, args.methods, args.timesteps, not args.no_ground_truth, shlex.split(args.sac_args)
+    )
     seeds = args.seeds or budget.seeds
     if seeds < 1 or args.jobs < 1:
         raise SrlfdError("--seeds and --jobs must be at least 1")
