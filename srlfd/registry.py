@@ -70,6 +70,8 @@ __all__ = [
     "find_entry",
     "git_commit",
     "update_card",
+    "card_text",
+    "LOOKUP_FIELDS",
     "ShadowedEntryWarning",
 ]
 
@@ -762,8 +764,21 @@ def _os_reason(e: OSError) -> str:
     return str(e)
 
 
+LOOKUP_FIELDS = ("path", "shadows")
+"""Fields a lookup adds to a card in memory (where this copy was found, which zoo entry it hides): they describe
+one machine's search path, so no card file ever stores them."""
+
+
+def card_text(card: Mapping[str, Any]) -> str:
+    """A card as its file holds it: indented JSON without :data:`LOOKUP_FIELDS`, newline-terminated."""
+    return (
+        json.dumps({k: v for k, v in card.items() if k not in LOOKUP_FIELDS}, indent=2, sort_keys=False)
+        + "\n"
+    )
+
+
 def _card_bytes(card: Mapping[str, Any]) -> bytes:
-    return (json.dumps(card, indent=2, sort_keys=False) + "\n").encode()
+    return card_text(card).encode()
 
 
 def _commit_new(card_path: Path, blob: bytes, card: dict[str, Any]) -> None:

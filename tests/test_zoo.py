@@ -171,3 +171,34 @@ def test_zoo_list_transfer_column_counts_seeds_in_words():
     five = {"sac": {"success_rate": 0.8, "success_rate_ci95": [0.676, 0.884], "seeds": [0, 1, 2, 3, 4]}}
     assert _fmt_transfer(one) == "sac 0.32 (1 seed)"
     assert _fmt_transfer(five) == "sac 0.8 [0.676, 0.884] (5 seeds)"
+
+
+@pytest.mark.parametrize("card_path", CARDS, ids=lambda p: p.stem)
+def test_shipped_card_holds_no_lookup_fields(card_path):
+    """``path`` / ``shadows`` say where one machine found a card; earlier ships wrote the maintainer's path
+    (``/work/run/runs/...``) onto the shipped cards."""
+    from srlfd.registry import LOOKUP_FIELDS
+
+    assert not set(json.loads(card_path.read_text())) & set(LOOKUP_FIELDS)
+
+
+def test_ship_writes_cards_without_lookup_fields(tmp_path, monkeypatch):
+    import srlfd.registry
+    import srlfd.reproduce.reacher as rr
+    from srlfd.nn import ConvEncoder
+    from srlfd.registry import LOOKUP_FIELDS, save_encoder
+
+    zoo = tmp_path / "zoo"
+    zoo.mkdir()
+    for module in (srlfd.registry, rr):
+        monkeypatch.setattr(module, "shipped_zoo", lambda: zoo)
+    torch.manual_seed(0)
+    save_encoder(
+        ConvEncoder(8),
+        "x-reacher-s16",
+        {"method": "random", "experiment": "reacher"},
+        registry=tmp_path / "reg",
+    )
+    assert rr.ship_to_zoo(tmp_path / "reg") == ["x-reacher-s16"]
+    card = json.loads((zoo / "x-reacher-s16.json").read_text())
+    assert card["name"] == "x-reacher-s16" and not set(card) & set(LOOKUP_FIELDS)

@@ -59,7 +59,15 @@ from srlfd.compare import read_scalars
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.registry import method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
-from srlfd.registry import find_entry, list_encoders, load_encoder, read_card, shipped_zoo, update_card
+from srlfd.registry import (
+    card_text,
+    find_entry,
+    list_encoders,
+    load_encoder,
+    read_card,
+    shipped_zoo,
+    update_card,
+)
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
 from srlfd.transfer.sac_config import SacConfig, run_dir_for
 
@@ -834,7 +842,7 @@ def ship_to_zoo(registry: Path) -> list[str]:
         for src, suffix in ((weights, ".safetensors"), (None, ".json")):
             tmp = zoo / f".{name}{suffix}.tmp"
             if src is None:
-                tmp.write_text(json.dumps(card, indent=2) + "\n")
+                tmp.write_text(card_text(card))
             else:
                 shutil.copyfile(src, tmp)
             os.replace(tmp, zoo / f"{name}{suffix}")
