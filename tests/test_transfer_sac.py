@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import pickle
 import re
 
 import gymnasium as gym
@@ -501,3 +502,42 @@ def test_reproduce_reacher_sac_args_reach_every_sac_run(tmp_path, monkeypatch, c
     assert _reproduce(argv) == 0
     sac = [line for line in capsys.readouterr().out.splitlines() if line.lstrip().startswith("sac ")]
     assert len(sac) == 8 and all(line.endswith("--train-freq 100 --gradient-steps 64") for line in sac)
+
+
+def test_normalize_state_standardises_what_sac_sees_and_saves_the_statistics(tmp_path, monkeypatch):
+    """``--normalize-state``: SAC learns from a standardised state, evaluation uses the training statistics
+    (frozen), and the statistics are saved beside the agent."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    _save(tmp_path, "random-reacher-s16", "reacher")
+    seen = {}
+    real_build = sac.build
+
+    def spy(cfg):
+        out = real_build(cfg)
+        seen["model"], seen["train"], seen["eval"] = out[0], out[1], out[2]
+        return out
+
+    monkeypatch.setattr(sac, "build", spy)
+    summary = _short(tmp_path, "random-reacher-s16", normalize_state=True)
+    train_env, eval_env = seen["train"], seen["eval"]
+    assert isinstance(train_env, VecNormalize) and train_env.training and not train_env.norm_reward
+    assert isinstance(eval_env, VecNormalize) and not eval_env.training
+    assert train_env.obs_rms.count > 100, "the running statistics must have seen the training steps"
+    np.testing.assert_allclose(eval_env.obs_rms.mean, train_env.obs_rms.mean)  # synced before evaluating
+    assert "standardised" in summary["state"] and summary["config"]["normalize_state"] is True
+    folder = sac.run_dir_for(sac.SacConfig(encoder="random-reacher-s16", seed=3, out=str(tmp_path / "runs")))
+    with open(folder / "vecnormalize.pkl", "rb") as f:
+        saved = pickle.load(f)
+    np.testing.assert_allclose(saved.obs_rms.mean, train_env.obs_rms.mean)
+    # SB3 stores the raw features and standardises the mini-batches it samples with the current statistics
+    model = seen["model"]
+    assert model._vec_normalize_env is train_env
+    raw = model.replay_buffer.sample(64).observations.numpy()
+    batch = model.replay_buffer.sample(64, env=model._vec_normalize_env).observations.numpy()
+    assert float(np.median(raw.std(axis=0))) < 0.3 < float(np.median(batch.std(axis=0))) < 3.0
+
+
+def test_normalize_state_is_refused_for_raw_pixels(tmp_path):
+    with pytest.raises(SrlfdError, match="--normalize-state standardises a vector state"):
+        sac.SacConfig(encoder="raw-pixels", normalize_state=True)

@@ -13,7 +13,8 @@ Everything lands in ``{out}/transfer/{experiment}/{encoder}/seed{S}/``: TensorBo
 and SB3's ``rollout/``, ``train/`` tags), ``progress.csv``, ``agent_last.zip`` (saved at every evaluation, so an
 interrupted run keeps its last agent), ``agent.zip`` (the final agent; SB3's zip holds the weights as PyTorch
 tensors and the hyperparameters as JSON, with a pickled fallback for the few objects JSON cannot hold — load only
-agents you trust) and ``summary.json`` (config, goal, evaluation history, final success rate, timings), rewritten
+agents you trust), ``vecnormalize.pkl`` with ``--normalize-state`` (the state's running mean and variance, for
+``VecNormalize.load``) and ``summary.json`` (config, goal, evaluation history, final success rate, timings), rewritten
 after every evaluation.
 
 Evaluation is always the paper's metric: the success rate of the deterministic policy over ``--eval-episodes``
@@ -36,7 +37,7 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 from srlfd.envs import make_env
 from srlfd.envs.reacher import sample_goals
@@ -132,9 +133,12 @@ def make_vec_env(
     venv = DummyVecEnv([factory] * n_envs)
     venv.seed(seed)
     if encoder is not None:
-        return EncoderStateVecEnv(venv, encoder, device=cfg.device)
-    if cfg.encoder == "raw-pixels":
+        venv = EncoderStateVecEnv(venv, encoder, device=cfg.device)
+    elif cfg.encoder == "raw-pixels":
         return FramePairVecEnv(venv)
+    if cfg.normalize_state:
+        # The eval env's statistics are frozen and copied from the training env before each evaluation.
+        venv = VecNormalize(venv, training=train, norm_obs=True, norm_reward=False, gamma=cfg.gamma)
     return venv
 
 
@@ -185,7 +189,14 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
     return model, train_env, eval_env, encoder
 
 
-_RUN_FILES = ("events.out.tfevents.*", "progress.csv", "agent.zip", "agent_last.zip", "summary.json")
+_RUN_FILES = (
+    "events.out.tfevents.*",
+    "progress.csv",
+    "agent.zip",
+    "agent_last.zip",
+    "vecnormalize.pkl",
+    "summary.json",
+)
 
 
 def _check_previous(out: Path, overwrite: bool) -> None:
@@ -246,7 +257,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
             "frame pair, phi trained end to end"
             if cfg.encoder == "raw-pixels"
             else "[phi(o_{t-1}), phi(o_t)] frozen"
-        ),
+        )
+        + (", standardised (VecNormalize)" if cfg.normalize_state else ""),
         "state_dim": int(model.observation_space.shape[0])
         if encoder is not None or cfg.encoder == "ground-truth"
         else 2 * cfg.latent_dim,
@@ -293,6 +305,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         train_env.close()
         eval_env.close()
     atomic_save(model, out / "agent.zip")
+    if isinstance(train_env, VecNormalize):
+        train_env.save(str(out / "vecnormalize.pkl"))
     write(evaluator.history, "done")
     model.logger.close()
     return summary

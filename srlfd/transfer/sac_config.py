@@ -76,7 +76,8 @@ class SacConfig:
     gradient_steps: int = 1
     """Gradient steps per update (SB3 default: 1 per env step). The authors' released code takes 64 every 2
     episodes of at most 50 steps, ~0.64 per env step: ``--train-freq 100 --gradient-steps 64``, about a third fewer
-    updates (not measured here against SB3's default, which every committed run uses)."""
+    updates and 1.5× the env steps per second here (``python -m benchmarks sac_schedule``; docs/notes/sac.md).
+    Every committed Table 1 run uses SB3's default."""
     gamma: float = 0.99
     """Discount (SB3 default)."""
     tau: float = 0.005
@@ -85,6 +86,11 @@ class SacConfig:
     """Entropy coefficient: ``auto`` (learned, SB3 default), ``auto_<init>`` or a fixed float as text."""
     target_entropy: str = "auto"
     """Entropy target of the learned coefficient: ``auto`` (= −action dim = −2, SB3 default) or a float as text."""
+    normalize_state: bool = False
+    """Standardise the state SAC sees by a running mean and variance (SB3's ``VecNormalize``, observations only,
+    clipped at ±10 std; frozen during evaluation; saved to ``vecnormalize.pkl`` beside the agent). For vector
+    states (an encoder or the ground truth): the paper's random network emits features ~10⁻³ apart, which SAC
+    reads unnormalised by default."""
     latent_dim: int = 8
     """raw-pixels only: phi's output per frame (state size 2 × latent_dim; the paper's 16 ↔ 8, 48 ↔ 24)."""
     threads: int = 1
@@ -113,6 +119,11 @@ class SacConfig:
             self._encoder_module, self.encoder = self.encoder, name
         if self.experiment not in EXPERIMENTS:
             raise SrlfdError(f"unknown experiment {self.experiment!r}: use one of {', '.join(EXPERIMENTS)}")
+        if self.normalize_state and self.encoder == "raw-pixels":
+            raise SrlfdError(
+                "--normalize-state standardises a vector state; raw-pixels trains its own conv on the frames: "
+                "drop --normalize-state or pick an encoder"
+            )
         if self.reward not in ("sparse", "dense"):
             raise SrlfdError(
                 f"--reward {self.reward!r}: use 'sparse' (the paper's) or 'dense' (-distance shaping)"

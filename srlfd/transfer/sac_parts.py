@@ -15,6 +15,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from stable_baselines3.common.vec_env import sync_envs_normalization
 
 from srlfd.errors import ConfigError
 from srlfd.nn import ConvEncoder
@@ -163,6 +164,8 @@ class SuccessEval(BaseCallback):
             if local["done"]:
                 successes.append(bool(local["info"].get("is_success", False)))
 
+        # VecNormalize: evaluate with the training env's current statistics (a no-op for other envs)
+        sync_envs_normalization(self.training_env, self.eval_env)
         returns, lengths = evaluate_policy(
             self.model,
             self.eval_env,
