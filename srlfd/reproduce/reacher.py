@@ -750,22 +750,36 @@ def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
     }
 
 
-def update_cards(cells: list[Cell], budget: str, command: str, registries: list[Path]) -> list[str]:
+def is_zoo_setting(cell: Cell) -> bool:
+    """Whether ``cell``'s runs are the ``zoo`` budget's SAC (its step count, every other setting SAC's default):
+    the only results the shipped cards hold, so every card of ``srlfd zoo list`` measures the same thing."""
+    return cell.timesteps == BUDGETS["zoo"].timesteps and not cell.sac_settings
+
+
+def update_cards(
+    cells: list[Cell], budget: str, command: str, registries: list[Path]
+) -> tuple[list[str], list[Cell]]:
     """Write each configuration's transfer result onto the cards of the very encoder its runs used (same
-    sha256) in ``registries``; returns the names updated."""
-    updated = []
+    sha256) in ``registries``; returns the names updated and the cells held back from the shipped zoo (those
+    not of :func:`is_zoo_setting`, e.g. a 40 000-step or ``--normalize-state`` side experiment)."""
+    updated: list[str] = []
+    held_back: list[Cell] = []
+    zoo = shipped_zoo().resolve()
     for folder in registries:
         if not folder.is_dir():
             continue
         by_sha = {c.get("sha256"): c["name"] for c in list_encoders(registry=folder)}
         for cell in cells:
+            if folder.resolve() == zoo and not is_zoo_setting(cell):
+                held_back += [cell] if cell.encoder_sha256 & by_sha.keys() else []
+                continue
             for sha in cell.encoder_sha256:
                 if sha in by_sha and len(cell.encoder_sha256) == 1:
                     update_card(
                         by_sha[sha], {"transfer": transfer_fields(cell, budget, command)}, registry=folder
                     )
                     updated.append(by_sha[sha])
-    return updated
+    return updated, held_back
 
 
 def report(
@@ -815,9 +829,15 @@ def report(
     plot_curves(cells, out / "curves.png")
     plot_pretraining(results, out / "pretraining.png")
     if cards:
-        names = update_cards(cells, budget, f"srlfd reproduce reacher --budget {budget}", cards)
+        names, held_back = update_cards(cells, budget, f"srlfd reproduce reacher --budget {budget}", cards)
         if names:
             text += f"\ntransfer results written on {len(names)} cards: {', '.join(sorted(set(names)))}\n"
+        if held_back:
+            text += (
+                f"\nshipped cards left as they are for {len(held_back)} configuration(s): their runs are not the zoo "
+                f"budget's SAC ({BUDGETS['zoo'].timesteps} steps, default settings), which every shipped card "
+                "holds\n"
+            )
     return text
 
 

@@ -55,7 +55,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         nargs="*",
         default=None,
         help="registry folders whose cards get the transfer results (matched by sha256; default: "
-        "the reproduction's registry, and the shipped zoo for --budget zoo)",
+        "the reproduction's registry, and the shipped zoo for --budget zoo; shipped cards only take results "
+        "of the zoo budget's own SAC: its step count and default settings)",
     )
     parser.add_argument(
         "--ship",
