@@ -89,3 +89,39 @@ def test_comparisons_put_srlfd_48_against_srlfd_16():
     rows = [line.split(" | ") for line in text.splitlines()[2:]]
     assert [(r[1], r[2], r[-1]) for r in rows] == [("PCA", "16", "holds |"), ("SRLfD-16", "48", "holds |")]
     assert rows[1][3].startswith("0.123 ")  # mean(48) − mean(16)
+
+
+def test_flattening_tells_a_rising_curve_from_a_flat_one():
+    """The issue asks where the SAC curves flatten: the report pairs each seed's last quarter with its end."""
+    from srlfd.reproduce.reacher import Cell, flattening
+
+    steps = [2500 * (i + 1) for i in range(8)]
+
+    def cell(method: str, curves: list[list[float]]) -> Cell:
+        return Cell(
+            "reacher",
+            method,
+            16,
+            {s: c[-1] for s, c in enumerate(curves)},
+            {s: (steps, c) for s, c in enumerate(curves)},
+            set(),
+            20_000,
+        )
+
+    rising = [[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7 + d, 0.8 + d] for d in (0.0, 0.02, 0.04, 0.06, 0.08)]
+    flat = [[0.1, 0.5, 0.9, 0.9, 0.9, 0.9 + d, 0.9, 0.9 + d] for d in (0.0, 0.02, -0.02, 0.04, -0.04)]
+    ceiling = [[0.5, 0.9, 1.0, 1.0, 0.98, 0.98, 1.0, 1.0]] * 4 + [[0.5, 0.9, 1.0, 1.0, 0.98, 1.0, 1.0, 1.0]]
+    rows = flattening([cell("srlfd", rising), cell("pca", flat), cell("ground-truth", ceiling)]).splitlines()[
+        2:
+    ]
+    verdicts = {r.split(" | ")[1]: r.split(" | ")[-1] for r in rows}
+    assert verdicts == {
+        "SRLfD": "still rising (n=5) |",
+        "PCA": "flat (n=5) |",
+        "ground truth": "flat (n=5) |",
+    }
+    assert (
+        "| 0.550 (15000) | 0.790 (20000) | 0.240 " in rows[0]
+    )  # windows (12 500, 15 000) and (17 500, 20 000)
+    # fewer than 3 seeds: no verdict at all
+    assert flattening([cell("srlfd", rising[:2])]) == ""

@@ -622,6 +622,50 @@ def comparisons(cells: list[Cell]) -> str:
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
+def _window_mean(curve: tuple[list[int], list[float]], upto: int, width: int) -> float | None:
+    """Mean success rate of the ``width`` evaluations ending at the last one at or before ``upto`` steps."""
+    steps, rates = curve
+    idx = [i for i, s in enumerate(steps) if s <= upto]
+    if len(idx) < width:
+        return None
+    end = idx[-1] + 1
+    return float(np.mean(rates[end - width : end]))
+
+
+def flattening(cells: list[Cell], width: int = 2, at: float = 0.75, tol: float = 0.02) -> str:
+    """Has SAC flattened? Per configuration, each seed's success rate over its last ``width`` evaluations minus
+    over the ``width`` ending at ``at`` of the run (paired by seed), i.e. what its last quarter added, with a 95 %
+    bootstrap interval of the mean gain: ``still rising`` (interval above 0 and a mean gain of at least ``tol``,
+    one episode in 50), ``falling`` (interval below 0 and a loss of at least ``tol``), else ``flat``. Two
+    evaluations per window because one 50-episode evaluation alone moves by ~0.07 (binomial std at 0.8)."""
+    lines = [
+        "| experiment | SAC + | dim | at 3/4 (steps) | end (steps) | gain [95 % CI] | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in cells:
+        half = int(c.timesteps * at)
+        pairs = [
+            (_window_mean(curve, half, width), _window_mean(curve, c.timesteps, width))
+            for curve in c.curves.values()
+        ]
+        pairs = [(a, b) for a, b in pairs if a is not None and b is not None]
+        if len(pairs) < MIN_SEEDS_FOR_INTERVALS:
+            continue
+        a, b = (np.array(x) for x in zip(*pairs, strict=True))
+        gain = bootstrap_mean(list(b - a))
+        word = (
+            "still rising"
+            if gain.low > 0 and gain.estimate >= tol
+            else ("falling" if gain.high < 0 and gain.estimate <= -tol else "flat")
+        )
+        label = labels().get(c.method, c.method)
+        lines.append(
+            f"| {c.experiment} | {label} | {c.size} | {a.mean():.3f} ({half}) | {b.mean():.3f} ({c.timesteps}) | "
+            f"{gain} | {word} (n={len(pairs)}) |"
+        )
+    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
+
+
 def plot_curves(cells: list[Cell], path: Path) -> None:
     """The paper's Figure 3: success rate against env steps, one panel per experiment, mean line and shaded
     95 % bootstrap band over seeds for every configuration."""
@@ -823,6 +867,13 @@ def report(
             "\nSRLfD minus each baseline of the same state size, and SRLfD-48 minus SRLfD-16 (difference of mean "
             "final success rates, 95 % bootstrap interval; holds = interval above 0, tie = it contains 0):\n\n"
             + comp
+        )
+    flat = flattening(cells)
+    if flat:
+        text += (
+            "\nHas SAC flattened? What the last quarter of each run added: success rate over its last two "
+            "evaluations minus over the two ending at 3/4 of the steps, paired by seed (mean gain, 95 % bootstrap "
+            "interval; rising = interval above 0 and a gain of at least one episode in 50):\n\n" + flat
         )
     out.mkdir(parents=True, exist_ok=True)
     (out / "table1.md").write_text(text)
