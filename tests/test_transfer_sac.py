@@ -267,6 +267,8 @@ def _short(tmp_path, encoder, **kw):
 def test_short_learn_ground_truth(tmp_path):
     summary = _short(tmp_path, "ground-truth", reward="sparse")
     assert summary["state_dim"] == 4
+    scale = summary["state_scale"]  # (θ1, θ̇1, θ2, θ̇2) over 120 random-ish steps: radians and rad/s move
+    assert scale["samples"] == 120 and 0 < scale["std_min"] <= scale["std_median"] <= scale["std_max"]
     goal = np.asarray(summary["goal"])
     assert 0.05 <= np.linalg.norm(goal) <= 0.20, "the task goal follows the env's goal law"
     np.testing.assert_allclose(goal, sac.task_goal(3))
@@ -275,6 +277,7 @@ def test_short_learn_ground_truth(tmp_path):
 
 def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
     summary = _short(tmp_path, "raw-pixels", latent_dim=4, n_envs=2)
+    assert summary["state_scale"] is None  # frames: no vector state to measure
     assert summary["state_dim"] == 8 and summary["replay_buffer_bytes"] < 500 * 2 * 64 * 64 * 3 * 1.01
     from stable_baselines3 import SAC
 
@@ -536,6 +539,7 @@ def test_normalize_state_standardises_what_sac_sees_and_saves_the_statistics(tmp
     raw = model.replay_buffer.sample(64).observations.numpy()
     batch = model.replay_buffer.sample(64, env=model._vec_normalize_env).observations.numpy()
     assert float(np.median(raw.std(axis=0))) < 0.3 < float(np.median(batch.std(axis=0))) < 3.0
+    assert summary["state_scale"]["std_median"] == pytest.approx(float(np.median(raw.std(axis=0))), rel=0.5)
 
 
 def test_normalize_state_is_refused_for_raw_pixels(tmp_path):

@@ -14,8 +14,9 @@ and SB3's ``rollout/``, ``train/`` tags), ``progress.csv``, ``agent_last.zip`` (
 interrupted run keeps its last agent), ``agent.zip`` (the final agent; SB3's zip holds the weights as PyTorch
 tensors and the hyperparameters as JSON, with a pickled fallback for the few objects JSON cannot hold — load only
 agents you trust), ``vecnormalize.pkl`` with ``--normalize-state`` (the state's running mean and variance, for
-``VecNormalize.load``) and ``summary.json`` (config, goal, evaluation history, final success rate, timings), rewritten
-after every evaluation.
+``VecNormalize.load``) and ``summary.json`` (config, goal, evaluation history, final success rate, timings,
+and at the end ``state_scale``: how much each state dimension varied in the replay buffer), rewritten after
+every evaluation.
 
 Evaluation is always the paper's metric: the success rate of the deterministic policy over ``--eval-episodes``
 episodes of the *sparse* task, whatever the training reward (``--reward``).
@@ -60,6 +61,7 @@ from srlfd.transfer.sac_parts import (
     SuccessEval,
     atomic_save,
     replay_buffer_bytes,
+    state_scale,
 )
 from srlfd.wrappers import EncoderStateVecEnv, FramePairVecEnv, ShapedReward
 
@@ -305,6 +307,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         train_env.close()
         eval_env.close()
     atomic_save(model, out / "agent.zip")
+    summary["state_scale"] = state_scale(model.replay_buffer)
     if isinstance(train_env, VecNormalize):
         train_env.save(str(out / "vecnormalize.pkl"))
     write(evaluator.history, "done")

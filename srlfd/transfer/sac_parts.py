@@ -248,3 +248,25 @@ def atomic_save(model: Any, path: Path) -> None:
 def replay_buffer_bytes(buffer: Any) -> int:
     """Bytes allocated by a replay buffer's arrays (its full capacity, whether filled or not)."""
     return int(sum(v.nbytes for v in vars(buffer).values() if isinstance(v, np.ndarray)))
+
+
+def state_scale(buffer: ReplayBuffer) -> dict[str, float | int] | None:
+    """How much each dimension of the stored state varies: the median, smallest and largest per-dimension
+    standard deviation of the replay buffer's observations (raw, before any ``VecNormalize``: SB3 stores the
+    original ones), and how many were used. ``None`` for frame observations or an empty buffer.
+
+    A frozen encoder whose features move by ~1e-3 across frames (the paper's N(0, 0.02) random network) hands SAC
+    a state whose differences its default initialisation and learning rate hardly resolve; this says so."""
+    obs = getattr(buffer, "observations", None)
+    if not isinstance(obs, np.ndarray) or obs.ndim != 3 or obs.dtype == np.uint8:
+        return None
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    if n < 2:
+        return None
+    std = obs[:n, 0].astype(np.float64).std(axis=0)
+    return {
+        "std_median": float(np.median(std)),
+        "std_min": float(std.min()),
+        "std_max": float(std.max()),
+        "samples": int(n),
+    }
