@@ -263,10 +263,10 @@ def state_scale(buffer: ReplayBuffer) -> dict[str, float | int] | None:
     n = buffer.buffer_size if buffer.full else buffer.pos
     if n < 2:
         return None
-    std = obs[:n, 0].astype(np.float64).std(axis=0)
+    std = obs[:n].reshape(-1, obs.shape[-1]).astype(np.float64).std(axis=0)  # every env's transitions
     return {
         "std_median": float(np.median(std)),
         "std_min": float(std.min()),
         "std_max": float(std.max()),
-        "samples": int(n),
+        "samples": int(n * obs.shape[1]),
     }
