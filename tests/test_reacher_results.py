@@ -14,25 +14,32 @@ from srlfd.reproduce.reacher import BUDGETS, load_results, report
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "reacher-zoo"
-MARK = re.compile(r"<!-- table1:zoo -->\n(.*?)<!-- /table1:zoo -->", re.S)
+# README blocks that are `srlfd reproduce reacher --report-only` output: (results folder, marker, SAC steps)
+README_TABLES = (
+    ("reacher-zoo", "table1:zoo", BUDGETS["zoo"].timesteps),
+    ("reacher-sac40k", "table1:sac40k", 40_000),
+)
 
 
 def _summaries() -> list[Path]:
     return sorted(RESULTS.glob("*/*/seed*.json"))
 
 
-@pytest.mark.skipif(not _summaries(), reason="no committed Reacher results")
-def test_readme_table1_is_the_report_of_the_committed_results(tmp_path):
+@pytest.mark.parametrize("folder, marker, timesteps", README_TABLES)
+def test_readme_table1_is_the_report_of_the_committed_results(tmp_path, folder, marker, timesteps):
+    results = ROOT / "results" / folder
+    assert sorted(results.glob("*/*/seed*.json")), f"no committed results under {results}"
     t0 = time.perf_counter()
-    text = report(RESULTS, tmp_path, "zoo", timesteps=BUDGETS["zoo"].timesteps)
+    text = report(results, tmp_path, "zoo", timesteps=timesteps)
     assert time.perf_counter() - t0 < 60  # the --report-only promise: under a minute on a fresh clone
-    block = MARK.search((ROOT / "README.md").read_text())
-    assert block is not None, "README.md lacks the <!-- table1:zoo --> block"
+    block = re.search(rf"<!-- {marker} -->\n(.*?)<!-- /{marker} -->", (ROOT / "README.md").read_text(), re.S)
+    assert block is not None, f"README.md lacks the <!-- {marker} --> block"
     # the table and comparison lines, without the header line that names the results folder's path
     ours = [line for line in text.splitlines() if line.startswith("|")]
     readme = [line for line in block.group(1).splitlines() if line.startswith("|")]
     assert readme == ours, (
-        "README's Table 1 is stale: paste `srlfd reproduce reacher --budget zoo --report-only`"
+        f"README's <!-- {marker} --> table is stale: paste `srlfd reproduce reacher --budget zoo --results "
+        f"results/{folder} --timesteps {timesteps} --report-only`"
     )
 
 
