@@ -590,3 +590,83 @@ def test_side_experiments_never_overwrite_the_shipped_cards_transfer_results(
         path.write_text(json.dumps(s))
     rr.report(res, tmp_path / "out", "zoo", cards=[zoo])
     assert json.loads((zoo / "srlfd-reacher-s16.json").read_text())["transfer"]["sac"]["seeds"] == [0, 1, 2]
+
+
+def _interrupt_at(monkeypatch, step: int) -> None:
+    """Make the next run raise KeyboardInterrupt (Ctrl-C) once it reaches ``step`` env steps."""
+    real = sac.SuccessEval._on_step
+
+    def on_step(self):
+        if self.num_timesteps >= step:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(sac.SuccessEval, "_on_step", on_step)
+
+
+def _resume_cfg(tmp_path, **kw):
+    base = dict(
+        encoder="ground-truth",
+        timesteps=120,
+        learning_starts=20,
+        batch_size=16,
+        buffer_size=500,
+        eval_every=50,
+        eval_episodes=2,
+        out=str(tmp_path / "runs"),
+        net_arch=[32, 32],
+        seed=3,
+        progress=False,
+    )
+    return sac.SacConfig(**{**base, **kw})
+
+
+def test_an_interrupted_sac_run_resumes_from_its_last_evaluation(tmp_path, monkeypatch, capsys):
+    """A run killed at 75 of 120 steps lost everything (the buffer was not kept): it now continues from the
+    evaluation at 50 with that checkpoint's agent and replay buffer, and keeps the evaluations it had."""
+    cfg = _resume_cfg(tmp_path)
+    folder = sac.run_dir_for(cfg)
+    with monkeypatch.context() as m:
+        _interrupt_at(m, 75)
+        with pytest.raises(KeyboardInterrupt):
+            sac.train(cfg)
+    before = json.loads((folder / "summary.json").read_text())
+    assert before["status"] == "interrupted" and [e["timesteps"] for e in before["eval"]] == [50]
+    # SB3 stores a step's transition after the callbacks ran: the checkpoint at step 50 holds 49
+    assert (
+        before["checkpoint"] == {"timesteps": 50, "buffer": 49} and (folder / "replay_buffer.pkl").is_file()
+    )
+    summary = sac.train(cfg)
+    assert "resuming the interrupted run at step 50 of 120" in capsys.readouterr().err
+    assert (
+        summary["status"] == "done" and summary["timesteps_done"] == 120 and summary["resumed_from"] == [50]
+    )
+    assert [e["timesteps"] for e in summary["eval"]] == [50, 100, 120]
+    assert summary["eval"][0] == before["eval"][0]
+    # the restored buffer: 49 transitions from before the interruption + 70 after (a fresh one would hold 70)
+    assert summary["state_scale"]["samples"] == 119
+    assert not (folder / "replay_buffer.pkl").exists() and "checkpoint" not in summary
+    assert (folder / "progress-upto50.csv").is_file() and (folder / "progress.csv").is_file()
+
+
+def test_a_run_is_not_resumed_with_other_settings_or_with_no_resume(tmp_path, monkeypatch, capsys):
+    cfg = _resume_cfg(tmp_path)
+    folder = sac.run_dir_for(cfg)
+    with monkeypatch.context() as m:
+        _interrupt_at(m, 75)
+        with pytest.raises(KeyboardInterrupt):
+            sac.train(cfg)
+    other = _resume_cfg(tmp_path, learning_rate=3e-4)
+    summary = sac.train(other)
+    assert "not resuming the unfinished run (its settings differ (learning_rate: 0.001 vs 0.0003))" in (
+        capsys.readouterr().err
+    )
+    assert summary["resumed_from"] == [] and summary["state_scale"]["samples"] == 120
+    # --no-resume: no buffer is kept, so nothing is resumed after an interruption
+    quiet = _resume_cfg(tmp_path, resume=False, overwrite=True)
+    with monkeypatch.context() as m:
+        _interrupt_at(m, 75)
+        with pytest.raises(KeyboardInterrupt):
+            sac.train(quiet)
+    assert not (folder / "replay_buffer.pkl").exists()
+    assert sac.train(_resume_cfg(tmp_path, resume=False))["resumed_from"] == []

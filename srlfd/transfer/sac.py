@@ -10,8 +10,8 @@ Three kinds of state, picked by ``--encoder``:
   transition instead of SB3's 4.
 
 Everything lands in ``{out}/transfer/{experiment}/{encoder}/seed{S}/``: TensorBoard events (``eval/success_rate``
-and SB3's ``rollout/``, ``train/`` tags), ``progress.csv``, ``agent_last.zip`` (saved at every evaluation, so an
-interrupted run keeps its last agent), ``agent.zip`` (the final agent; SB3's zip holds the weights as PyTorch
+and SB3's ``rollout/``, ``train/`` tags), ``progress.csv``, ``agent_last.zip`` and ``replay_buffer.pkl`` (saved at every
+evaluation: the same command continues an interrupted run from there; the buffer is deleted when the run ends), ``agent.zip`` (the final agent; SB3's zip holds the weights as PyTorch
 tensors and the hyperparameters as JSON, with a pickled fallback for the few objects JSON cannot hold — load only
 agents you trust), ``vecnormalize.pkl`` with ``--normalize-state`` (the state's running mean and variance, for
 ``VecNormalize.load``) and ``summary.json`` (config, goal, evaluation history, final success rate, timings,
@@ -30,6 +30,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import pickle
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,7 @@ from srlfd.transfer.sac_parts import (
     ProgressBar,
     SuccessEval,
     atomic_save,
+    filled,
     replay_buffer_bytes,
     state_scale,
 )
@@ -194,11 +197,25 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
 _RUN_FILES = (
     "events.out.tfevents.*",
     "progress.csv",
+    "progress-upto*.csv",
     "agent.zip",
     "agent_last.zip",
+    "replay_buffer.pkl",
     "vecnormalize.pkl",
     "summary.json",
 )
+_RESUME_IGNORES = (
+    "timesteps",
+    "out",
+    "registry",
+    "threads",
+    "device",
+    "verbose",
+    "overwrite",
+    "resume",
+    "progress",
+)
+"""SacConfig fields an interrupted run may be continued with other values of (where it runs, how long)."""
 
 
 def _check_previous(out: Path, overwrite: bool) -> None:
@@ -210,6 +227,53 @@ def _check_previous(out: Path, overwrite: bool) -> None:
         raise SrlfdError(
             f"{out} already holds a finished run; pass --overwrite to replace it, or another --seed/--out"
         )
+
+
+def _resumable(out: Path, cfg: SacConfig) -> dict[str, Any] | None:
+    """The summary of the interrupted run in ``out`` when ``cfg`` can continue it (``--resume``, a checkpoint on
+    disk, the same settings but the :data:`_RESUME_IGNORES`, fewer steps done than asked); otherwise ``None``,
+    saying why when there was an unfinished run."""
+    try:
+        prev = json.loads((out / "summary.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    ckpt = prev.get("checkpoint")
+    if not cfg.resume or prev.get("status") == "done" or not ckpt:
+        return None
+    files = ["agent_last.zip", "replay_buffer.pkl"] + (["vecnormalize.pkl"] if cfg.normalize_state else [])
+    missing = [f for f in files if not (out / f).is_file()]
+    mine = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _RESUME_IGNORES}
+    theirs = {k: v for k, v in (prev.get("config") or {}).items() if k not in _RESUME_IGNORES}
+    diff = sorted(k for k in mine.keys() | theirs.keys() if mine.get(k) != theirs.get(k))
+    why = (
+        f"its {', '.join(missing)} is missing"
+        if missing
+        else f"its settings differ ({', '.join(f'{k}: {theirs.get(k)} vs {mine.get(k)}' for k in diff)})"
+        if diff
+        else f"it is at {ckpt['timesteps']} of the {cfg.timesteps} steps asked"
+        if int(ckpt["timesteps"]) >= cfg.timesteps
+        else None
+    )
+    if why:
+        print(f"{out}: not resuming the unfinished run ({why}); starting over", file=sys.stderr)
+        return None
+    return prev
+
+
+def _restore(cfg: SacConfig, out: Path, prev: dict[str, Any], train_env: Any) -> SAC | None:
+    """The agent and replay buffer of ``prev``'s last checkpoint on ``train_env`` (and its ``VecNormalize``
+    statistics), or ``None`` if the files on disk are not that checkpoint's."""
+    ckpt = prev["checkpoint"]
+    model = SAC.load(out / "agent_last.zip", env=train_env, device=cfg.device)
+    model.load_replay_buffer(out / "replay_buffer.pkl")
+    if model.num_timesteps != ckpt["timesteps"] or filled(model.replay_buffer) != ckpt["buffer"]:
+        print(f"{out}: the checkpoint files do not match summary.json; starting over", file=sys.stderr)
+        return None
+    if isinstance(train_env, VecNormalize):
+        with open(out / "vecnormalize.pkl", "rb") as f:
+            stats = pickle.load(f)  # our own file, written by this runner
+        train_env.obs_rms, train_env.ret_rms = stats.obs_rms, stats.ret_rms
+    return model
 
 
 def _clear_previous(out: Path) -> None:
@@ -224,8 +288,17 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     torch.set_num_threads(cfg.threads)
     out = run_dir_for(cfg)
     _check_previous(out, cfg.overwrite)
+    prev = _resumable(out, cfg)
     model, train_env, eval_env, encoder = build(cfg)
-    _clear_previous(out)
+    restored = _restore(cfg, out, prev, train_env) if prev is not None else None
+    if restored is None:
+        prev = None
+        _clear_previous(out)
+    else:
+        model = restored
+        # SB3's CSV logger truncates progress.csv: keep the rows of the steps before the interruption
+        if (out / "progress.csv").is_file():
+            os.replace(out / "progress.csv", out / f"progress-upto{model.num_timesteps}.csv")
     out.mkdir(parents=True, exist_ok=True)
     method, state_dim = run_group(cfg)
     hparams = {
@@ -247,7 +320,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         )
     )
     goal = task_goal(cfg.seed)
-    t0 = time.perf_counter()
+    start_steps = int(model.num_timesteps)
+    t0 = time.perf_counter() - (float(prev.get("wall_s") or 0.0) if prev else 0.0)  # wall_s: the kept work's
     summary: dict[str, Any] = {
         "encoder": cfg.encoder,
         "experiment": cfg.experiment,
@@ -276,6 +350,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         "git_commit": git_commit(),
         "status": "running",
         "eval": [],
+        "resumed_from": [*(prev.get("resumed_from") or []), start_steps] if prev else [],
     }
 
     def write(history: list[dict[str, float]], status: str = "running") -> None:
@@ -292,14 +367,42 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         tmp.write_text(json.dumps(summary, indent=2) + "\n")
         os.replace(tmp, out / "summary.json")
 
-    evaluator = SuccessEval(eval_env, cfg.eval_every, cfg.eval_episodes, out, on_eval=write)
+    def checkpoint(history: list[dict[str, float]]) -> None:
+        """After each evaluation (which saved ``agent_last.zip``): the buffer and statistics, then the summary
+        naming them, so a killed run resumes from here."""
+        if cfg.resume:
+            tmp = out / ".replay_buffer.tmp.pkl"
+            model.save_replay_buffer(tmp)
+            os.replace(tmp, out / "replay_buffer.pkl")
+            if isinstance(train_env, VecNormalize):
+                train_env.save(str(out / ".vecnormalize.tmp.pkl"))
+                os.replace(out / ".vecnormalize.tmp.pkl", out / "vecnormalize.pkl")
+            summary["checkpoint"] = {
+                "timesteps": int(model.num_timesteps),
+                "buffer": filled(model.replay_buffer),
+            }
+        write(history)
+
+    history = prev["eval"] if prev else None
+    evaluator = SuccessEval(
+        eval_env, cfg.eval_every, cfg.eval_episodes, out, on_eval=checkpoint, history=history
+    )
     callbacks: list[Any] = [evaluator]
     if progress_enabled(quiet=not cfg.progress):
         desc = f"sac {cfg.encoder} {cfg.experiment} seed {cfg.seed}"
         callbacks.append(ProgressBar(cfg.timesteps, desc, evaluator))
-    write([], "running")
+    if prev:
+        print(
+            f"{out}: resuming the interrupted run at step {start_steps} of {cfg.timesteps}", file=sys.stderr
+        )
+    write(evaluator.history, "running")
     try:
-        model.learn(total_timesteps=cfg.timesteps, callback=callbacks, progress_bar=False)
+        model.learn(
+            total_timesteps=cfg.timesteps - start_steps,
+            callback=callbacks,
+            progress_bar=False,
+            reset_num_timesteps=prev is None,
+        )
     except KeyboardInterrupt:
         write(evaluator.history, "interrupted")
         raise
@@ -310,6 +413,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
     summary["state_scale"] = state_scale(model.replay_buffer)
     if isinstance(train_env, VecNormalize):
         train_env.save(str(out / "vecnormalize.pkl"))
+    summary.pop("checkpoint", None)
     write(evaluator.history, "done")
+    (out / "replay_buffer.pkl").unlink(missing_ok=True)  # only a resume needs it
     model.logger.close()
     return summary

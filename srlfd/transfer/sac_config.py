@@ -101,6 +101,11 @@ class SacConfig:
     """SB3 verbosity (1 also prints SB3's table to stdout)."""
     overwrite: bool = False
     """Replace a finished run of the same folder (an unfinished one is always replaced)."""
+    resume: bool = True
+    """Keep the replay buffer at every evaluation (``replay_buffer.pkl``, beside ``agent_last.zip``; ~150 MB for a
+    vector state, ~1.2 GB for raw pixels; deleted when the run finishes), and continue an interrupted run of the
+    same folder from its last evaluation when its settings match (``--timesteps`` may grow). ``--no-resume``
+    starts over and keeps no buffer."""
     progress: bool = True
     """A progress bar over the env steps with the last success rate (tqdm, on stderr); it is drawn only on a
     terminal and outside CI (``SRLFD_PROGRESS=1`` forces it); ``--no-progress`` / ``--quiet`` turn it off."""

@@ -147,15 +147,24 @@ class SuccessEval(BaseCallback):
     episodes of the sparse task, logged as ``eval/success_rate`` (plus ``eval/mean_return``,
     ``eval/mean_ep_length``); then the agent is saved to ``agent_last.zip`` and ``on_eval(history)`` runs."""
 
-    def __init__(self, eval_env: Any, every: int, episodes: int, run_dir: Path, on_eval: Any = None) -> None:
+    def __init__(
+        self,
+        eval_env: Any,
+        every: int,
+        episodes: int,
+        run_dir: Path,
+        on_eval: Any = None,
+        history: list[dict[str, float]] | None = None,
+    ) -> None:
+        """``history``: the evaluations of the run this one resumes (the next comes ``every`` steps after its last)."""
         super().__init__()
         self.eval_env = eval_env
         self.every = every
         self.episodes = episodes
         self.run_dir = run_dir
         self.on_eval = on_eval
-        self.history: list[dict[str, float]] = []
-        self._next = every
+        self.history: list[dict[str, float]] = list(history or [])
+        self._next = (int(self.history[-1]["timesteps"]) if self.history else 0) + every
 
     def evaluate(self) -> None:
         successes: list[bool] = []
@@ -243,6 +252,11 @@ def atomic_save(model: Any, path: Path) -> None:
     tmp = path.with_name(f".{path.stem}.tmp.zip")
     model.save(tmp)
     os.replace(tmp, path)
+
+
+def filled(buffer: ReplayBuffer) -> int:
+    """Transitions a replay buffer holds (over all its envs)."""
+    return int((buffer.buffer_size if buffer.full else buffer.pos) * buffer.n_envs)
 
 
 def replay_buffer_bytes(buffer: Any) -> int:
