@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -208,11 +209,33 @@ def test_killed_sac_keeps_logs_and_last_agent(tmp_path):
     proc = subprocess.Popen(
         cmd, cwd=tmp_path, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
     )
-    _kill_when(proc, lambda: (run / "agent_last.zip").exists())
+
+    def checkpointed() -> bool:
+        try:
+            return "checkpoint" in json.loads((run / "summary.json").read_text())
+        except (OSError, ValueError):
+            return False
+
+    _kill_when(proc, checkpointed)
     events = list(run.rglob("events.out.tfevents.*"))
     assert events and all(e.stat().st_size > 0 for e in events)
     agent = SAC.load(run / "agent_last.zip", device="cpu")
     assert agent.num_timesteps >= 150
+    # the same command (here: with fewer steps to go) continues from the last checkpoint
+    at = json.loads((run / "summary.json").read_text())["checkpoint"]["timesteps"]
+    done = subprocess.run(
+        [*cmd[: cmd.index("100000")], str(at + 100), *cmd[cmd.index("100000") + 1 :]],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert f"resuming the interrupted run at step {at}" in done.stderr
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "done" and summary["resumed_from"] == [at]
+    assert summary["timesteps_done"] == at + 100 and summary["eval"][-1]["timesteps"] == at + 100
 
 
 def test_missing_dataset_in_fit_is_one_line_and_writes_nothing(tmp_path, capsys):
