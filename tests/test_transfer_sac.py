@@ -670,3 +670,19 @@ def test_a_run_is_not_resumed_with_other_settings_or_with_no_resume(tmp_path, mo
             sac.train(quiet)
     assert not (folder / "replay_buffer.pkl").exists()
     assert sac.train(_resume_cfg(tmp_path, resume=False))["resumed_from"] == []
+
+
+def test_seeds_that_differ_only_in_where_they_ran_share_a_cell(tmp_path):
+    """``--no-resume`` (or another --threads / --out) says nothing about how SAC learned: such seeds are one
+    configuration, not a mix of SAC settings."""
+    from srlfd.reproduce.reacher import load_results
+
+    res = tmp_path / "res"
+    for seed, place in enumerate(({"resume": True}, {"resume": False, "threads": 2}, {"out": "elsewhere"})):
+        path = res / "reacher" / "ground-truth" / f"seed{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        s = _summary(seed, [0.5, 1.0], "ground-truth", "ground-truth")
+        s["config"] = {"seed": seed, "learning_rate": 1e-3, **place}
+        path.write_text(json.dumps(s))
+    (cell,) = load_results(res, timesteps=200)
+    assert sorted(cell.finals) == [0, 1, 2] and cell.sac_settings == {}

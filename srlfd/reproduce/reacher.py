@@ -69,7 +69,7 @@ from srlfd.registry import (
     update_card,
 )
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
-from srlfd.transfer.sac_config import SacConfig, run_dir_for
+from srlfd.transfer.sac_config import RUN_PLACE_FIELDS, SacConfig, run_dir_for
 
 __all__ = [
     "Budget",
@@ -480,20 +480,7 @@ class Cell:
     """The runs' SAC settings that differ from :class:`SacConfig`'s defaults (the same for every seed)."""
 
 
-_PER_RUN_FIELDS = frozenset(
-    (
-        "encoder",
-        "experiment",
-        "seed",
-        "out",
-        "registry",
-        "threads",
-        "device",
-        "verbose",
-        "overwrite",
-        "progress",
-    )
-)
+_PER_RUN_FIELDS = frozenset(("encoder", "experiment", "seed", *RUN_PLACE_FIELDS))
 """SacConfig fields that name a run or where it runs, not how SAC learns: seeds of one cell may differ in them."""
 
 

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 from srlfd.envs import make_env
 from srlfd.envs.reacher import sample_goals
@@ -50,6 +50,7 @@ from srlfd.registry import git_commit, list_encoders, load_encoder
 from srlfd.runs import progress_enabled, sb3_logger
 from srlfd.transfer.sac_config import (
     EXPERIMENTS,
+    RUN_PLACE_FIELDS,
     SPECIAL_ENCODERS,
     SacConfig,
     parse_float_or_auto,
@@ -135,7 +136,7 @@ def make_vec_env(
         env = Monitor(make_env(cfg.experiment, obs_mode=obs_mode, goal=tuple(goal), image_size=size))
         return ShapedReward(env) if (train and cfg.reward == "dense") else env
 
-    venv = DummyVecEnv([factory] * n_envs)
+    venv: VecEnv = DummyVecEnv([factory] * n_envs)
     venv.seed(seed)
     if encoder is not None:
         venv = EncoderStateVecEnv(venv, encoder, device=cfg.device)
@@ -204,17 +205,7 @@ _RUN_FILES = (
     "vecnormalize.pkl",
     "summary.json",
 )
-_RESUME_IGNORES = (
-    "timesteps",
-    "out",
-    "registry",
-    "threads",
-    "device",
-    "verbose",
-    "overwrite",
-    "resume",
-    "progress",
-)
+_RESUME_IGNORES = ("timesteps", *RUN_PLACE_FIELDS)
 """SacConfig fields an interrupted run may be continued with other values of (where it runs, how long)."""
 
 

@@ -15,7 +15,15 @@ from typing import Any, Protocol
 from srlfd.errors import SrlfdError
 from srlfd.runs import run_dir
 
-__all__ = ["SacConfig", "CardedEncoder", "EXPERIMENTS", "SPECIAL_ENCODERS", "run_dir_for", "run_group"]
+__all__ = [
+    "SacConfig",
+    "CardedEncoder",
+    "EXPERIMENTS",
+    "RUN_PLACE_FIELDS",
+    "SPECIAL_ENCODERS",
+    "run_dir_for",
+    "run_group",
+]
 
 
 class CardedEncoder(Protocol):
@@ -25,6 +33,9 @@ class CardedEncoder(Protocol):
 
 
 SPECIAL_ENCODERS = ("ground-truth", "raw-pixels")
+#: SacConfig fields that say where a run lives and runs and how it reports, not how SAC learns: two runs that
+#: differ only in them measure the same thing (the reproduction's report and ``--resume`` compare the others)
+RUN_PLACE_FIELDS = ("out", "registry", "threads", "device", "verbose", "overwrite", "resume", "progress")
 EXPERIMENTS = ("reacher", "reacher-noisy")
 #: largest step count, buffer or batch size accepted (the paper's runs: 10⁵ steps, a 10⁶ buffer)
 MAX_COUNT = 10**9

@@ -254,8 +254,10 @@ def atomic_save(model: Any, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def filled(buffer: ReplayBuffer) -> int:
-    """Transitions a replay buffer holds (over all its envs)."""
+def filled(buffer: ReplayBuffer | None) -> int:
+    """Transitions a replay buffer holds (over all its envs; 0 for none)."""
+    if buffer is None:
+        return 0
     return int((buffer.buffer_size if buffer.full else buffer.pos) * buffer.n_envs)
 
 
