@@ -132,3 +132,37 @@ def test_flattening_tells_a_rising_curve_from_a_flat_one():
     )  # windows (12 500, 15 000) and (17 500, 20 000)
     # fewer than 3 seeds: no verdict at all
     assert flattening([cell("srlfd", rising[:2])]) == ""
+
+
+def test_the_report_shows_the_scale_of_the_state_sac_saw(tmp_path):
+    """The random network's features vary by ~1e-3 where SRLfD's vary by ~1: the report says so from the runs."""
+    from srlfd.reproduce.reacher import report
+
+    res = tmp_path / "res"
+    for seed in range(3):
+        for enc, method, std in (
+            ("random-reacher-s16", "random", 6e-4),
+            ("srlfd-reacher-s16", "srlfd", None),
+        ):
+            s = {
+                "encoder": enc,
+                "experiment": "reacher",
+                "seed": seed,
+                "state_dim": 16,
+                "status": "done",
+                "timesteps_done": 200,
+                "encoder_card": {"method": method, "sha256": method[0] * 64},
+                "eval": [{"timesteps": 100, "success_rate": 0.1}, {"timesteps": 200, "success_rate": 0.2}],
+                "state_scale": {"std_median": std * (1 + seed), "std_min": 0, "std_max": 1, "samples": 200}
+                if std
+                else None,  # older runs did not record it
+            }
+            path = res / "reacher" / enc / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(s))
+    text = report(res, tmp_path / "out", "zoo", timesteps=200)
+    rows = [line for line in text.splitlines() if "state std" in line or "0.0012 [0.0006, 0.0018]" in line]
+    assert rows == [
+        "| experiment | SAC + | dim | state std (median over seeds) [range] | runs |",
+        "| reacher | random network | 16 | 0.0012 [0.0006, 0.0018] | 3 |",
+    ]

@@ -478,6 +478,8 @@ class Cell:
     timesteps: int
     sac_settings: dict[str, Any] = field(default_factory=dict)
     """The runs' SAC settings that differ from :class:`SacConfig`'s defaults (the same for every seed)."""
+    state_std: dict[int, float] = field(default_factory=dict)
+    """seed → median per-dimension std of the state in the run's replay buffer (runs that recorded it)."""
 
 
 _PER_RUN_FIELDS = frozenset(("encoder", "experiment", "seed", *RUN_PLACE_FIELDS))
@@ -538,6 +540,8 @@ def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> 
         cell.curves[int(s["seed"])] = ([int(e["timesteps"]) for e in evals], rates)
         if card.get("sha256"):
             cell.encoder_sha256.add(str(card["sha256"]))
+        if (s.get("state_scale") or {}).get("std_median") is not None:
+            cell.state_std[int(s["seed"])] = float(s["state_scale"]["std_median"])
         cell.timesteps = min(cell.timesteps, int(s.get("timesteps_done", 0)))
     order = {k: i for i, k in enumerate(PAPER_TABLE1)}
     return sorted(
@@ -650,6 +654,23 @@ def flattening(cells: list[Cell], width: int = 2, at: float = 0.75, tol: float =
             f"| {c.experiment} | {label} | {c.size} | {a.mean():.3f} ({half}) | {b.mean():.3f} ({c.timesteps}) | "
             f"{gain} | {word} (n={len(pairs)}) |"
         )
+    return "\n".join(lines) + "\n" if len(lines) > 2 else ""
+
+
+def state_scales(cells: list[Cell]) -> str:
+    """How much the state SAC learned from varies, per configuration with runs that recorded it: the median over
+    seeds of each run's median per-dimension std (raw, before ``--normalize-state``), with the seeds' range."""
+    lines = [
+        "| experiment | SAC + | dim | state std (median over seeds) [range] | runs |",
+        "|---|---|---|---|---|",
+    ]
+    for c in cells:
+        if c.state_std:
+            v = list(c.state_std.values())
+            label = labels().get(c.method, c.method)
+            lines.append(
+                f"| {c.experiment} | {label} | {c.size} | {np.median(v):.3g} [{min(v):.3g}, {max(v):.3g}] | {len(v)} |"
+            )
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
@@ -861,6 +882,12 @@ def report(
             "\nHas SAC flattened? What the last quarter of each run added: success rate over its last two "
             "evaluations minus over the two ending at 3/4 of the steps, paired by seed (mean gain, 95 % bootstrap "
             "interval; rising = interval above 0 and a gain of at least one episode in 50):\n\n" + flat
+        )
+    scales = state_scales(cells)
+    if scales:
+        text += (
+            "\nScale of the state SAC learned from (median per-dimension standard deviation in each run's replay "
+            "buffer; runs that recorded it):\n\n" + scales
         )
     out.mkdir(parents=True, exist_ok=True)
     (out / "table1.md").write_text(text)
