@@ -407,7 +407,8 @@ def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_p
     # and the report rebuilds from the results alone
     shutil.rmtree(tmp_path / "r")
     assert _reproduce([*argv, "--report-only"]) == 0
-    assert (tmp_path / "r" / "report" / "table1.md").read_text().count("| random network |") == 1
+    table = (tmp_path / "r" / "report" / "table1.md").read_text().splitlines()
+    assert sum(line.startswith("| random network |") for line in table) == 1  # one Table 1 row
 
 
 def _summary(seed, rates, encoder="srlfd-reacher-s16", method="srlfd", experiment="reacher", sha="a" * 64):
