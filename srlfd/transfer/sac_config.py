@@ -111,7 +111,7 @@ class SacConfig:
     verbose: int = 0
     """SB3 verbosity (1 also prints SB3's table to stdout)."""
     overwrite: bool = False
-    """Replace a finished run of the same folder (an unfinished one is always replaced)."""
+    """Replace a finished run of the same folder (an unfinished one is resumed, see ``--no-resume``, or replaced)."""
     resume: bool = True
     """Keep the replay buffer at every evaluation (``replay_buffer.pkl``, beside ``agent_last.zip``; ~150 MB for a
     vector state, ~1.2 GB for raw pixels; deleted when the run finishes), and continue an interrupted run of the
