@@ -18,6 +18,7 @@ RESULTS = ROOT / "results" / "reacher-zoo"
 README_TABLES = (
     ("reacher-zoo", "table1:zoo", BUDGETS["zoo"].timesteps),
     ("reacher-sac40k", "table1:sac40k", 40_000),
+    ("reacher-sac-normalised", "table1:normalised", BUDGETS["zoo"].timesteps),
 )
 
 
