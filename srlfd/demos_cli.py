@@ -30,7 +30,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--tasks", type=int, default=16, help="number of tasks K (goals)")
     r.add_argument("--train-paths", type=int, default=238, help="paths per task, training split")
     r.add_argument("--val-paths", type=int, default=60, help="paths per task, validation split")
-    r.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name of a SAC oracle")
+    r.add_argument(
+        "--oracle",
+        default="analytic",
+        help="analytic | analytic:POLE (closed-loop pole in [0, 1), default 0.5; 0.8 saturates less) | sac | a registry name of a SAC oracle",
+    )
     r.add_argument("--workers", type=int, default=1, help="parallel processes")
     r.add_argument("--seed", type=int, default=0, help="seeds the goals and every path")
     r.add_argument("--image-size", type=int, default=64, help="observation side in pixels")

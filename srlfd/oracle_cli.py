@@ -20,7 +20,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="success rate of an oracle within 50 steps (sparse reward, paper's metric)",
         formatter_class=HelpFormatter,
     )
-    ev.add_argument("--oracle", default="analytic", help="analytic | sac | a registry name")
+    ev.add_argument(
+        "--oracle",
+        default="analytic",
+        help="analytic | analytic:POLE (closed-loop pole in [0, 1), default 0.5) | sac | a registry name",
+    )
     ev.add_argument("--episodes", type=int, default=500, help="random starts and goals")
     ev.add_argument("--seed", type=int, default=0, help="episode i is reset with seed + i")
     ev.add_argument(

@@ -5,7 +5,8 @@ Every oracle exposes ``act(state, goal) -> action``, batched over numpy arrays: 
 float32 ``(B, 2)`` (or ``(2,)``) in [−1, 1]. ``load(name)`` returns one:
 
 * ``"analytic"`` — :class:`AnalyticOracle`: inverse kinematics + a discrete-time PD law on the arm's exact
-  inertia (no training, deterministic);
+  inertia (no training, deterministic); ``"analytic:POLE"`` sets its closed-loop pole (default 0.5: fast, 77 %
+  of its action components saturated at ±1; 0.8: ~20 % saturated, the action a smooth function of the velocity);
 * ``"reacher-sac"`` (or any registry name) — :class:`SacOracle`: the deterministic actor of SB3 SAC trained on
   ``state+goal`` (the paper's preliminary phase), stored in the registry as safetensors + JSON card, no pickle.
 
@@ -72,8 +73,6 @@ class AnalyticOracle:
     oscillates; with the inertia model the same gains work everywhere.
     """
 
-    name = "analytic"
-
     def __init__(self, pole: float = 0.5) -> None:
         """
         Args:
@@ -85,6 +84,7 @@ class AnalyticOracle:
         from srlfd.envs.reacher import TIMESTEP
 
         self.pole = float(pole)
+        self.name = "analytic" if self.pole == 0.5 else f"analytic:{self.pole:g}"
         self.kp = (1.0 - pole) ** 2 / TIMESTEP**2  # 1/s²
         self.kd = (1.0 - pole**2) / TIMESTEP  # 1/s
 
@@ -197,9 +197,21 @@ def default_oracle_folder() -> Path:
 
 def load(name: str = "analytic", registry: str | None = None) -> Oracle:
     """The oracle ``name``: ``"analytic"``, ``"sac"`` (= ``"reacher-sac"``) or the registry name of a SAC actor,
-    looked up in ``registry`` if given, else along :func:`oracle_paths`."""
+    looked up in ``registry`` if given, else along :func:`oracle_paths`. ``"analytic:0.8"`` is the analytic
+    oracle with ``pole=0.8``."""
     if name == "analytic":
         return AnalyticOracle()
+    if name.startswith("analytic:"):
+        text = name.split(":", 1)[1]
+        try:
+            pole = float(text)
+        except ValueError:
+            pole = float("nan")
+        if not 0.0 <= pole < 1.0:
+            raise SrlfdError(
+                f"oracle {name!r}: the pole after 'analytic:' must be a number in [0, 1), e.g. analytic:0.8"
+            )
+        return AnalyticOracle(pole)
     if name == "sac":
         name = "reacher-sac"
     from srlfd.registry import load_encoder

@@ -42,6 +42,7 @@ __all__ = [
     "encode_states",
     "representation_quality",
     "quality_from_module",
+    "quality_on_dataset",
     "BALLISTIC_TARGETS",
     "ballistic_probe_r2",
 ]
@@ -176,6 +177,31 @@ def quality_from_module(module: Any, max_fit: int = 20_000, max_eval: int = 10_0
         return {}
     return representation_quality(
         module.encoder(), dm.quality_data("train", max_fit, seed=0), dm.quality_data("val", max_eval, seed=1)
+    )
+
+
+def quality_on_dataset(
+    encoder: FrameEncoder, dataset: str, max_fit: int = 20_000, max_eval: int = 10_000
+) -> dict[str, Any]:
+    """:func:`representation_quality` of ``encoder`` on the demonstration dataset ``dataset`` (its training id,
+    ``srlfd/{experiment}-k{K}[-p{T}v{V}]-train-v0``; the validation split is the matching ``-val-`` id), with the
+    same bounded seeded subsets as the card's: fitted on ``max_fit`` training pairs, scored on ``max_eval``
+    validation pairs. Lets encoders trained on different demonstrations be compared on the same frames."""
+    from srlfd.datamodules.reacher import ReacherDemoDataModule
+    from srlfd.demos import parse_dataset_id
+
+    info = parse_dataset_id(dataset)
+    if info is None or info["split"] != "train":
+        raise ConfigError(
+            f"{dataset!r} is not a demonstration training id; use e.g. srlfd/reacher-k16-train-v0 "
+            "(`srlfd demos reacher` creates it)"
+        )
+    dm = ReacherDemoDataModule(
+        dataset=dataset, tasks=info["tasks"], mode="images", image_shape=encoder.obs_shape
+    )
+    dm.setup("fit")
+    return representation_quality(
+        encoder, dm.quality_data("train", max_fit, seed=0), dm.quality_data("val", max_eval, seed=1)
     )
 
 

@@ -1,4 +1,5 @@
-"""``srlfd zoo list [PATTERN] [--markdown]`` and ``srlfd zoo show NAME``: the registry's cards."""
+"""``srlfd zoo list [PATTERN] [--markdown]``, ``srlfd zoo show NAME``: the registry's cards;
+``srlfd zoo quality NAME… [--dataset ID]``: re-measure Reacher encoders' read-outs of the arm on any demonstrations."""
 
 from __future__ import annotations
 
@@ -30,6 +31,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     show = sub.add_parser("show", help="print one card as JSON")
     show.add_argument("name", help="registry name, e.g. srlfd-reacher-s16 (`srlfd zoo list` prints them)")
     show.add_argument("--registry", default=None, help="only this folder instead of the search path")
+    q = sub.add_parser(
+        "quality",
+        help="re-measure Reacher encoders' KNN-MSE and read-outs per target on one demonstration dataset",
+        description="Measure each encoder's state [phi(o_{t-1}), phi(o_t)] against the ground truth on the same "
+        "frames (the card's metrics: KNN-MSE per target, nearest-neighbour and linear read-outs), so that encoders "
+        "trained on different demonstrations compare fairly. Probes are fitted on the training split and scored on "
+        "the matching validation split; datasets are looked up under $MINARI_DATASETS_PATH.",
+    )
+    q.add_argument("names", nargs="+", help="registry names, e.g. srlfd-reacher-s48 pca-reacher-s48")
+    q.add_argument(
+        "--dataset",
+        default=None,
+        help="training dataset id, e.g. srlfd/reacher-k16-train-v0 (default: each card's own dataset_id)",
+    )
+    q.add_argument("--max-fit", type=int, default=20_000, help="training pairs the read-outs are fitted on")
+    q.add_argument("--max-eval", type=int, default=10_000, help="validation pairs they are scored on")
+    q.add_argument("--registry", default=None, help="only this folder instead of the search path")
+    q.add_argument("--json", action="store_true", help="print the metrics as JSON instead of a table")
 
 
 def _fmt(v: Any) -> str:
@@ -77,9 +96,71 @@ def markdown_table(cards: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: columns of ``srlfd zoo quality``: (header, quality key, target or None)
+QUALITY_COLUMNS = (
+    ("knn_mse", "knn_mse", None),
+    *(
+        (f"knn_mse {t}", "knn_mse_per_target", t)
+        for t in ("cos_theta1", "sin_theta1", "cos_theta2", "sin_theta2")
+    ),
+    ("knn_mse dtheta1", "knn_mse_per_target", "dtheta1"),
+    ("knn_mse dtheta2", "knn_mse_per_target", "dtheta2"),
+    ("knn_r2 dtheta1", "knn_probe_r2_per_target", "dtheta1"),
+    ("knn_r2 dtheta2", "knn_probe_r2_per_target", "dtheta2"),
+    ("linear_r2", "linear_probe_r2", None),
+)
+
+
+def quality_rows(results: list[tuple[str, str, dict[str, Any]]]) -> tuple[list[str], list[list[str]]]:
+    """``(name, dataset, quality)`` triples → the header and rows of ``srlfd zoo quality``'s table."""
+    header = ["name", "dataset", *(h for h, _, _ in QUALITY_COLUMNS)]
+    rows = []
+    for name, dataset, q in results:
+        cells = [q[key] if target is None else q[key][target] for _, key, target in QUALITY_COLUMNS]
+        rows.append([name, dataset, *(f"{v:.3f}" for v in cells)])
+    return header, rows
+
+
+def _print_table(header: list[str], rows: list[list[str]]) -> None:
+    widths = [max(len(x) for x in col) for col in zip(header, *rows, strict=False)]
+    for r in [header, *rows]:
+        print("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)))
+
+
+def _quality(args: argparse.Namespace) -> int:
+    from srlfd import registry
+    from srlfd.errors import SrlfdError
+    from srlfd.quality import quality_on_dataset
+
+    if args.max_fit <= 5 or args.max_eval <= 5:
+        raise SrlfdError("--max-fit and --max-eval must exceed the 5 neighbours the read-outs use")
+    results = []
+    for name in args.names:
+        encoder = registry.load_encoder(name, registry=args.registry)
+        card = getattr(encoder, "card", {})
+        if getattr(encoder, "recurrent", False) or card.get("experiment", "reacher") not in (
+            "reacher",
+            "reacher-noisy",
+        ):
+            raise SrlfdError(
+                f"{name} is not a Reacher frame encoder; `srlfd zoo quality` measures Reacher encoders"
+            )
+        dataset = args.dataset or card.get("dataset_id")
+        if not dataset:
+            raise SrlfdError(f"{name}'s card names no dataset_id; pass --dataset srlfd/reacher-k16-train-v0")
+        results.append((name, dataset, quality_on_dataset(encoder, dataset, args.max_fit, args.max_eval)))
+    if args.json:
+        print(json.dumps({name: {"dataset": d, **q} for name, d, q in results}, indent=2))
+    else:
+        _print_table(*quality_rows(results))
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     from srlfd import registry  # torch: only once a command runs, so `srlfd zoo --help` stays fast
 
+    if args.action == "quality":
+        return _quality(args)
     if args.action == "show":
         print(json.dumps(registry.read_card(registry.find_entry(args.name, args.registry)), indent=2))
         return 0
@@ -94,7 +175,5 @@ def run(args: argparse.Namespace) -> int:
     if not rows:
         print("no encoders found (search path: $SRLFD_REGISTRY, ./checkpoints, the shipped zoo)")
         return 0
-    widths = [max(len(x) for x in col) for col in zip(header, *rows, strict=False)]
-    for r in [header, *rows]:
-        print("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)))
+    _print_table(header, rows)
     return 0
