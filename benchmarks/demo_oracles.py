@@ -16,11 +16,12 @@ Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~5
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
-import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +45,31 @@ def _run(cmd: list[str], env: dict[str, str]) -> None:
     subprocess.run(cmd, env=env, cwd=ROOT, check=True)
 
 
+@contextlib.contextmanager
+def _datasets_root(path: Path) -> Iterator[None]:
+    """Minari reads ``$MINARI_DATASETS_PATH`` at every call: point it at ``path`` for the block."""
+    old = os.environ.get("MINARI_DATASETS_PATH")
+    os.environ["MINARI_DATASETS_PATH"] = str(path)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["MINARI_DATASETS_PATH"]
+        else:
+            os.environ["MINARI_DATASETS_PATH"] = old
+
+
+def _pca_on_own_frames(result: dict[str, Any], datasets: Path) -> dict[str, Any]:
+    """The shipped PCA of the same size (fitted on :data:`COMMON`'s frames) measured on this oracle's frames,
+    so the oracle's own-frame read-outs have a reference too."""
+    from srlfd.quality import quality_on_dataset
+    from srlfd.registry import load_encoder
+
+    with _datasets_root(datasets):
+        pca = load_encoder(f"pca-reacher-s{result['state_dim']}")
+        return quality_on_dataset(pca, COMMON)
+
+
 def study(oracle: str, steps: int, state_dim: int, out: Path) -> dict[str, Any]:
     """Demonstrations → fit → read-outs for one oracle; returns (and writes) ``out/{slug}/result.json``."""
     from srlfd.quality import quality_on_dataset
@@ -53,9 +79,13 @@ def study(oracle: str, steps: int, state_dim: int, out: Path) -> dict[str, Any]:
         raise SystemExit(f"--steps must be a multiple of {STEPS_PER_EPOCH} (one validation per epoch)")
     folder = out / slug(oracle)
     result_path = RESULTS / f"{slug(oracle)}-s{state_dim}-{steps}.json"
-    if result_path.is_file():  # committed: nothing to do
-        return json.loads(result_path.read_text())
     datasets = folder / "minari"
+    if result_path.is_file():  # committed: only fill what an older version of this study did not measure
+        result = json.loads(result_path.read_text())
+        if "pca_own_dataset_quality" not in result and (datasets / COMMON).is_dir():
+            result["pca_own_dataset_quality"] = _pca_on_own_frames(result, datasets)
+            result_path.write_text(json.dumps(result, indent=2) + "\n")
+        return result
     demo_env = _env(MINARI_DATASETS_PATH=str(datasets))
     _run(
         [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", "reacher", "--oracle", oracle,
@@ -64,7 +94,6 @@ def study(oracle: str, steps: int, state_dim: int, out: Path) -> dict[str, Any]:
     )  # fmt: skip
     registry = folder / f"registry-s{state_dim}-{steps}"
     name = f"srlfd-reacher-s{state_dim}"
-    t0 = time.time()
     if not (registry / f"{name}.json").is_file():
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
@@ -72,20 +101,20 @@ def study(oracle: str, steps: int, state_dim: int, out: Path) -> dict[str, Any]:
              f"--trainer.logger.init_args.save_dir={folder / 'pretrain'}"],
             {**demo_env, "SRLFD_REGISTRY": str(registry)},
         )  # fmt: skip
-    fit_s = time.time() - t0  # 0 when the fit was already there
     encoder = load_encoder(name, registry=registry)
     common = quality_on_dataset(encoder, COMMON)
     result = {
         "oracle": oracle,
         "state_dim": state_dim,
         "steps": steps,
-        "fit_wall_s": round(fit_s, 1),
+        "fit_wall_s": encoder.card.get("fit_wall_s"),
         "val_loss": encoder.card.get("metrics", {}).get("val/loss"),
         "own_dataset_quality": encoder.card.get("quality", {}),
         "common_dataset": COMMON,
         "common_quality": common,
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --steps {steps} --state-dim {state_dim}",
     }
+    result["pca_own_dataset_quality"] = _pca_on_own_frames(result, datasets)
     RESULTS.mkdir(parents=True, exist_ok=True)
     result_path.write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -111,38 +140,52 @@ def _cells(q: dict[str, Any]) -> list[str]:
     return out
 
 
+def _row(cells: list[str]) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
 def report() -> str:
-    """Markdown table: every committed oracle result, then the shipped SRLfD and PCA of each size, all on
-    :data:`COMMON`'s frames (the shipped cards' quality is measured on that dataset)."""
+    """Two Markdown tables. (1) On :data:`COMMON`'s frames: every committed oracle result, then the shipped
+    SRLfD and PCA of each size (the shipped cards' quality is measured on that dataset). (2) On each oracle's own
+    frames: its SRLfD beside the shipped PCA of the same size measured there."""
     from srlfd.registry import find_entry, read_card
 
     results = sorted(
         (json.loads(p.read_text()) for p in RESULTS.glob("*-s*-*.json")),
         key=lambda r: (r["state_dim"], r["steps"], r["oracle"]),
     )
-    header = [
-        "encoder",
-        "demonstrations",
-        "steps",
-        "fit wall (s)",
-        "val/loss (own)",
-        *(h for h, _, _ in COLUMNS),
+    metrics = [h for h, _, _ in COLUMNS]
+    header = ["encoder", "demonstrations", "steps", "fit wall (s)", "val/loss (own)", *metrics]
+    lines = [
+        f"On the frames of `{COMMON}` (analytic oracle, pole 0.5):",
+        "",
+        _row(header),
+        _row(["---"] * len(header)),
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for r in results:
         vl = r["val_loss"]
         cells = [f"srlfd-reacher-s{r['state_dim']}", r["oracle"], str(r["steps"]), f"{r['fit_wall_s']:.0f}",
                  f"{vl:.3f}" if vl is not None else "—", *_cells(r["common_quality"])]  # fmt: skip
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append(_row(cells))
     for size in sorted({r["state_dim"] for r in results}):
         for method in ("srlfd", "pca"):
             card = read_card(find_entry(f"{method}-reacher-s{size}"))
-            steps = str(card.get("global_step", "—"))
             vl = card.get("metrics", {}).get("val/loss")
-            cells = [f"{card['name']} (shipped)", "analytic" if method == "srlfd" else "— (frames only)", steps,
-                     f"{card.get('fit_wall_s', 0):.0f}", f"{vl:.3f}" if vl is not None else "—",
-                     *_cells(card["quality"])]  # fmt: skip
-            lines.append("| " + " | ".join(cells) + " |")
+            cells = [f"{card['name']} (shipped)", "analytic" if method == "srlfd" else "— (frames only)",
+                     str(card.get("global_step", "—")), f"{card.get('fit_wall_s') or 0:.0f}",
+                     f"{vl:.3f}" if vl is not None else "—", *_cells(card["quality"])]  # fmt: skip
+            lines.append(_row(cells))
+    own = [r for r in results if "pca_own_dataset_quality" in r]
+    if own:
+        header = ["demonstrations (their own frames)", "steps", "encoder", *metrics]
+        lines += ["", "On each oracle's own frames (same goals and start seeds):", "", _row(header)]
+        lines.append(_row(["---"] * len(header)))
+        for r in own:
+            for label, q in (
+                (f"srlfd-reacher-s{r['state_dim']}", r["own_dataset_quality"]),
+                (f"pca-reacher-s{r['state_dim']} (shipped)", r["pca_own_dataset_quality"]),
+            ):
+                lines.append(_row([r["oracle"], str(r["steps"]), label, *_cells(q)]))
     return "\n".join(lines) + "\n"
 
 

@@ -130,6 +130,7 @@ def _print_table(header: list[str], rows: list[list[str]]) -> None:
 def _quality(args: argparse.Namespace) -> int:
     from srlfd import registry
     from srlfd.errors import SrlfdError
+    from srlfd.nn import FrameEncoder
     from srlfd.quality import quality_on_dataset
 
     if args.max_fit <= 5 or args.max_eval <= 5:
@@ -138,7 +139,7 @@ def _quality(args: argparse.Namespace) -> int:
     for name in args.names:
         encoder = registry.load_encoder(name, registry=args.registry)
         card = getattr(encoder, "card", {})
-        if getattr(encoder, "recurrent", False) or card.get("experiment", "reacher") not in (
+        if not isinstance(encoder, FrameEncoder) or card.get("experiment") not in (
             "reacher",
             "reacher-noisy",
         ):

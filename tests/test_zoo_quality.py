@@ -98,3 +98,9 @@ def test_zoo_quality_refuses_a_validation_id(tiny_fit, capsys):
         and "srlfd/reacher-k16-train-v0" in err
         and len(err.splitlines()) == 1
     )
+
+
+def test_zoo_quality_refuses_a_ballistic_encoder(capsys):
+    assert main(["zoo", "quality", "srlfd-ballistic-s4-k6"])
+    err = capsys.readouterr().err
+    assert "not a Reacher frame encoder" in err and len(err.splitlines()) == 1
