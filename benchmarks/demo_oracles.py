@@ -98,7 +98,7 @@ def study(oracle: str, steps: int, state_dim: int, out: Path) -> dict[str, Any]:
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
              f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={folder / 'pretrain'}"],
+             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-s{state_dim}-{steps}'}"],
             {**demo_env, "SRLFD_REGISTRY": str(registry)},
         )  # fmt: skip
     encoder = load_encoder(name, registry=registry)
