@@ -30,9 +30,9 @@ def test_notes_table_is_the_reports_output():
 @pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])
 def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     r = json.loads(path.read_text())
-    assert path.stem == f"{demo_oracles.slug(r['oracle'])}-s{r['state_dim']}-{r['steps']}"
-    assert r["common_dataset"] == demo_oracles.COMMON
-    for q in (r["common_quality"], r["own_dataset_quality"]):
+    assert path == demo_oracles.result_path(r["experiment"], r["oracle"], r["state_dim"], r["steps"])
+    assert r["common_dataset"] == demo_oracles.common_dataset(r["experiment"])
+    for q in (r["common_quality"], r["own_dataset_quality"], r["pca_own_dataset_quality"]):
         assert sum(q["knn_mse_per_target"].values()) == pytest.approx(q["knn_mse"])
     assert r["command"].startswith("python -m benchmarks.demo_oracles --oracle ")
 
