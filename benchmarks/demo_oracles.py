@@ -8,7 +8,7 @@ the arm **on the same frames for every oracle**: the zoo's own dataset (the anal
 ``srlfd/{experiment}-k16-train-v0`` in the user's ``$MINARI_DATASETS_PATH``, where ``srlfd demos reacher`` writes
 it), and on its own demonstrations beside the shipped PCA of the same size. Each step is skipped when its output
 exists, so calls accumulate; results go to ``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` and
-``--report`` prints (and writes to ``results/demo-oracles/table.md``) the tables of every committed result.
+``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
 
 Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations and
 ~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min).
@@ -222,9 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "demo-oracles", help="datasets, fits, logs"
     )
-    parser.add_argument(
-        "--report", action="store_true", help="print the tables, write results/demo-oracles/table.md"
-    )
+    parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     args = parser.parse_args(argv)
     if not args.oracle and not args.report:
         parser.error("give --oracle NAME (one study) and/or --report")
@@ -232,9 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         r = study(oracle, args.steps, args.state_dim, args.out, args.experiment)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
     if args.report:
-        table = report()
-        (RESULTS / "table.md").write_text(table)
-        print(table, end="")
+        print(report(), end="")
     return 0
 
 
