@@ -17,12 +17,10 @@ Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -55,20 +53,6 @@ def _run(cmd: list[str], env: dict[str, str]) -> None:
     subprocess.run(cmd, env=env, cwd=ROOT, check=True)
 
 
-@contextlib.contextmanager
-def _datasets_root(path: Path) -> Iterator[None]:
-    """Minari reads ``$MINARI_DATASETS_PATH`` at every call: point it at ``path`` for the block."""
-    old = os.environ.get("MINARI_DATASETS_PATH")
-    os.environ["MINARI_DATASETS_PATH"] = str(path)
-    try:
-        yield
-    finally:
-        if old is None:
-            del os.environ["MINARI_DATASETS_PATH"]
-        else:
-            os.environ["MINARI_DATASETS_PATH"] = old
-
-
 def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
     return f"{method}-{experiment}-s{state_dim}"
 
@@ -76,10 +60,11 @@ def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
 def _pca_on_own_frames(experiment: str, state_dim: int, datasets: Path) -> dict[str, Any]:
     """The shipped PCA of the same size (fitted on the zoo's frames) measured on this oracle's frames, so the
     oracle's own-frame read-outs have a reference too."""
+    from srlfd.demos import minari_root
     from srlfd.quality import quality_on_dataset
     from srlfd.registry import load_encoder
 
-    with _datasets_root(datasets):
+    with minari_root(datasets):
         pca = load_encoder(_zoo_name("pca", experiment, state_dim))
         return quality_on_dataset(pca, common_dataset(experiment))
 

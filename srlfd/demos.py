@@ -56,6 +56,7 @@ __all__ = [
     "SPLITS",
     "PAPER_PATHS",
     "parse_dataset_id",
+    "minari_root",
 ]
 
 SPLITS = ("train", "val")
@@ -325,7 +326,7 @@ def _spaces(tasks: int, image_size: int):
 
 
 @contextlib.contextmanager
-def _minari_root(root: Path) -> Iterator[None]:
+def minari_root(root: Path) -> Iterator[None]:
     """Point Minari (``$MINARI_DATASETS_PATH``) at ``root`` inside the block (it reads the variable on each call)."""
     old = os.environ.get("MINARI_DATASETS_PATH")
     os.environ["MINARI_DATASETS_PATH"] = str(root)
@@ -341,7 +342,7 @@ def _minari_root(root: Path) -> Iterator[None]:
 def _ensure_namespace(root: Path) -> None:
     from minari.namespace import create_namespace, list_local_namespaces
 
-    with _minari_root(root):
+    with minari_root(root):
         if NAMESPACE not in list_local_namespaces():
             create_namespace(
                 NAMESPACE,
@@ -387,7 +388,7 @@ def _write_split(
     t0 = time.perf_counter()
     frames, successes, dataset, buffers = 0, 0, None, []
     try:
-        with _minari_root(staging_root):
+        with minari_root(staging_root):
             bar = tqdm(total=len(jobs), desc=did, unit="path", disable=not progress, dynamic_ncols=True)
             for i, path in enumerate(_iter_paths(jobs, workers)):
                 buffers.append(_episode_buffer(path, i))

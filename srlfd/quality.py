@@ -43,6 +43,7 @@ __all__ = [
     "representation_quality",
     "quality_from_module",
     "quality_on_dataset",
+    "dataset_quality_data",
     "BALLISTIC_TARGETS",
     "ballistic_probe_r2",
 ]
@@ -180,13 +181,13 @@ def quality_from_module(module: Any, max_fit: int = 20_000, max_eval: int = 10_0
     )
 
 
-def quality_on_dataset(
-    encoder: FrameEncoder, dataset: str, max_fit: int = 20_000, max_eval: int = 10_000
-) -> dict[str, Any]:
-    """:func:`representation_quality` of ``encoder`` on the demonstration dataset ``dataset`` (its training id,
-    ``srlfd/{experiment}-k{K}[-p{T}v{V}]-train-v0``; the validation split is the matching ``-val-`` id), with the
-    same bounded seeded subsets as the card's: fitted on ``max_fit`` training pairs, scored on ``max_eval``
-    validation pairs. Lets encoders trained on different demonstrations be compared on the same frames."""
+def dataset_quality_data(
+    dataset: str, image_shape: tuple[int, ...] = (64, 64, 3), max_fit: int = 20_000, max_eval: int = 10_000
+) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+    """The ``(train, val)`` samples :func:`representation_quality` takes, from the demonstration dataset
+    ``dataset`` (its training id, ``srlfd/{experiment}-k{K}[-p{T}v{V}]-train-v0``; the validation split is the
+    matching ``-val-`` id): the same bounded seeded subsets as the card's, ``max_fit`` training and ``max_eval``
+    validation pairs. Load once, measure several encoders on it."""
     from srlfd.datamodules.reacher import ReacherDemoDataModule
     from srlfd.demos import parse_dataset_id
 
@@ -196,12 +197,18 @@ def quality_on_dataset(
             f"{dataset!r} is not a demonstration training id; use e.g. srlfd/reacher-k16-train-v0 "
             "(`srlfd demos reacher` creates it)"
         )
-    dm = ReacherDemoDataModule(
-        dataset=dataset, tasks=info["tasks"], mode="images", image_shape=encoder.obs_shape
-    )
+    dm = ReacherDemoDataModule(dataset=dataset, tasks=info["tasks"], mode="images", image_shape=image_shape)
     dm.setup("fit")
+    return dm.quality_data("train", max_fit, seed=0), dm.quality_data("val", max_eval, seed=1)
+
+
+def quality_on_dataset(
+    encoder: FrameEncoder, dataset: str, max_fit: int = 20_000, max_eval: int = 10_000
+) -> dict[str, Any]:
+    """:func:`representation_quality` of ``encoder`` on :func:`dataset_quality_data`'s samples of ``dataset``.
+    Lets encoders trained on different demonstrations be compared on the same frames."""
     return representation_quality(
-        encoder, dm.quality_data("train", max_fit, seed=0), dm.quality_data("val", max_eval, seed=1)
+        encoder, *dataset_quality_data(dataset, encoder.obs_shape, max_fit, max_eval)
     )
 
 

@@ -131,11 +131,12 @@ def _quality(args: argparse.Namespace) -> int:
     from srlfd import registry
     from srlfd.errors import SrlfdError
     from srlfd.nn import FrameEncoder
-    from srlfd.quality import quality_on_dataset
+    from srlfd.quality import dataset_quality_data, representation_quality
 
     if args.max_fit <= 5 or args.max_eval <= 5:
         raise SrlfdError("--max-fit and --max-eval must exceed the 5 neighbours the read-outs use")
     results = []
+    samples: dict[tuple[str, tuple[int, ...]], tuple[dict[str, Any], dict[str, Any]]] = {}
     for name in args.names:
         encoder = registry.load_encoder(name, registry=args.registry)
         card = getattr(encoder, "card", {})
@@ -149,7 +150,10 @@ def _quality(args: argparse.Namespace) -> int:
         dataset = args.dataset or card.get("dataset_id")
         if not dataset:
             raise SrlfdError(f"{name}'s card names no dataset_id; pass --dataset srlfd/reacher-k16-train-v0")
-        results.append((name, dataset, quality_on_dataset(encoder, dataset, args.max_fit, args.max_eval)))
+        key = (dataset, tuple(encoder.obs_shape))
+        if key not in samples:  # several encoders on one dataset: load it once
+            samples[key] = dataset_quality_data(dataset, key[1], args.max_fit, args.max_eval)
+        results.append((name, dataset, representation_quality(encoder, *samples[key])))
     if args.json:
         print(json.dumps({name: {"dataset": d, **q} for name, d, q in results}, indent=2))
     else:
