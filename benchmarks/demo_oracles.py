@@ -1,17 +1,20 @@
 """Which demonstrations make SRLfD's φ keep the joint velocities? One oracle per call, then one report.
 
 ``python -m benchmarks.demo_oracles --oracle sac [--experiment reacher-noisy]`` generates the Reacher
-demonstrations of that oracle (K = 16, 238 + 60 paths per task, the zoo's goals and start seeds, in its own
-``$MINARI_DATASETS_PATH`` under ``--out``), fits SRLfD at state size ``--state-dim`` for ``--steps`` optimisation
-steps (the zoo config, its cosine schedule spread over the run) and measures the exported encoder's read-outs of
-the arm **on the same frames for every oracle**: the zoo's own dataset (the analytic oracle's,
-``srlfd/{experiment}-k16-train-v0`` in the user's ``$MINARI_DATASETS_PATH``, where ``srlfd demos reacher`` writes
-it), and on its own demonstrations beside the shipped PCA of the same size. Each step is skipped when its output
-exists, so calls accumulate; results go to ``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` and
-``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
+demonstrations of that oracle (K = 16, 238 + 60 paths per task, the zoo's goals and start seeds; ``srlfd demos
+reacher --oracle sac`` writes them under their own id, ``srlfd/{experiment}-k16-sac-train-v0``, in
+``$MINARI_DATASETS_PATH``), fits SRLfD at state size ``--state-dim`` for ``--steps`` optimisation steps (the zoo
+config, its cosine schedule spread over the run) and measures the exported encoder's read-outs of the arm **on
+the same frames for every oracle**: the zoo's own dataset (the analytic oracle's, ``srlfd/{experiment}-k16-train-v0``),
+and on its own demonstrations beside the shipped PCA of the same size. ``--sac-seeds N`` then trains SAC on that
+encoder (the zoo budget's SAC: 20 000 steps, seeds 0 … N−1), so the read-outs can be set against transfer. Each
+step is skipped when its output exists, so calls accumulate; results go to
+``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` (SAC summaries under
+``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``) and ``--report`` prints the tables of every
+committed result (``docs/notes/reacher-pretraining.md`` shows them).
 
-Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations and
-~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min).
+Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations,
+~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min) and ~12 min per SAC seed.
 """
 
 from __future__ import annotations
@@ -19,10 +22,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+from srlfd.budgets import REACHER_BUDGETS
+from srlfd.demos import dataset_id
+from srlfd.reproduce.reacher import format_cell, load_results
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "demo-oracles"
@@ -37,11 +45,22 @@ def slug(oracle: str) -> str:
 
 def common_dataset(experiment: str) -> str:
     """The zoo's training dataset of ``experiment`` (analytic oracle): the frames every encoder is measured on."""
-    return f"srlfd/{experiment}-k16-train-v0"
+    return own_dataset(experiment, "analytic")
+
+
+def own_dataset(experiment: str, oracle: str) -> str:
+    """The training id of ``oracle``'s demonstrations (the common one for the analytic oracle)."""
+    return dataset_id(experiment, 16, "train", oracle=oracle)
 
 
 def result_path(experiment: str, oracle: str, state_dim: int, steps: int) -> Path:
     return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}.json"
+
+
+def sac_results(experiment: str, oracle: str, state_dim: int, steps: int) -> Path:
+    """Where the study's SAC summaries go: ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
+    :func:`srlfd.reproduce.reacher.load_results` reads."""
+    return RESULTS / "sac" / result_path(experiment, oracle, state_dim, steps).stem
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -57,16 +76,24 @@ def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
     return f"{method}-{experiment}-s{state_dim}"
 
 
-def _pca_on_own_frames(experiment: str, state_dim: int, datasets: Path) -> dict[str, Any]:
+def _pca_on_own_frames(experiment: str, oracle: str, state_dim: int) -> dict[str, Any]:
     """The shipped PCA of the same size (fitted on the zoo's frames) measured on this oracle's frames, so the
     oracle's own-frame read-outs have a reference too."""
-    from srlfd.demos import minari_root
     from srlfd.quality import quality_on_dataset
     from srlfd.registry import load_encoder
 
-    with minari_root(datasets):
-        pca = load_encoder(_zoo_name("pca", experiment, state_dim))
-        return quality_on_dataset(pca, common_dataset(experiment))
+    pca = load_encoder(_zoo_name("pca", experiment, state_dim))
+    return quality_on_dataset(pca, own_dataset(experiment, oracle))
+
+
+def _paths(
+    oracle: str, steps: int, state_dim: int, out: Path, experiment: str
+) -> tuple[Path, str, Path, str]:
+    """(oracle folder, run tag, registry, encoder name) of one study: fits log to ``{folder}/pretrain-{tag}``,
+    export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``."""
+    folder = out / slug(oracle)
+    tag = f"{experiment}-s{state_dim}-{steps}"
+    return folder, tag, folder / f"registry-{tag}", _zoo_name("srlfd", experiment, state_dim)
 
 
 def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = "reacher") -> dict[str, Any]:
@@ -79,23 +106,19 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
     path = result_path(experiment, oracle, state_dim, steps)
     if path.is_file():  # committed: nothing to do
         return json.loads(path.read_text())
-    folder = out / slug(oracle)
-    datasets = folder / "minari"
-    demo_env = _env(MINARI_DATASETS_PATH=str(datasets))
     _run(
         [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", experiment, "--oracle", oracle,
          "--no-progress"],
-        demo_env,
+        _env(),
     )  # fmt: skip
-    tag = f"{experiment}-s{state_dim}-{steps}"
-    registry = folder / f"registry-{tag}"
-    name = _zoo_name("srlfd", experiment, state_dim)
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment)
     if not (registry / f"{name}.json").is_file():
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
+             f"--data.init_args.dataset={own_dataset(experiment, oracle)}",
              f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
              f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}"],
-            {**demo_env, "SRLFD_REGISTRY": str(registry)},
+            _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
     encoder = load_encoder(name, registry=registry)
     result = {
@@ -108,13 +131,45 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
         "own_dataset_quality": encoder.card.get("quality", {}),
         "common_dataset": common_dataset(experiment),
         "common_quality": quality_on_dataset(encoder, common_dataset(experiment)),
-        "pca_own_dataset_quality": _pca_on_own_frames(experiment, state_dim, datasets),
+        "own_dataset": own_dataset(experiment, oracle),
+        "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
         f"--steps {steps} --state-dim {state_dim}",
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
     return result
+
+
+def transfer(oracle: str, steps: int, state_dim: int, out: Path, experiment: str, seeds: int) -> Path:
+    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, each seed skipped when its
+    summary is committed; returns the results folder."""
+    budget = REACHER_BUDGETS["zoo"]
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment)
+    results = sac_results(experiment, oracle, state_dim, steps)
+    for seed in range(seeds):
+        dst = results / experiment / name / f"seed{seed}.json"
+        if dst.is_file():
+            continue
+        if not (registry / f"{name}.json").is_file():
+            raise SystemExit(
+                f"the encoder of this study is not in {registry} (its fit is not committed): delete "
+                f"{result_path(experiment, oracle, state_dim, steps)} and rerun to fit it again"
+            )
+        runs = folder / f"transfer-{tag}"
+        _run(
+            [sys.executable, "-m", "srlfd.cli", "transfer", "sac", "--encoder", name, "--experiment", experiment,
+             "--seed", str(seed), "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every),
+             "--eval-episodes", str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--no-progress"],
+            _env(SRLFD_REGISTRY=str(registry)),
+        )  # fmt: skip
+        summary = runs / "transfer" / experiment / name / f"seed{seed}" / "summary.json"
+        done = json.loads(summary.read_text())
+        if done.get("status") != "done" or int(done.get("timesteps_done", 0)) < budget.timesteps:
+            raise SystemExit(f"{summary}: the SAC run did not finish ({done.get('status')})")
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(summary, dst)
+    return results
 
 
 #: read-outs in the report: (header, quality key, targets summed; None = the key itself)
@@ -190,8 +245,38 @@ def report() -> str:
                 (_zoo_name("pca", experiment, r["state_dim"]) + " (shipped)", r["pca_own_dataset_quality"]),
             ):
                 lines.append(_row([r["oracle"], str(r["steps"]), label, *_cells(q)]))
+        lines += _transfer_rows(experiment, rs)
         lines.append("")
     return "\n".join(lines)
+
+
+def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
+    """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
+    cards' transfer results), as Table 1 prints a cell."""
+    from srlfd.registry import find_entry, read_card
+
+    rows = []
+    for r in rs:
+        folder = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"])
+        for cell in load_results(folder) if folder.is_dir() else []:
+            finals = [cell.finals[k] for k in sorted(cell.finals)]
+            label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {r['oracle']} demonstrations"
+            rows.append(_row([label, str(r["steps"]), f"{cell.timesteps}", format_cell(finals)]))
+    if not rows:
+        return []
+    for size in sorted({r["state_dim"] for r in rs}):
+        for method in ("srlfd", "pca"):
+            card = read_card(find_entry(_zoo_name(method, experiment, size)))
+            sac = (card.get("transfer") or {}).get("sac")
+            if sac:
+                finals = [float(v) for _, v in sorted(sac["per_seed"].items(), key=lambda kv: int(kv[0]))]
+                steps = str(card.get("global_step", "—"))
+                rows.append(
+                    _row([f"{card['name']} (shipped)", steps, str(sac["timesteps"]), format_cell(finals)])
+                )
+    header = ["encoder", "fit steps", "SAC steps", "final success rate"]
+    return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC, seeds 0 … n−1):", "",
+            _row(header), _row(["---"] * len(header)), *rows]  # fmt: skip
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -207,6 +292,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "demo-oracles", help="datasets, fits, logs"
     )
+    parser.add_argument(
+        "--sac-seeds",
+        type=int,
+        default=0,
+        help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC budget)",
+    )
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     args = parser.parse_args(argv)
     if not args.oracle and not args.report:
@@ -214,6 +305,11 @@ def main(argv: list[str] | None = None) -> int:
     for oracle in args.oracle:
         r = study(oracle, args.steps, args.state_dim, args.out, args.experiment)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
+        if args.sac_seeds > 0:
+            folder = transfer(oracle, args.steps, args.state_dim, args.out, args.experiment, args.sac_seeds)
+            for cell in load_results(folder):
+                finals = [cell.finals[k] for k in sorted(cell.finals)]
+                print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)
     if args.report:
         print(report(), end="")
     return 0

@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from srlfd.demos import PAPER_PATHS, DemoArrays, parse_dataset_id
+from srlfd.demos import PAPER_PATHS, DemoArrays, id_command, oracle_slug, parse_dataset_id
 from srlfd.errors import SrlfdError
 
 __all__ = [
@@ -57,19 +57,13 @@ def val_dataset_id(train_id: str) -> str:
 
 
 def demos_command(dataset_id: str) -> str:
-    """The ``srlfd demos`` command that creates ``dataset_id`` (``srlfd/{experiment}-k{K}[-p{T}v{V}]-{split}-v0``;
-    without ``-p{T}v{V}``, the paper's 238 + 60 paths per task, the command's defaults)."""
-    spec = parse_dataset_id(dataset_id)
-    if spec is None:
-        return "srlfd demos reacher --help"
-    cmd = f"srlfd demos reacher --experiment {spec['experiment']} --tasks {spec['tasks']}"
-    if (spec["train_paths"], spec["val_paths"]) != PAPER_PATHS:
-        cmd += f" --train-paths {spec['train_paths']} --val-paths {spec['val_paths']}"
-    return cmd
+    """The ``srlfd demos`` command that creates ``dataset_id`` (:func:`srlfd.demos.id_command`; ``srlfd demos
+    reacher --help`` for an id it did not write)."""
+    return id_command(dataset_id) or "srlfd demos reacher --help"
 
 
 def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
-    """Refuse a dataset whose ``srlfd`` metadata (experiment, tasks, split, paths per task) is not what its id
+    """Refuse a dataset whose ``srlfd`` metadata (experiment, tasks, split, paths per task, oracle) is not what its id
     ``did`` promises (e.g. a 2-path smoke dataset written under the paper's id by an older srlfd). Ids that are not
     ``srlfd demos`` ids, and datasets without that metadata (in-memory arrays), are not checked."""
     spec = parse_dataset_id(did)
@@ -82,6 +76,8 @@ def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
         "paths_per_task": spec[f"{spec['split']}_paths"],
     }
     wrong = {k: v for k, v in promised.items() if k in metadata and metadata[k] != v}
+    if "oracle" in metadata and oracle_slug(metadata["oracle"]) != oracle_slug(spec["oracle"]):
+        wrong["oracle"] = spec["oracle"]
     if wrong:
         label = {"paths_per_task": "paths per task"}
         found = ", ".join(f"{metadata[k]!r} {label.get(k, k)}" for k in wrong)
@@ -90,7 +86,7 @@ def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
         raise SrlfdError(
             f"dataset {did!r} holds {found} but its id promises {expected}{paper}, so it was written under the "
             f"wrong id (by an older srlfd): regenerate it with `{demos_command(did)} --overwrite` (datasets of "
-            "other sizes now get ids of their own, srlfd/<experiment>-k<K>-p<T>v<V>-<split>-v0)"
+            "other sizes and oracles now get ids of their own, srlfd/<experiment>-k<K>[-p<T>v<V>][-<oracle>]-<split>-v0)"
         )
 
 
@@ -275,9 +271,10 @@ class ReacherDemoDataModule(L.LightningDataModule):
     """Reacher demonstrations (``srlfd demos reacher``) loaded once into memory as uint8 tensors.
 
     Args:
-        dataset: training dataset id, ``srlfd/{experiment}-k{K}-train-v0`` (Minari, see ``srlfd demos``; smaller
-            datasets than the paper's 238 + 60 paths per task: ``srlfd/{experiment}-k{K}-p{T}v{V}-train-v0``). The
-            datasets' metadata (experiment, tasks, split, paths per task) must be what the id promises.
+        dataset: training dataset id, ``srlfd/{experiment}-k{K}-train-v0`` (Minari, see ``srlfd demos``; other
+            sizes than the paper's 238 + 60 paths per task: ``srlfd/{experiment}-k{K}-p{T}v{V}-train-v0``; other
+            oracles than the analytic one: ``srlfd/{experiment}-k{K}-{oracle}-train-v0``, e.g. ``-sac-``). The
+            datasets' metadata (experiment, tasks, split, paths per task, oracle) must be what the id promises.
         val_dataset: validation dataset id; default: ``dataset`` with ``-train-`` replaced by ``-val-``.
         tasks: K, the number of oracles / heads; must match the dataset.
         batch_per_task: transitions per head in every pairs-mode step (paper: 64).

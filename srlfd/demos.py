@@ -6,9 +6,11 @@ split is one Minari dataset::
 
     srlfd/{experiment}-k{K}-train-v0      srlfd/{experiment}-k{K}-val-v0                 (the paper's 238 + 60)
     srlfd/{experiment}-k{K}-p{T}v{V}-train-v0   srlfd/{experiment}-k{K}-p{T}v{V}-val-v0   (any other T + V)
+    srlfd/{experiment}-k{K}[-p{T}v{V}]-{oracle}-{split}-v0                                (any oracle but the analytic one)
 
 (e.g. ``srlfd/reacher-k16-train-v0``; a smoke run's 2 + 1 paths per task are ``srlfd/reacher-k16-p2v1-train-v0``,
-so a small dataset never sits under the paper's id), under ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``). Every
+so a small dataset never sits under the paper's id; the SAC oracle's are ``srlfd/reacher-k16-sac-train-v0``, so
+two oracles' demonstrations live side by side: :func:`oracle_slug`), under ``$MINARI_DATASETS_PATH`` (default ``~/.minari/datasets``). Every
 step's observation is a ``Dict`` of ``pixels`` (uint8 H×W×3, stored losslessly: no JPEG), ``state`` (float32
 (θ1, θ̇1, θ2, θ̇2)), ``goal`` (float32 (x, y) m) and ``task`` (int64 id in [0, K)); actions are the oracle's
 float32 torques in [−1, 1]. The dataset metadata (``metadata["srlfd"]``) records the oracle, the seeds, the task
@@ -57,6 +59,9 @@ __all__ = [
     "PAPER_PATHS",
     "parse_dataset_id",
     "minari_root",
+    "oracle_slug",
+    "oracle_from_slug",
+    "id_command",
 ]
 
 SPLITS = ("train", "val")
@@ -66,8 +71,9 @@ EXPERIMENTS = ("reacher", "reacher-noisy")
 PAPER_PATHS = (238, 60)
 _ID_RE = re.compile(
     r"srlfd/(?P<experiment>reacher(?:-noisy)?)-k(?P<tasks>[0-9]+)"
-    r"(?:-p(?P<train>[0-9]+)v(?P<val>[0-9]+))?-(?P<split>train|val)-v0"
+    r"(?:-p(?P<train>[0-9]+)v(?P<val>[0-9]+))?(?:-(?P<oracle>(?!p[0-9])[A-Za-z][A-Za-z0-9_]*))?-(?P<split>train|val)-v0"
 )
+_POLE_SLUG = re.compile(r"analytic_([0-9]+)_([0-9]+)")
 _STAGING = ".srlfd-staging"  # hidden: Minari's listing skips dot-folders
 
 
@@ -112,16 +118,51 @@ class DemoArrays:
 
 
 # ---------------------------------------------------------------------------------------------- names
+def oracle_slug(oracle: str) -> str:
+    """The id segment naming ``oracle`` (Minari ids allow ``[-_A-Za-z0-9]`` only): ``""`` for the analytic oracle
+    (the plain ids), ``"sac"`` for ``sac`` / ``reacher-sac``, ``"analytic_0_8"`` for ``analytic:0.8``; any other
+    registry name with its non-alphanumeric characters as ``_``."""
+    name = str(oracle).strip()
+    if name.startswith("analytic:"):  # the pole as AnalyticOracle names it: analytic:0.80 = analytic:0.8
+        with contextlib.suppress(ValueError):
+            pole = float(name.split(":", 1)[1])
+            name = "analytic" if pole == 0.5 else f"analytic:{pole:g}"
+    if name in ("", "analytic"):
+        return ""
+    if name in ("sac", "reacher-sac"):
+        return "sac"
+    slug = re.sub(r"[^A-Za-z0-9]+", "_", name).strip("_")
+    if not slug or not slug[0].isalpha() or re.match(r"p[0-9]", slug):
+        raise SrlfdError(
+            f"oracle {oracle!r}: an oracle name must start with a letter, and not p<digit> (it names the dataset "
+            "id, where -p<T>v<V> is the size)"
+        )
+    return slug
+
+
+def oracle_from_slug(slug: str | None) -> str:
+    """The ``--oracle`` value an id segment stands for (the inverse of :func:`oracle_slug` for ``analytic``,
+    ``analytic:POLE`` and ``sac``; other registry names come back with ``_`` where they may have had ``-``)."""
+    if not slug:
+        return "analytic"
+    m = _POLE_SLUG.fullmatch(slug)
+    if m:
+        return f"analytic:{m[1]}.{m[2]}"
+    return slug
+
+
 def dataset_id(
     experiment: str,
     tasks: int,
     split: str,
     train_paths: int = PAPER_PATHS[0],
     val_paths: int = PAPER_PATHS[1],
+    oracle: str = "analytic",
 ) -> str:
     """The Minari id of one split: ``srlfd/{experiment}-k{tasks}-{split}-v0`` for the paper's 238 + 60 paths per
-    task, ``srlfd/{experiment}-k{tasks}-p{train_paths}v{val_paths}-{split}-v0`` for any other sizes (both splits
-    carry both sizes, so the validation id follows from the training one)."""
+    task of the analytic oracle, with ``-p{train_paths}v{val_paths}`` for any other sizes (both splits carry both
+    sizes, so the validation id follows from the training one) and ``-{oracle_slug(oracle)}`` for any other
+    oracle (``srlfd/reacher-k16-sac-train-v0``)."""
     if experiment not in EXPERIMENTS:
         raise SrlfdError(f"unknown experiment {experiment!r}: demonstrations exist for {list(EXPERIMENTS)}")
     if split not in SPLITS:
@@ -133,12 +174,13 @@ def dataset_id(
     size = (
         "" if (int(train_paths), int(val_paths)) == PAPER_PATHS else f"-p{int(train_paths)}v{int(val_paths)}"
     )
-    return f"{NAMESPACE}/{experiment}-k{int(tasks)}{size}-{split}-v0"
+    by = oracle_slug(oracle)
+    return f"{NAMESPACE}/{experiment}-k{int(tasks)}{size}{'-' + by if by else ''}-{split}-v0"
 
 
 def parse_dataset_id(did: str) -> dict[str, Any] | None:
-    """What a demonstration id promises: ``{"experiment", "tasks", "train_paths", "val_paths", "split"}``, or
-    None if ``did`` is not an ``srlfd demos`` id (the inverse of :func:`dataset_id`)."""
+    """What a demonstration id promises: ``{"experiment", "tasks", "train_paths", "val_paths", "split",
+    "oracle"}``, or None if ``did`` is not an ``srlfd demos`` id (the inverse of :func:`dataset_id`)."""
     m = _ID_RE.fullmatch(did)
     if m is None:
         return None
@@ -149,7 +191,22 @@ def parse_dataset_id(did: str) -> dict[str, Any] | None:
         "train_paths": int(m["train"]) if sized else PAPER_PATHS[0],
         "val_paths": int(m["val"]) if sized else PAPER_PATHS[1],
         "split": m["split"],
+        "oracle": oracle_from_slug(m["oracle"]),
     }
+
+
+def id_command(did: str) -> str | None:
+    """The shortest ``srlfd demos reacher …`` command that creates ``did`` (defaults left out), or None if ``did``
+    is not an ``srlfd demos`` id."""
+    spec = parse_dataset_id(did)
+    if spec is None:
+        return None
+    cmd = f"srlfd demos reacher --experiment {spec['experiment']} --tasks {spec['tasks']}"
+    if (spec["train_paths"], spec["val_paths"]) != PAPER_PATHS:
+        cmd += f" --train-paths {spec['train_paths']} --val-paths {spec['val_paths']}"
+    if spec["oracle"] != "analytic":
+        cmd += f" --oracle {spec['oracle']}"
+    return cmd
 
 
 def demo_command(
@@ -191,14 +248,13 @@ def _dataset_dir(did: str, root: Path | None = None) -> Path:
 
 
 def _missing_message(did: str) -> str:
-    m = parse_dataset_id(did)
     where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
-    if m:
-        cmd = demo_command(m["experiment"], m["tasks"], m["train_paths"], m["val_paths"])
+    cmd = id_command(did)
+    if cmd:
         return f"no demonstration dataset {did!r} under {where}: create it with `{cmd}`"
     return (
         f"no dataset {did!r} under {where}; demonstration ids read "
-        f"srlfd/<experiment>-k<K>[-p<T>v<V>]-<train|val>-v0, created by `{demo_command()}`"
+        f"srlfd/<experiment>-k<K>[-p<T>v<V>][-<oracle>]-<train|val>-v0, created by `{demo_command()}`"
     )
 
 
@@ -458,7 +514,8 @@ def generate_demos(
     command: str | None = None,
 ) -> list[str]:
     """Generate (or finish generating) the train and val datasets of ``experiment``; returns their ids
-    (:func:`dataset_id`: the plain ids for the paper's 238 + 60 paths per task, ``-p{T}v{V}`` ids otherwise).
+    (:func:`dataset_id`: the plain ids for the paper's 238 + 60 paths per task of the analytic oracle, ``-p{T}v{V}``
+    for other sizes, ``-{oracle}`` for other oracles).
 
     Args:
         experiment: ``"reacher"`` or ``"reacher-noisy"`` (pixel noise σ = 10 and the ball distractor).
@@ -493,7 +550,7 @@ def generate_demos(
     for split, n_paths in (("train", train_paths), ("val", val_paths)):
         if n_paths == 0:
             continue
-        did = dataset_id(experiment, tasks, split, train_paths, val_paths)
+        did = dataset_id(experiment, tasks, split, train_paths, val_paths, oracle)
         meta = {
             "experiment": experiment,
             "split": split,

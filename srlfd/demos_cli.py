@@ -18,6 +18,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="generate the Reacher demonstrations (train + val Minari datasets)",
         description="Generate the Reacher demonstrations: K oracle policies (one per goal) rendered to 64x64 frames, "
         "written as two Minari datasets (train, val) under $MINARI_DATASETS_PATH (default ~/.minari/datasets). "
+        "Ids: srlfd/{experiment}-k{K}-{train,val}-v0 for the paper's size of the analytic oracle; other sizes add "
+        "-p{T}v{V}, other oracles their name (srlfd/reacher-k16-sac-train-v0). "
         "The paper's size (16 tasks, 238 + 60 paths) takes ~5 min per experiment on one core (measured: 4.6 min, noisy).",
         formatter_class=HelpFormatter,
     )

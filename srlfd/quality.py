@@ -185,7 +185,7 @@ def dataset_quality_data(
     dataset: str, image_shape: tuple[int, ...] = (64, 64, 3), max_fit: int = 20_000, max_eval: int = 10_000
 ) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
     """The ``(train, val)`` samples :func:`representation_quality` takes, from the demonstration dataset
-    ``dataset`` (its training id, ``srlfd/{experiment}-k{K}[-p{T}v{V}]-train-v0``; the validation split is the
+    ``dataset`` (its training id, ``srlfd/{experiment}-k{K}[-p{T}v{V}][-{oracle}]-train-v0``; the validation split is the
     matching ``-val-`` id): the same bounded seeded subsets as the card's, ``max_fit`` training and ``max_eval``
     validation pairs. Load once, measure several encoders on it."""
     from srlfd.datamodules.reacher import ReacherDemoDataModule

@@ -107,8 +107,10 @@ def test_interrupted_run_leaves_nothing_and_rerun_finishes(minari_root, monkeypa
 def test_missing_dataset_names_the_command(minari_root):
     with pytest.raises(SrlfdError, match=r"srlfd demos reacher --experiment reacher-noisy --tasks 16"):
         demos.load_demos("srlfd/reacher-noisy-k16-train-v0")
-    with pytest.raises(SrlfdError, match=r"--tasks 16 --train-paths 2 --val-paths 1 "):
+    with pytest.raises(SrlfdError, match=r"--tasks 16 --train-paths 2 --val-paths 1`"):
         demos.load_demos("srlfd/reacher-k16-p2v1-val-v0")
+    with pytest.raises(SrlfdError, match=r"--tasks 16 --oracle analytic:0.8`"):
+        demos.load_demos("srlfd/reacher-k16-analytic_0_8-train-v0")
     with pytest.raises(SrlfdError, match="srlfd demos"):
         demos.load_demos("someone/else-v0")
 
@@ -169,12 +171,42 @@ def test_ids_round_trip_and_only_the_paper_size_is_plain():
     ):
         did = demos.dataset_id(*args)
         assert demos.parse_dataset_id(did) == dict(
-            zip(("experiment", "tasks", "split", "train_paths", "val_paths"), args, strict=True)
+            zip(("experiment", "tasks", "split", "train_paths", "val_paths"), args, strict=True),
+            oracle="analytic",
         )
     assert demos.dataset_id("reacher", 16, "train", 2, 1) == "srlfd/reacher-k16-p2v1-train-v0"
     assert demos.dataset_id("reacher", 16, "train", 238, 59) == "srlfd/reacher-k16-p238v59-train-v0"
     for bad in ("srlfd/reacher-k16-train-v0\n", "srlfd/reacher-k16-p2-train-v0", "x/reacher-k16-train-v0"):
         assert demos.parse_dataset_id(bad) is None
+
+
+def test_ids_name_every_oracle_but_the_analytic_one():
+    """Two oracles' demonstrations get two ids, so they live side by side under one ``$MINARI_DATASETS_PATH``."""
+    assert demos.dataset_id("reacher", 16, "train", oracle="analytic") == "srlfd/reacher-k16-train-v0"
+    assert demos.dataset_id("reacher", 16, "train", oracle="analytic:0.5") == "srlfd/reacher-k16-train-v0"
+    assert demos.dataset_id("reacher", 16, "train", oracle="sac") == "srlfd/reacher-k16-sac-train-v0"
+    assert demos.dataset_id("reacher", 16, "val", oracle="reacher-sac") == "srlfd/reacher-k16-sac-val-v0"
+    pole = demos.dataset_id("reacher-noisy", 16, "train", 2, 1, oracle="analytic:0.80")
+    assert pole == "srlfd/reacher-noisy-k16-p2v1-analytic_0_8-train-v0"
+    for oracle in ("analytic", "sac", "analytic:0.8"):
+        for size in ((238, 60), (2, 1)):
+            did = demos.dataset_id("reacher", 4, "train", *size, oracle=oracle)
+            assert demos.parse_dataset_id(did)["oracle"] == oracle
+            assert minari_id_ok(did)
+    assert demos.id_command("srlfd/reacher-k16-sac-train-v0") == (
+        "srlfd demos reacher --experiment reacher --tasks 16 --oracle sac"
+    )
+    assert demos.id_command("srlfd/other-k16-train-v0") is None
+    for bad in ("9lives", "p2v1"):
+        with pytest.raises(SrlfdError, match="must start with a letter"):
+            demos.dataset_id("reacher", 16, "train", oracle=bad)
+
+
+def minari_id_ok(did: str) -> bool:
+    from minari.dataset.minari_dataset import parse_dataset_id
+
+    namespace, name, version = parse_dataset_id(did)
+    return (namespace, version) == ("srlfd", 0) and "/" not in name
 
 
 def test_smoke_reproduction_trains_on_its_own_small_dataset(tmp_path):

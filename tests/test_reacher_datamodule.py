@@ -148,6 +148,45 @@ def test_dataset_metadata_must_match_what_its_id_promises(demos):
     assert val_dataset_id(small) == f"srlfd/reacher-k{K}-p2v1-val-v0"
 
 
+def test_dataset_of_another_oracle_is_refused_under_the_analytic_id(demos):
+    """Demonstrations of the SAC oracle written under the plain id (as srlfd wrote them before ids named their
+    oracle) are refused with the command that rewrites them under ``-sac-``; under their own id they load."""
+    train, val = demos
+
+    def meta(arrays, split, paths, oracle):
+        fields = {
+            "experiment": "reacher",
+            "tasks": K,
+            "split": split,
+            "paths_per_task": paths,
+            "oracle": oracle,
+        }
+        return dataclasses.replace(arrays, metadata=fields)
+
+    def dm(did, oracle):
+        return ReacherDemoDataModule.from_arrays(
+            meta(train, "train", 2, oracle),
+            meta(val, "val", 1, oracle),
+            dataset=did,
+            val_dataset=val_dataset_id(did),
+            tasks=K,
+            image_shape=(32, 32, 3),
+        )
+
+    own = f"srlfd/reacher-k{K}-p2v1-sac-train-v0"
+    dm(own, "sac").setup("fit")
+    dm(own, "reacher-sac").setup("fit")  # the registry name of the same oracle
+    dm(f"srlfd/reacher-k{K}-p2v1-train-v0", "analytic").setup("fit")
+    with pytest.raises(
+        SrlfdError, match=r"holds 'sac' oracle but its id promises 'analytic'.*--oracle sac|--train-paths 2"
+    ):
+        dm(f"srlfd/reacher-k{K}-p2v1-train-v0", "sac").setup("fit")
+    with pytest.raises(SrlfdError, match=r"holds 'analytic' oracle but its id promises 'sac'"):
+        dm(own, "analytic").setup("fit")
+    assert val_dataset_id(own) == f"srlfd/reacher-k{K}-p2v1-sac-val-v0"
+    assert demos_command(own).endswith("--train-paths 2 --val-paths 1 --oracle sac")
+
+
 def test_missing_dataset_names_the_demos_command(tmp_path, monkeypatch):
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path))
     dm = ReacherDemoDataModule(dataset="srlfd/reacher-noisy-k5-train-v0", tasks=5)

@@ -65,7 +65,8 @@ def test_zoo_quality_on_the_cards_own_dataset_reproduces_the_card(tiny_fit, caps
 def test_zoo_quality_on_other_demonstrations_and_as_a_table(tiny_fit, capsys):
     from srlfd.demos import generate_demos
 
-    generate_demos("reacher", tasks=2, train_paths=3, val_paths=1, seed=5, oracle="analytic:0.8")
+    (did, _) = generate_demos("reacher", tasks=2, train_paths=3, val_paths=1, seed=5, oracle="analytic:0.8")
+    assert did == "srlfd/reacher-k2-p3v1-analytic_0_8-train-v0"  # the id names its oracle
     assert (
         main(
             [
@@ -75,7 +76,7 @@ def test_zoo_quality_on_other_demonstrations_and_as_a_table(tiny_fit, capsys):
                 "--registry",
                 "registry",
                 "--dataset",
-                "srlfd/reacher-k2-p3v1-train-v0",
+                did,
             ]
         )
         == 0
@@ -83,7 +84,7 @@ def test_zoo_quality_on_other_demonstrations_and_as_a_table(tiny_fit, capsys):
     header, row = capsys.readouterr().out.splitlines()
     assert header.split()[:3] == ["name", "dataset", "knn_mse"]
     cells = row.split()
-    assert cells[:2] == [tiny_fit, "srlfd/reacher-k2-p3v1-train-v0"]
+    assert cells[:2] == [tiny_fit, did]
     values = [float(c) for c in cells[2:]]
     assert values[0] == pytest.approx(sum(values[1:7]), abs=4e-3)  # per-target KNN-MSE sums to the total
 

@@ -550,7 +550,9 @@ def load_results(results: Path, last: int = 1, timesteps: int | None = None) -> 
     )
 
 
-def _fmt_cell(values: list[float]) -> str:
+def format_cell(values: list[float]) -> str:
+    """Final success rates of one configuration (one per seed) as Table 1 prints them: mean ± std, and from
+    :data:`MIN_SEEDS_FOR_INTERVALS` seeds on the 95 % bootstrap interval and the IQM."""
     m, sd = float(np.mean(values)), float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
     if len(values) < MIN_SEEDS_FOR_INTERVALS:
         return f"{m:.3f} ± {sd:.3f} (n={len(values)})" if len(values) > 1 else f"{m:.3f} (n=1)"
@@ -573,7 +575,7 @@ def table1(cells: list[Cell]) -> str:
             if method == "ground-truth" and e == "reacher-noisy":
                 row.append("= clean (no pixels)")
             elif e in by_exp:
-                row.append(_fmt_cell(list(by_exp[e].finals.values())))
+                row.append(format_cell(list(by_exp[e].finals.values())))
             else:
                 row.append("—")
             row.append(f"{paper[e][0]:.3g} ± {paper[e][1]:.2g}" if e in paper else "—")
