@@ -270,7 +270,7 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
             sac = (card.get("transfer") or {}).get("sac")
             if sac:
                 finals = [float(v) for _, v in sorted(sac["per_seed"].items(), key=lambda kv: int(kv[0]))]
-                steps = str(card.get("global_step", "—"))
+                steps = str(card.get("global_step") or "—")  # PCA: fitted in one pass, no steps
                 rows.append(
                     _row([f"{card['name']} (shipped)", steps, str(sac["timesteps"]), format_cell(finals)])
                 )
