@@ -28,12 +28,17 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from srlfd.budgets import REACHER_BUDGETS
 from srlfd.demos import dataset_id
 from srlfd.reproduce.reacher import format_cell, load_results
+from srlfd.stats import bootstrap_diff
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "demo-oracles"
+ZOO_RESULTS = ROOT / "results" / "reacher-zoo"
+"""The SAC summaries of the shipped zoo (``srlfd reproduce reacher --budget zoo``), for the shipped rows."""
 EXPERIMENTS = ("reacher", "reacher-noisy")
 STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 
@@ -250,32 +255,58 @@ def report() -> str:
     return "\n".join(lines)
 
 
+def _per_seed(cell: Any) -> tuple[list[float], list[float]]:
+    """(final success rate, mean success rate over every evaluation of the run) per seed of a result cell; the
+    second is the area under the learning curve, which separates encoders that learn faster but end level."""
+    seeds = sorted(cell.finals)
+    return [cell.finals[k] for k in seeds], [float(np.mean(cell.curves[k][1])) for k in seeds]
+
+
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
     """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
-    cards' transfer results), as Table 1 prints a cell."""
+    runs in :data:`ZOO_RESULTS`, the summaries their cards' transfer fields come from), as Table 1 prints a cell,
+    with each study's difference to the shipped SRLfD (bootstrap interval)."""
     from srlfd.registry import find_entry, read_card
 
-    rows = []
+    zoo = (
+        {(c.experiment, c.method, c.size): c for c in load_results(ZOO_RESULTS)}
+        if ZOO_RESULTS.is_dir()
+        else {}
+    )
+    studies = []
     for r in rs:
         folder = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"])
         for cell in load_results(folder) if folder.is_dir() else []:
-            finals = [cell.finals[k] for k in sorted(cell.finals)]
             label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {r['oracle']} demonstrations"
-            rows.append(_row([label, str(r["steps"]), f"{cell.timesteps}", format_cell(finals)]))
-    if not rows:
+            studies.append((label, str(r["steps"]), cell))
+    if not studies:
         return []
-    for size in sorted({r["state_dim"] for r in rs}):
+    shipped = {}
+    for size in sorted({c.size for _, _, c in studies}):
         for method in ("srlfd", "pca"):
             card = read_card(find_entry(_zoo_name(method, experiment, size)))
-            sac = (card.get("transfer") or {}).get("sac")
-            if sac:
-                finals = [float(v) for _, v in sorted(sac["per_seed"].items(), key=lambda kv: int(kv[0]))]
-                steps = str(card.get("global_step") or "—")  # PCA: fitted in one pass, no steps
-                rows.append(
-                    _row([f"{card['name']} (shipped)", steps, str(sac["timesteps"]), format_cell(finals)])
+            cell = zoo.get((experiment, method, size))
+            if cell is not None and cell.encoder_sha256 == {card.get("sha256")}:
+                shipped[(method, size)] = (
+                    f"{card['name']} (shipped)",
+                    str(card.get("global_step") or "—"),
+                    cell,
                 )
-    header = ["encoder", "fit steps", "SAC steps", "final success rate"]
-    return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC, seeds 0 … n−1):", "",
+    rows = []
+    for label, steps, cell in [*studies, *shipped.values()]:
+        finals, means = _per_seed(cell)
+        base = shipped.get(("srlfd", cell.size))
+        diffs = ["—", "—"]
+        if base is not None and base[2] is not cell:
+            b_finals, b_means = _per_seed(base[2])
+            diffs = [str(bootstrap_diff(finals, b_finals)), str(bootstrap_diff(means, b_means))]
+        rows.append(
+            _row([label, steps, str(cell.timesteps), format_cell(finals), format_cell(means), *diffs])
+        )
+    header = ["encoder", "fit steps", "SAC steps", "final success rate", "mean over the run",
+              "final − shipped SRLfD", "mean over the run − shipped SRLfD"]  # fmt: skip
+    return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC; mean over the run = mean success "
+            "rate of every evaluation, the area under the learning curve):", "",
             _row(header), _row(["---"] * len(header)), *rows]  # fmt: skip
 
 
