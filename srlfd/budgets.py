@@ -93,6 +93,10 @@ class ReacherBudget:
     """Extra ``srlfd fit`` arguments per method (``*`` = every method); only the smoke budget uses them."""
     sac_args: tuple[str, ...] = ()
     """Extra ``srlfd transfer sac`` arguments."""
+    oracle: str = "analytic"
+    """Oracle of the demonstrations every encoder is fitted on (``srlfd demos reacher --oracle``); with any other
+    than the analytic one the datasets have ids of their own (``…-k16-sac-train-v0``) and the shipped encoders,
+    fitted on the analytic oracle's, are never reused."""
 
     def encoders(self) -> list[tuple[str, int]]:
         """(method, size) of every encoder to fit, SAC configurations first."""

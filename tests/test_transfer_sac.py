@@ -355,6 +355,40 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
     assert "srlfd-reacher-s16: would run" in capsys.readouterr().out
 
 
+def test_reproduce_reacher_on_another_oracle_fits_everything_on_its_own_demonstrations(
+    tmp_path, monkeypatch, capsys
+):
+    """``--oracle sac``: demonstrations of that oracle under their own ids, every encoder refitted on them (the
+    shipped zoo's, fitted on the analytic oracle's, are not reused, and SAC looks encoders up in the
+    reproduction's registry only), in runs and results folders of their own."""
+    from srlfd.reproduce.reacher import BUDGETS, plan
+    from srlfd.reproduce.reacher_cli import resolve_budget
+
+    monkeypatch.chdir(tmp_path)
+    analytic = plan(BUDGETS["zoo"], 1, tmp_path / "r", 1, [], registry=tmp_path / "reg")
+    assert all(f.skip and "shipped in the zoo" in f.skip for f in analytic.fits)  # the real shipped zoo
+    sac = resolve_budget("zoo", None, None, oracle="sac")
+    p = plan(sac, 1, tmp_path / "r", 1, [], registry=tmp_path / "reg")
+    assert not any(f.skip for f in p.fits)
+    for f in p.fits:
+        dataset = [a for a in f.argv if a.startswith("--data.init_args.dataset=")]
+        assert dataset == [f"--data.init_args.dataset=srlfd/{f.experiment}-k16-sac-train-v0"]
+    for _label, argv, skip in p.demos:
+        assert argv[argv.index("--oracle") + 1] == "sac" and skip is None
+    ((_label, argv, _),) = p.oracle
+    assert argv[argv.index("--oracle") + 1] == "sac"
+    for j in p.sac:
+        assert ("--registry" in j.argv) == (j.method not in ("ground-truth", "raw-pixels"))
+        if "--registry" in j.argv:
+            assert j.argv[j.argv.index("--registry") + 1] == str(tmp_path / "reg")
+    assert _reproduce(["--budget", "smoke", "--oracle", "sac", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "runs/reproduce-reacher-smoke-sac/pretrain" in out
+    assert "--data.init_args.dataset=srlfd/reacher-k16-p2v1-sac-train-v0" in out
+    with pytest.raises(SrlfdError, match="must start with a letter"):
+        _reproduce(["--budget", "smoke", "--oracle", "p2", "--dry-run"])
+
+
 def test_reproduce_reacher_orders_fits_before_their_runs_and_headline_first(tmp_path, monkeypatch):
     from srlfd.reproduce.reacher import BUDGETS, plan
 

@@ -56,6 +56,7 @@ from srlfd.budgets import REACHER_PRETRAIN_NAME
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
 from srlfd.compare import read_scalars
+from srlfd.demos import dataset_id, oracle_slug
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.registry import method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
@@ -189,12 +190,25 @@ def _group(method: str, experiment: str, size: int) -> str:
     return f"raw-pixels-s{size}" if method == "raw-pixels" else f"{method}-{experiment}-s{size}"
 
 
-def _fit_skip(name: str, registry: Path) -> str | None:
-    """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget."""
+def oracle_log_name(budget: Budget) -> str:
+    """The log of the budget's oracle check (its existence marks the check done)."""
+    return f"oracle-{oracle_slug(budget.oracle) or 'analytic'}.log"
+
+
+def train_dataset(budget: Budget, experiment: str) -> str:
+    """The demonstration dataset the budget's encoders of ``experiment`` are fitted on (its training id)."""
+    return dataset_id(experiment, 16, "train", *budget.demo_paths, oracle=budget.oracle)
+
+
+def _fit_skip(name: str, registry: Path, own_demos: bool = False) -> str | None:
+    """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget
+    (never when ``own_demos``: the budget's oracle is not the one the shipped encoders were fitted on)."""
     try:
         return f"in the registry ({find_entry(name, registry=registry).parent})"
     except RegistryError:
         pass
+    if own_demos:
+        return None
     try:
         card = read_card(find_entry(name, registry=shipped_zoo()))
     except RegistryError:
@@ -223,13 +237,16 @@ def plan(
     jobs: list[Job] = []
     demos_needed: set[str] = set()
     fit_label: dict[tuple[str, str, int], str] = {}
+    own_demos = bool(oracle_slug(budget.oracle))
     for e in budget.experiments:
         for m, s in budget.encoders():
             name = f"{m}-{e}-s{s}"
-            skip = _fit_skip(name, registry)
+            skip = _fit_skip(name, registry, own_demos)
             if skip is None:
                 demos_needed.add(e)
             args = [*budget.fit_args.get(m, ()), *budget.fit_args.get("*", ())]
+            if own_demos:  # after the budget's own, so that this id wins
+                args.append(f"--data.init_args.dataset={train_dataset(budget, e)}")
             # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
             args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
             fit_label[(m, e, s)] = name
@@ -247,16 +264,16 @@ def plan(
                     result=results / "pretrain" / f"{name}.csv",
                 )
             )
-    oracle_log = logs / "oracle-analytic.log"
+    oracle_log = logs / oracle_log_name(budget)
     oracle = [
         (
-            "oracle analytic",
+            f"oracle {budget.oracle}",
             [
                 *_srlfd(),
                 "oracle",
                 "eval",
                 "--oracle",
-                "analytic",
+                budget.oracle,
                 "--experiment",
                 budget.experiments[0],
                 "--episodes",
@@ -281,6 +298,8 @@ def plan(
                 str(train_p),
                 "--val-paths",
                 str(val_p),
+                "--oracle",
+                budget.oracle,
                 "--workers",
                 str(workers),
                 "--no-progress",
@@ -299,7 +318,9 @@ def plan(
     if budget.ground_truth and "reacher" in budget.experiments:
         tiers[0].insert(min(len(tiers[0]), len(budget.experiments)), ("reacher", "ground-truth", 4))
     sac: list[Job] = [
-        _sac_job(budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)))
+        _sac_job(
+            budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)), registry if own_demos else None
+        )
         for tier in tiers
         for seed in range(seeds)
         for e, m, s in tier
@@ -315,10 +336,21 @@ def plan(
 
 
 def _sac_job(
-    budget: Budget, runs: Path, results: Path, e: str, m: str, s: int, seed: int, needs: str | None
+    budget: Budget,
+    runs: Path,
+    results: Path,
+    e: str,
+    m: str,
+    s: int,
+    seed: int,
+    needs: str | None,
+    registry: Path | None = None,
 ) -> Job:
+    """One SAC run; ``registry``: look the encoder up there only (never fall back to the shipped zoo)."""
     enc = m if m in SPECIAL else f"{m}-{e}-s{s}"
     more = ["--latent-dim", str(s // 2)] if m == "raw-pixels" else []
+    if registry is not None and m not in SPECIAL:
+        more += ["--registry", str(registry)]
     argv = [
         *_srlfd(),
         "transfer",
@@ -973,7 +1005,7 @@ def reproduce(
                     )
                     continue
                 log = logs / (
-                    "oracle-analytic.log" if title == "oracles" else f"{label.replace(' ', '-')}.log"
+                    oracle_log_name(budget) if title == "oracles" else f"{label.replace(' ', '-')}.log"
                 )
                 _run(label, argv, log, registry)
         todo = [j for j in p.jobs if not j.skip]

@@ -10,6 +10,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from srlfd.budgets import REACHER_BUDGETS, ReacherBudget
+from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
 __all__ = ["add_arguments", "run", "resolve_budget"]
@@ -94,6 +95,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "schedule `--sac-args '--train-freq 100 --gradient-steps 64'`; runs with other SAC settings are other "
         "runs, so give them their own --results and --runs",
     )
+    parser.add_argument(
+        "--oracle",
+        default="analytic",
+        help="oracle of the demonstrations every encoder is fitted on: analytic (the shipped zoo's), "
+        "analytic:POLE or sac; any other than analytic gets datasets of its own (srlfd/reacher-k16-sac-train-v0), "
+        "refits every encoder (the shipped ones are not reused) and defaults --runs and --results to "
+        "…-{budget}-{oracle}",
+    )
     parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
 
 
@@ -103,10 +112,12 @@ def resolve_budget(
     timesteps: int | None,
     ground_truth: bool = True,
     sac_args: list[str] | None = None,
+    oracle: str = "analytic",
 ) -> ReacherBudget:
     """Budget ``name`` narrowed to ``methods`` (``None``: all of them), with ``timesteps`` SAC steps per run
     (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args`` after the budget's own
-    ``srlfd transfer sac`` arguments. Raises on a method the budget lacks."""
+    ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s demonstrations. Raises on a method the
+    budget lacks."""
     budget = REACHER_BUDGETS[name]
     if methods:
         known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
@@ -126,17 +137,25 @@ def resolve_budget(
         budget = replace(budget, ground_truth=False)
     if sac_args:
         budget = replace(budget, sac_args=(*budget.sac_args, *sac_args))
+    if oracle != budget.oracle:
+        budget = replace(budget, oracle=oracle)
     return budget
 
 
 def run(args: argparse.Namespace) -> int:
     budget = resolve_budget(
-        args.budget, args.methods, args.timesteps, not args.no_ground_truth, shlex.split(args.sac_args)
+        args.budget,
+        args.methods,
+        args.timesteps,
+        not args.no_ground_truth,
+        shlex.split(args.sac_args),
+        args.oracle,
     )
     seeds = args.seeds or budget.seeds
     if seeds < 1 or args.jobs < 1:
         raise SrlfdError("--seeds and --jobs must be at least 1")
-    runs = Path(args.runs or f"runs/reproduce-reacher-{args.budget}")
+    tag = args.budget + (f"-{oracle_slug(args.oracle)}" if oracle_slug(args.oracle) else "")
+    runs = Path(args.runs or f"runs/reproduce-reacher-{tag}")
     from srlfd.reproduce.reacher import reproduce  # torch, Lightning: only once the command runs
 
     return reproduce(
@@ -145,7 +164,7 @@ def run(args: argparse.Namespace) -> int:
         seeds=seeds,
         jobs=args.jobs,
         runs=runs,
-        results=Path(args.results or f"results/reacher-{args.budget}"),
+        results=Path(args.results or f"results/reacher-{tag}"),
         registry=Path(args.registry) if args.registry else runs / "registry",
         cards=[Path(c) for c in args.cards] if args.cards is not None else None,
         report_only=args.report_only,
