@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import lightning.pytorch  # noqa: F401  (see below)
 import pytest
 import torch
+
+# Lightning adds a StreamHandler bound to the sys.stderr of the moment it is first imported. Imported here, that is
+# pytest's session-wide capture; imported first inside a test using capsys, it would be that test's stream, closed
+# afterwards, and every later in-process `srlfd fit` would print "--- Logging error ---" tracebacks to stderr.
 
 
 @pytest.fixture(autouse=True)
