@@ -61,3 +61,10 @@ def own_parser(command_module: ModuleType, argv: Sequence[str]) -> ModuleType | 
         return None
     module = importlib.import_module(table[argv[0]][0])
     return module if _owns_parser(module) else None
+
+
+def print_table(header: list[str], rows: list[list[str]]) -> None:
+    """Print ``rows`` under ``header`` as left-aligned columns two spaces apart (the CLI's plain tables)."""
+    widths = [max(len(x) for x in col) for col in zip(header, *rows, strict=False)]
+    for r in [header, *rows]:
+        print("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)))

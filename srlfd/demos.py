@@ -62,6 +62,7 @@ __all__ = [
     "oracle_slug",
     "oracle_from_slug",
     "id_command",
+    "list_datasets",
 ]
 
 SPLITS = ("train", "val")
@@ -606,6 +607,36 @@ def generate_demos(
             _write_split(did, jobs, meta, workers, progress, root)
         ids.append(did)
     return ids
+
+
+#: columns of :func:`list_datasets` (``srlfd demos list``)
+LIST_COLUMNS = (
+    "id",
+    "experiment",
+    "split",
+    "oracle",
+    "tasks",
+    "paths_per_task",
+    "episodes",
+    "steps",
+    "size_mb",
+)
+
+
+def list_datasets() -> list[dict[str, Any]]:
+    """Every ``srlfd demos`` dataset under ``$MINARI_DATASETS_PATH``, sorted by id: one row per split with
+    :data:`LIST_COLUMNS` (``size_mb`` on disk; ``oracle`` as its metadata records it). Other folders are
+    skipped."""
+    root = _datasets_root() / NAMESPACE
+    rows = []
+    for folder in sorted(root.iterdir()) if root.is_dir() else []:
+        did = f"{NAMESPACE}/{folder.name}"
+        if parse_dataset_id(did) is None or not (folder / "data").is_dir():
+            continue
+        info = dataset_info(did)
+        size = sum(f.stat().st_size for f in folder.rglob("*") if f.is_file()) / 2**20
+        rows.append({**{k: info.get(k) for k in LIST_COLUMNS}, "size_mb": round(size, 1)})
+    return rows
 
 
 def dataset_info(did: str) -> dict[str, Any]:

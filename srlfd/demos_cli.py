@@ -5,9 +5,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 
 from srlfd import demos
-from srlfd._subcommands import HelpFormatter
+from srlfd._subcommands import HelpFormatter, print_table
 from srlfd.runs import invocation
 
 
@@ -43,6 +44,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     r.add_argument("--registry", default=None, help="registry folder holding the SAC oracle")
     r.add_argument("--overwrite", action="store_true", help="replace existing datasets")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sub.add_parser(
+        "list",
+        help="list the demonstration datasets under $MINARI_DATASETS_PATH (id, oracle, sizes)",
+        description="One row per split: id, experiment, split, oracle, tasks, paths per task, episodes, steps, "
+        "size on disk (MB).",
+    )
     info = sub.add_parser("info", help="print a demonstration dataset's metadata as JSON")
     info.add_argument("dataset", help="e.g. srlfd/reacher-k16-train-v0 or srlfd/reacher-k16-p2v1-val-v0")
 
@@ -50,6 +57,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     if args.action == "info":
         print(json.dumps(demos.dataset_info(args.dataset), indent=2))
+        return 0
+    if args.action == "list":
+        rows = demos.list_datasets()
+        if not rows:
+            where = os.environ.get("MINARI_DATASETS_PATH", "~/.minari/datasets")
+            print(f"no demonstration datasets under {where}; create them with `{demos.demo_command()}`")
+            return 0
+        print_table(list(demos.LIST_COLUMNS), [[str(r[c]) for c in demos.LIST_COLUMNS] for r in rows])
         return 0
     ids = demos.generate_demos(
         args.experiment,

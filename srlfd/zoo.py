@@ -8,6 +8,8 @@ import json
 import sys
 from typing import Any
 
+from srlfd._subcommands import print_table
+
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
 TABLE_METRICS = (
     "val/tracking_error",
@@ -121,12 +123,6 @@ def quality_rows(results: list[tuple[str, str, dict[str, Any]]]) -> tuple[list[s
     return header, rows
 
 
-def _print_table(header: list[str], rows: list[list[str]]) -> None:
-    widths = [max(len(x) for x in col) for col in zip(header, *rows, strict=False)]
-    for r in [header, *rows]:
-        print("  ".join(x.ljust(w) for x, w in zip(r, widths, strict=True)))
-
-
 def _quality(args: argparse.Namespace) -> int:
     from srlfd import registry
     from srlfd.errors import SrlfdError
@@ -157,7 +153,7 @@ def _quality(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({name: {"dataset": d, **q} for name, d, q in results}, indent=2))
     else:
-        _print_table(*quality_rows(results))
+        print_table(*quality_rows(results))
     return 0
 
 
@@ -180,5 +176,5 @@ def run(args: argparse.Namespace) -> int:
     if not rows:
         print("no encoders found (search path: $SRLFD_REGISTRY, ./checkpoints, the shipped zoo)")
         return 0
-    _print_table(header, rows)
+    print_table(header, rows)
     return 0

@@ -260,3 +260,27 @@ def test_fit_refuses_a_small_dataset_under_the_paper_id(minari_root, tmp_path, m
     assert "srlfd demos reacher --experiment reacher --tasks 2 --overwrite" in err
     assert "Traceback" not in err
     assert not list((tmp_path / "runs").rglob("*.ckpt"))
+
+
+def test_demos_list_shows_each_oracles_datasets_side_by_side(minari_root, capsys):
+    """``srlfd demos list``: one row per split under $MINARI_DATASETS_PATH, with the oracle each was made by; two
+    oracles' datasets of the same size coexist because their ids differ."""
+    from srlfd.cli import main
+
+    assert main(["demos", "list"]) == 0
+    assert "no demonstration datasets under" in capsys.readouterr().out
+    demos.generate_demos("reacher", 2, 2, 1, seed=0)
+    demos.generate_demos("reacher", 2, 2, 1, seed=0, oracle="analytic:0.8")
+    (minari_root / "srlfd" / "not-ours-v0").mkdir(parents=True)  # other folders are skipped
+    rows = demos.list_datasets()
+    assert [(r["id"], r["oracle"], r["paths_per_task"]) for r in rows] == [
+        ("srlfd/reacher-k2-p2v1-analytic_0_8-train-v0", "analytic:0.8", 2),
+        ("srlfd/reacher-k2-p2v1-analytic_0_8-val-v0", "analytic:0.8", 1),
+        ("srlfd/reacher-k2-p2v1-train-v0", "analytic", 2),
+        ("srlfd/reacher-k2-p2v1-val-v0", "analytic", 1),
+    ]
+    assert all(r["episodes"] == 2 * r["paths_per_task"] and r["size_mb"] > 0 for r in rows)
+    assert main(["demos", "list"]) == 0
+    header, *lines = capsys.readouterr().out.splitlines()
+    assert header.split() == list(demos.LIST_COLUMNS) and len(lines) == 4
+    assert lines[2].split()[:4] == ["srlfd/reacher-k2-p2v1-train-v0", "reacher", "train", "analytic"]
