@@ -3,14 +3,16 @@
 Every stage is a ``srlfd`` command run as a subprocess, its output a name on disk, so any stage can be re-run
 alone and an interrupted reproduction resumes where it stopped:
 
-1. oracles: ``srlfd oracle eval --oracle analytic`` checks the analytic oracle the demos use (cheap; skipped
-   once its log exists);
-2. demos: ``srlfd demos reacher --experiment E --tasks 16 …`` writes ``srlfd/{E}-k16-{train,val}-v0`` (only
-   when some encoder below is missing; the command itself skips complete splits);
+1. oracles: ``srlfd oracle eval --oracle analytic`` checks the oracle the demos use (cheap; skipped once its
+   log exists); ``--oracle sac`` (:attr:`~srlfd.budgets.ReacherBudget.oracle`) uses another one throughout;
+2. demos: ``srlfd demos reacher --experiment E --tasks 16 …`` writes ``srlfd/{E}-k16-{train,val}-v0`` (another
+   oracle's: ``srlfd/{E}-k16-{oracle}-{train,val}-v0``, and every fit reads those; only when some encoder below
+   is missing; the command itself skips complete splits);
 3. methods: ``srlfd fit --config configs/reacher/{method}-{E}-s{S}.yaml``, unchanged: the pretraining budget is
    the configs' (:data:`srlfd.budgets.REACHER_PRETRAIN`), the one the shipped zoo was trained at. Exports go to the
-   reproduction's registry; a fit is skipped when that registry, or the shipped zoo at this pretraining budget,
-   already holds the encoder;
+   reproduction's registry; a fit is skipped when that registry, or the shipped zoo at this pretraining budget
+   (only with the analytic oracle, whose demonstrations the shipped encoders were fitted on), already holds the
+   encoder;
 4. SAC: ``srlfd transfer sac --encoder … --seed N`` per (encoder, seed).
 
 Fits and SAC runs form one job graph, run ``--jobs`` at a time with one torch thread each: a SAC run starts as
