@@ -32,7 +32,7 @@ import numpy as np
 
 from srlfd.budgets import REACHER_BUDGETS
 from srlfd.demos import dataset_id
-from srlfd.reproduce.reacher import format_cell, load_results
+from srlfd.reproduce.reacher import format_cell, load_results, plot_curves
 from srlfd.stats import bootstrap_diff
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -262,10 +262,9 @@ def _per_seed(cell: Any) -> tuple[list[float], list[float]]:
     return [cell.finals[k] for k in seeds], [float(np.mean(cell.curves[k][1])) for k in seeds]
 
 
-def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
-    """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
-    runs in :data:`ZOO_RESULTS`, the summaries their cards' transfer fields come from), as Table 1 prints a cell,
-    with each study's difference to the shipped SRLfD (bootstrap interval)."""
+def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tuple[str, str, Any]], dict]:
+    """The studies' SAC cells ``(label, fit steps, cell)`` of ``experiment`` and the shipped SRLfD / PCA cells of
+    their sizes, ``{(method, size): (label, fit steps, cell)}`` (runs of the shipped encoder only, by sha256)."""
     from srlfd.registry import find_entry, read_card
 
     zoo = (
@@ -279,19 +278,41 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         for cell in load_results(folder) if folder.is_dir() else []:
             label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {r['oracle']} demonstrations"
             studies.append((label, str(r["steps"]), cell))
-    if not studies:
-        return []
     shipped = {}
     for size in sorted({c.size for _, _, c in studies}):
         for method in ("srlfd", "pca"):
             card = read_card(find_entry(_zoo_name(method, experiment, size)))
             cell = zoo.get((experiment, method, size))
             if cell is not None and cell.encoder_sha256 == {card.get("sha256")}:
-                shipped[(method, size)] = (
-                    f"{card['name']} (shipped)",
-                    str(card.get("global_step") or "—"),
-                    cell,
-                )
+                label = f"{card['name']} (shipped)"
+                shipped[(method, size)] = (label, str(card.get("global_step") or "—"), cell)
+    return studies, shipped
+
+
+def plot(path: Path) -> bool:
+    """SAC learning curves of every study with SAC runs beside the shipped SRLfD and PCA of its size (one panel
+    per experiment, mean and 95 % bootstrap band over seeds); False (nothing written) if no study has SAC runs."""
+    cells, names = [], []
+    for experiment in EXPERIMENTS:
+        studies, shipped = _transfer_cells(
+            experiment, [r for r in results() if r["experiment"] == experiment]
+        )
+        if studies:
+            for label, _, cell in [*studies, *shipped.values()]:
+                cells.append(cell)
+                names.append(label)
+    if cells:
+        plot_curves(cells, path, names=names)
+    return bool(cells)
+
+
+def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
+    """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
+    runs in :data:`ZOO_RESULTS`, the summaries their cards' transfer fields come from), as Table 1 prints a cell,
+    with each study's difference to the shipped SRLfD (bootstrap interval)."""
+    studies, shipped = _transfer_cells(experiment, rs)
+    if not studies:
+        return []
     rows = []
     for label, steps, cell in [*studies, *shipped.values()]:
         finals, means = _per_seed(cell)
@@ -330,9 +351,15 @@ def main(argv: list[str] | None = None) -> int:
         help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC budget)",
     )
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        default=None,
+        help="write the SAC learning curves of the studies with SAC runs (PNG)",
+    )
     args = parser.parse_args(argv)
-    if not args.oracle and not args.report:
-        parser.error("give --oracle NAME (one study) and/or --report")
+    if not args.oracle and not args.report and args.plot is None:
+        parser.error("give --oracle NAME (one study), --report and/or --plot PATH")
     for oracle in args.oracle:
         r = study(oracle, args.steps, args.state_dim, args.out, args.experiment)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
@@ -343,6 +370,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)
     if args.report:
         print(report(), end="")
+    if args.plot is not None:
+        print(f"wrote {args.plot}" if plot(args.plot) else "no study has SAC runs yet: nothing to plot")
     return 0
 
 

@@ -76,3 +76,14 @@ def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, mo
         demo_oracles.transfer("sac", 3000, 48, out, "reacher", 3)
     (cell,) = demo_oracles.load_results(results)
     assert cell.finals == {0: 0.5, 1: 0.6}
+
+
+def test_plot_draws_the_studies_sac_curves_or_nothing(tmp_path, monkeypatch):
+    """``--plot PATH``: the learning curves of every study with SAC runs beside the shipped SRLfD and PCA; with
+    no SAC runs it writes nothing and says so."""
+    if any((demo_oracles.RESULTS / "sac").glob("*/*/*/seed*.json")):
+        assert demo_oracles.plot(tmp_path / "curves.png")
+        assert (tmp_path / "curves.png").stat().st_size > 10_000
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "empty")
+    assert demo_oracles.main(["--plot", str(tmp_path / "none.png")]) == 0
+    assert not (tmp_path / "none.png").exists()

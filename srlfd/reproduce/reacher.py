@@ -710,9 +710,10 @@ def state_scales(cells: list[Cell]) -> str:
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
-def plot_curves(cells: list[Cell], path: Path) -> None:
+def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -> None:
     """The paper's Figure 3: success rate against env steps, one panel per experiment, mean line and shaded
-    95 % bootstrap band over seeds for every configuration."""
+    95 % bootstrap band over seeds for every configuration. ``names``: one legend label per cell (default: the
+    method and size), for cells of one configuration that differ otherwise (e.g. the demonstrations)."""
     import matplotlib  # only the figures need it (~1 s to import): plans and dry runs do not pay it
 
     matplotlib.use("Agg")
@@ -728,15 +729,18 @@ def plot_curves(cells: list[Cell], path: Path) -> None:
         key=lambda k: list(PAPER_TABLE1).index(k) if k in PAPER_TABLE1 else 99,
     )
     colors = {k: plt.get_cmap("tab10")(i % 10) for i, k in enumerate(keys)}
+    named = dict(zip(map(id, cells), names, strict=True)) if names is not None else {}
+    if named:  # one color per name
+        colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(dict.fromkeys(names or []))}
     for ax, e in zip(axes[0], exps, strict=True):
         for c in [c for c in cells if c.experiment == e] + (gt if e != "reacher" else []):
             steps = sorted(set.intersection(*(set(x) for x, _ in c.curves.values())))
             y = np.array([[dict(zip(x, r, strict=True))[s] for s in steps] for x, r in c.curves.values()])
             band = [bootstrap_mean(col) for col in y.T]
-            label = f"{labels().get(c.method, c.method)}" + (
+            label = named.get(id(c)) or f"{labels().get(c.method, c.method)}" + (
                 "" if c.method == "ground-truth" else f"-{c.size}"
             )
-            col = colors[(c.method, c.size)]
+            col = colors[named[id(c)]] if named else colors[(c.method, c.size)]
             ax.plot(
                 steps,
                 y.mean(0),
