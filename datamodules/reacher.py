@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from srlfd.demos import PAPER_PATHS, DemoArrays, id_command, oracle_slug, parse_dataset_id
+from srlfd.demos import DemoArrays, check_dataset_metadata, id_command
 from srlfd.errors import SrlfdError
 
 __all__ = [
@@ -60,34 +60,6 @@ def demos_command(dataset_id: str) -> str:
     """The ``srlfd demos`` command that creates ``dataset_id`` (:func:`srlfd.demos.id_command`; ``srlfd demos
     reacher --help`` for an id it did not write)."""
     return id_command(dataset_id) or "srlfd demos reacher --help"
-
-
-def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
-    """Refuse a dataset whose ``srlfd`` metadata (experiment, tasks, split, paths per task, oracle) is not what its id
-    ``did`` promises (e.g. a 2-path smoke dataset written under the paper's id by an older srlfd). Ids that are not
-    ``srlfd demos`` ids, and datasets without that metadata (in-memory arrays), are not checked."""
-    spec = parse_dataset_id(did)
-    if spec is None or not metadata or "paths_per_task" not in metadata:
-        return
-    promised = {
-        "experiment": spec["experiment"],
-        "tasks": spec["tasks"],
-        "split": spec["split"],
-        "paths_per_task": spec[f"{spec['split']}_paths"],
-    }
-    wrong = {k: v for k, v in promised.items() if k in metadata and metadata[k] != v}
-    if "oracle" in metadata and oracle_slug(metadata["oracle"]) != oracle_slug(spec["oracle"]):
-        wrong["oracle"] = spec["oracle"]
-    if wrong:
-        label = {"paths_per_task": "paths per task"}
-        found = ", ".join(f"{metadata[k]!r} {label.get(k, k)}" for k in wrong)
-        expected = ", ".join(f"{v!r}" for v in wrong.values())
-        paper = " (the paper's 238 + 60)" if (spec["train_paths"], spec["val_paths"]) == PAPER_PATHS else ""
-        raise SrlfdError(
-            f"dataset {did!r} holds {found} but its id promises {expected}{paper}, so it was written under the "
-            f"wrong id (by an older srlfd): regenerate it with `{demos_command(did)} --overwrite` (datasets of "
-            "other sizes and oracles now get ids of their own, srlfd/<experiment>-k<K>[-p<T>v<V>][-<oracle>]-<split>-v0)"
-        )
 
 
 @dataclass

@@ -63,6 +63,7 @@ __all__ = [
     "oracle_from_slug",
     "id_command",
     "list_datasets",
+    "check_dataset_metadata",
 ]
 
 SPLITS = ("train", "val")
@@ -210,6 +211,47 @@ def id_command(did: str) -> str | None:
     return cmd
 
 
+def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
+    """Refuse a dataset whose ``srlfd`` metadata (experiment, tasks, split, paths per task, oracle) is not what its
+    id ``did`` promises (e.g. a 2-path smoke dataset, or the SAC oracle's demonstrations, written under the
+    paper's id by an older srlfd). Ids that are not ``srlfd demos`` ids, and datasets without that metadata
+    (in-memory arrays), are not checked."""
+    spec = parse_dataset_id(did)
+    if spec is None or not metadata or "paths_per_task" not in metadata:
+        return
+    promised = {
+        "experiment": spec["experiment"],
+        "tasks": spec["tasks"],
+        "split": spec["split"],
+        "paths_per_task": spec[f"{spec['split']}_paths"],
+    }
+    wrong = {k: v for k, v in promised.items() if k in metadata and metadata[k] != v}
+    if "oracle" in metadata and oracle_slug(metadata["oracle"]) != oracle_slug(spec["oracle"]):
+        wrong["oracle"] = spec["oracle"]
+    if not wrong:
+        return
+    label = {"paths_per_task": "paths per task"}
+    found = ", ".join(f"{metadata[k]!r} {label.get(k, k)}" for k in wrong)
+    expected = ", ".join(f"{v!r}" for v in wrong.values())
+    paper = (
+        " (the paper's 238 + 60)"
+        if "paths_per_task" in wrong and (spec["train_paths"], spec["val_paths"]) == PAPER_PATHS
+        else ""
+    )
+    fix = f"regenerate it with `{id_command(did)} --overwrite`"
+    if "oracle" in wrong:  # keep those demonstrations: write them again under the id that names their oracle
+        own = dataset_id(
+            spec["experiment"], spec["tasks"], spec["split"], spec["train_paths"], spec["val_paths"],
+            str(metadata["oracle"]),
+        )  # fmt: skip
+        fix = f"write them under their own id ({own}) with `{id_command(own)}`, then delete {did!r} or {fix}"
+    raise SrlfdError(
+        f"dataset {did!r} holds {found} but its id promises {expected}{paper}, so it was written under the wrong "
+        f"id (by an older srlfd): {fix} (datasets of other sizes and oracles now get ids of their own, "
+        "srlfd/<experiment>-k<K>[-p<T>v<V>][-<oracle>]-<split>-v0)"
+    )
+
+
 def demo_command(
     experiment: str = "reacher",
     tasks: int = 16,
@@ -275,6 +317,9 @@ def load_demos(did: str) -> DemoArrays:
         raise SrlfdError(
             f"dataset {did!r} was not written by `srlfd demos` (no 'srlfd' metadata); regenerate it"
         )
+    check_dataset_metadata(
+        did, meta
+    )  # before reading a frame: a wrong id fails in a second, not after the load
     n_paths, n_obs = ds.total_episodes, ds.total_steps + ds.total_episodes
     h = w = int(meta["image_size"])
     out = DemoArrays(

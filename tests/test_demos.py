@@ -284,3 +284,19 @@ def test_demos_list_shows_each_oracles_datasets_side_by_side(minari_root, capsys
     header, *lines = capsys.readouterr().out.splitlines()
     assert header.split() == list(demos.LIST_COLUMNS) and len(lines) == 4
     assert lines[2].split()[:4] == ["srlfd/reacher-k2-p2v1-train-v0", "reacher", "train", "analytic"]
+
+
+def test_another_oracles_demos_under_the_plain_id_are_refused_on_load(minari_root, monkeypatch):
+    """Before ids named their oracle, ``--oracle analytic:0.8`` wrote under the analytic oracle's id; loading it now
+    fails at once (before any frame is read) and says how to keep those demonstrations under their own id."""
+    real = demos.dataset_id
+    monkeypatch.setattr(demos, "dataset_id", lambda e, k, s, *sizes: real(e, k, s, *sizes[:2]))  # the old ids
+    (did, _) = demos.generate_demos("reacher", 2, 2, 1, seed=0, oracle="analytic:0.8")
+    monkeypatch.setattr(demos, "dataset_id", real)
+    assert did == "srlfd/reacher-k2-p2v1-train-v0"
+    with pytest.raises(SrlfdError) as err:
+        demos.load_demos(did)
+    msg = str(err.value)
+    assert "holds 'analytic:0.8' oracle but its id promises 'analytic'" in msg
+    assert "srlfd/reacher-k2-p2v1-analytic_0_8-train-v0" in msg and "--oracle analytic:0.8`" in msg
+    assert "238 + 60" not in msg  # the sizes are right: only the oracle is wrong
