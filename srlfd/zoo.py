@@ -76,7 +76,12 @@ def _fmt_transfer(transfer: Any) -> str:
                 seeds = result.get("seeds")
                 n = f" ({len(seeds)} seed{'s' * (len(seeds) != 1)})" if isinstance(seeds, list) else ""
                 ci = result.get(f"{key}_ci95")
-                band = f" [{_fmt(ci[0])}, {_fmt(ci[1])}]" if isinstance(ci, list) and len(ci) == 2 else ""
+                # the interval carries the value's unit suffix too, so `1.49e-3 [0.874e-3, 2.69e-3]` is unambiguous
+                band = (
+                    f" [{_fmt(ci[0])}{suffix}, {_fmt(ci[1])}{suffix}]"
+                    if isinstance(ci, list) and len(ci) == 2
+                    else ""
+                )
                 parts.append(f"{runner} {_fmt(result[key])}{suffix}{band}{n}")
                 break
     return "; ".join(parts) or "—"

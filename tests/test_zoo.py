@@ -173,6 +173,20 @@ def test_zoo_list_transfer_column_counts_seeds_in_words():
     assert _fmt_transfer(five) == "sac 0.8 [0.676, 0.884] (5 seeds)"
 
 
+def test_zoo_list_tracking_error_interval_is_in_the_same_unit_as_its_mean():
+    """Bug: `tracker 1.49e-3 [0.8737, 2.685]` read as an interval 600× wider than the mean."""
+    from srlfd.zoo import _fmt_transfer
+
+    card = {
+        "tracker": {
+            "tracking_error_x1e3": 1.49,
+            "tracking_error_x1e3_ci95": [0.8737, 2.685],
+            "seeds": [0, 1, 2],
+        }
+    }
+    assert _fmt_transfer(card) == "tracker 1.49e-3 [0.8737e-3, 2.685e-3] (3 seeds)"
+
+
 @pytest.mark.parametrize("card_path", CARDS, ids=lambda p: p.stem)
 def test_shipped_card_holds_no_lookup_fields(card_path):
     """``path`` / ``shadows`` say where one machine found a card; earlier ships wrote the maintainer's path
