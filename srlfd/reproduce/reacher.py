@@ -730,8 +730,8 @@ def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -
     )
     colors = {k: plt.get_cmap("tab10")(i % 10) for i, k in enumerate(keys)}
     named = dict(zip(map(id, cells), names, strict=True)) if names is not None else {}
-    if named:  # one color per name
-        colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(dict.fromkeys(names or []))}
+    # one color per name when named, else per configuration
+    name_colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(dict.fromkeys(names or []))}
     for ax, e in zip(axes[0], exps, strict=True):
         for c in [c for c in cells if c.experiment == e] + (gt if e != "reacher" else []):
             steps = sorted(set.intersection(*(set(x) for x, _ in c.curves.values())))
@@ -740,7 +740,7 @@ def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -
             label = named.get(id(c)) or f"{labels().get(c.method, c.method)}" + (
                 "" if c.method == "ground-truth" else f"-{c.size}"
             )
-            col = colors[named[id(c)]] if named else colors[(c.method, c.size)]
+            col = name_colors[named[id(c)]] if named else colors[(c.method, c.size)]
             ax.plot(
                 steps,
                 y.mean(0),
