@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -32,7 +31,7 @@ import numpy as np
 
 from srlfd.budgets import REACHER_BUDGETS
 from srlfd.demos import dataset_id
-from srlfd.reproduce.reacher import format_cell, load_results, plot_curves
+from srlfd.reproduce.reacher import execute_jobs, format_cell, load_results, plot_curves, sac_job
 from srlfd.stats import bootstrap_diff
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -147,33 +146,24 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
 
 
 def transfer(oracle: str, steps: int, state_dim: int, out: Path, experiment: str, seeds: int) -> Path:
-    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, each seed skipped when its
-    summary is committed; returns the results folder."""
-    budget = REACHER_BUDGETS["zoo"]
+    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, one at a time; a seed whose
+    summary is committed is skipped (the reproduction's own jobs: :func:`srlfd.reproduce.reacher.sac_job`).
+    Returns the results folder."""
     folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment)
     results = sac_results(experiment, oracle, state_dim, steps)
-    for seed in range(seeds):
-        dst = results / experiment / name / f"seed{seed}.json"
-        if dst.is_file():
-            continue
-        if not (registry / f"{name}.json").is_file():
-            raise SystemExit(
-                f"the encoder of this study is not in {registry} (its fit is not committed): delete "
-                f"{result_path(experiment, oracle, state_dim, steps)} and rerun to fit it again"
-            )
-        runs = folder / f"transfer-{tag}"
-        _run(
-            [sys.executable, "-m", "srlfd.cli", "transfer", "sac", "--encoder", name, "--experiment", experiment,
-             "--seed", str(seed), "--timesteps", str(budget.timesteps), "--eval-every", str(budget.eval_every),
-             "--eval-episodes", str(budget.eval_episodes), "--out", str(runs), "--threads", "1", "--no-progress"],
-            _env(SRLFD_REGISTRY=str(registry)),
-        )  # fmt: skip
-        summary = runs / "transfer" / experiment / name / f"seed{seed}" / "summary.json"
-        done = json.loads(summary.read_text())
-        if done.get("status") != "done" or int(done.get("timesteps_done", 0)) < budget.timesteps:
-            raise SystemExit(f"{summary}: the SAC run did not finish ({done.get('status')})")
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(summary, dst)
+    runs = folder / f"transfer-{tag}"
+    jobs = [
+        sac_job(REACHER_BUDGETS["zoo"], runs, results, experiment, "srlfd", state_dim, seed, None, registry)
+        for seed in range(seeds)
+    ]
+    if any(not j.skip for j in jobs) and not (registry / f"{name}.json").is_file():
+        raise SystemExit(
+            f"the encoder of this study is not in {registry} (its fit is not committed): delete "
+            f"{result_path(experiment, oracle, state_dim, steps)} and rerun to fit it again"
+        )
+    errors = execute_jobs(jobs, 1, registry, runs)
+    if errors:
+        raise SystemExit("\n".join(errors))
     return results
 
 

@@ -13,6 +13,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from benchmarks import demo_oracles  # noqa: E402
+from srlfd.reproduce import reacher  # noqa: E402
 
 RESULTS = sorted(demo_oracles.RESULTS.glob("*-s*-*.json"))
 
@@ -43,8 +44,9 @@ def test_slug_is_a_folder_name():
 
 
 def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, monkeypatch):
-    """``--sac-seeds N``: one ``srlfd transfer sac`` per seed whose summary is not under results yet; a
-    finished summary is copied there (the layout ``load_results`` reads), a run that did not finish is an error."""
+    """``--sac-seeds N``: one ``srlfd transfer sac`` per seed whose summary is not under results yet, made by the
+    reproduction's own job (the study's registry only); a finished summary is copied there (the layout
+    ``load_results`` reads), a run that did not finish is an error and is not copied."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     out = tmp_path / "runs"
     folder, tag, registry, name = demo_oracles._paths("sac", 3000, 48, out, "reacher")
@@ -54,26 +56,28 @@ def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, mo
     (registry / f"{name}.json").write_text("{}")
     calls: list[list[str]] = []
 
-    def fake_run(cmd, env):
-        calls.append(cmd)
-        seed = cmd[cmd.index("--seed") + 1]
-        run = Path(cmd[cmd.index("--out") + 1]) / "transfer" / "reacher" / name / f"seed{seed}"
+    def fake_run(label, argv, log, reg):
+        calls.append(argv)
+        assert reg == registry and argv[argv.index("--registry") + 1] == str(registry)
+        seed = argv[argv.index("--seed") + 1]
+        run = Path(argv[argv.index("--out") + 1]) / "transfer" / "reacher" / name / f"seed{seed}"
         run.mkdir(parents=True)
         status = "done" if seed != "2" else "interrupted"
         summary = {"status": status, "timesteps_done": 20_000, "encoder": name, "experiment": "reacher",
                    "seed": int(seed), "state_dim": 48, "encoder_card": {"method": "srlfd", "sha256": "x"},
                    "eval": [{"timesteps": 20_000, "success_rate": 0.5 + 0.1 * int(seed)}]}  # fmt: skip
         (run / "summary.json").write_text(json.dumps(summary))
-        assert env["SRLFD_REGISTRY"] == str(registry)
+        return 1.0
 
-    monkeypatch.setattr(demo_oracles, "_run", fake_run)
+    monkeypatch.setattr(reacher, "_run", fake_run)
     results = demo_oracles.transfer("sac", 3000, 48, out, "reacher", 2)
     assert sorted(p.name for p in (results / "reacher" / name).iterdir()) == ["seed0.json", "seed1.json"]
     assert [c[c.index("--timesteps") + 1] for c in calls] == ["20000", "20000"]
     demo_oracles.transfer("sac", 3000, 48, out, "reacher", 2)  # both committed: nothing runs
     assert len(calls) == 2
-    with pytest.raises(SystemExit, match="did not finish"):
+    with pytest.raises(SystemExit, match="seed2: exited, but its summary says interrupted"):
         demo_oracles.transfer("sac", 3000, 48, out, "reacher", 3)
+    assert not (results / "reacher" / name / "seed2.json").exists()
     (cell,) = demo_oracles.load_results(results)
     assert cell.finals == {0: 0.5, 1: 0.6}
 

@@ -445,6 +445,38 @@ def test_reproduce_reacher_smoke_runs_sac_resumes_and_reports_from_results(tmp_p
     assert sum(line.startswith("| random network |") for line in table) == 1  # one Table 1 row
 
 
+def test_execute_copies_runs_finished_earlier_and_refuses_unfinished_ones(tmp_path, monkeypatch):
+    """A run that finished in the runs folder but was not copied among the results (the reproduction was stopped
+    in between) is copied by the next invocation; a run that exits 0 with an unfinished summary is a failure, and
+    its summary is not copied (it would be committed as a result)."""
+    from srlfd.reproduce import reacher
+
+    budget = reacher.BUDGETS["smoke"]
+    runs, results = tmp_path / "r", tmp_path / "res"
+    jobs = [reacher.sac_job(budget, runs, results, "reacher", "pca", 16, seed, None) for seed in (0, 1)]
+    jobs[0].run_dir.mkdir(parents=True)
+    (jobs[0].run_dir / "summary.json").write_text(
+        json.dumps(_summary(0, [0.2, 0.4], "pca-reacher-s16", "pca") | {"timesteps_done": budget.timesteps})
+    )
+    jobs = [reacher.sac_job(budget, runs, results, "reacher", "pca", 16, seed, None) for seed in (0, 1)]
+    assert jobs[0].skip == "done" and jobs[1].skip is None
+
+    def fake_run(label, argv, log, registry):
+        jobs[1].run_dir.mkdir(parents=True)
+        interrupted = _summary(1, [0.2], "pca-reacher-s16", "pca") | {
+            "status": "interrupted",
+            "timesteps_done": 7,
+        }
+        (jobs[1].run_dir / "summary.json").write_text(json.dumps(interrupted))
+        return 1.0
+
+    monkeypatch.setattr(reacher, "_run", fake_run)
+    errors = reacher.execute_jobs(jobs, 1, tmp_path / "reg", runs)
+    assert json.loads(jobs[0].result.read_text())["eval"][-1]["success_rate"] == 0.4
+    assert len(errors) == 1 and "seed1: exited, but its summary says interrupted after 7 of" in errors[0]
+    assert not jobs[1].result.exists()
+
+
 def _summary(seed, rates, encoder="srlfd-reacher-s16", method="srlfd", experiment="reacher", sha="a" * 64):
     return {
         "encoder": encoder,

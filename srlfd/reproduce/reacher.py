@@ -135,6 +135,8 @@ class Job:
     run_dir: Path | None = None
     result: Path | None = None
     """Where the finished SAC run's summary is copied (the committed results)."""
+    timesteps: int = 0
+    """The SAC run's env steps: a summary with fewer (or not ``done``) is not a finished run."""
 
 
 @dataclass
@@ -320,7 +322,7 @@ def plan(
     if budget.ground_truth and "reacher" in budget.experiments:
         tiers[0].insert(min(len(tiers[0]), len(budget.experiments)), ("reacher", "ground-truth", 4))
     sac: list[Job] = [
-        _sac_job(
+        sac_job(
             budget, runs, results, e, m, s, seed, fit_label.get((m, e, s)), registry if own_demos else None
         )
         for tier in tiers
@@ -337,7 +339,7 @@ def plan(
     return Plan(oracle, demos, [*ordered, *fits.values()])
 
 
-def _sac_job(
+def sac_job(
     budget: Budget,
     runs: Path,
     results: Path,
@@ -404,6 +406,7 @@ def _sac_job(
         enc,
         rd,
         result,
+        budget.timesteps,
     )
 
 
@@ -454,12 +457,16 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
             w.writerow([s, *(f"{table[t][s]:.6g}" if s in table[t] else "" for t in keep)])
 
 
-def _execute(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
+def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
     """Run the jobs ``workers`` at a time, each after the fit it needs; returns the failures' messages."""
     done = {j.label for j in jobs if j.kind == "fit" and j.skip}
-    for j in jobs:  # fits made by an earlier invocation: their curves may not be among the results yet
-        if j.kind == "fit" and j.skip and j.result is not None and not j.result.is_file():
+    for j in jobs:  # work an earlier invocation finished but did not copy among the results (it was stopped)
+        if not j.skip or j.result is None or j.result.is_file():
+            continue
+        if j.kind == "fit":
             _save_fit_curves(j, runs)
+        elif j.run_dir is not None and (j.run_dir / "summary.json").is_file():
+            _copy_summary(j)
     failed: set[str] = set()
     pending = [j for j in jobs if not j.skip]
     errors: list[str] = []
@@ -487,13 +494,29 @@ def _execute(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[
                     failed.add(j.label)
                     errors.append(str(fut.exception()))
                     continue
-                done.add(j.label)
                 if j.kind == "fit":
                     _save_fit_curves(j, runs)
                 elif j.run_dir is not None and j.result is not None:
-                    j.result.parent.mkdir(parents=True, exist_ok=True)
-                    shutil.copyfile(j.run_dir / "summary.json", j.result)
+                    summary = _read_json(j.run_dir / "summary.json") or {}
+                    if not _sac_done(summary, j.timesteps):
+                        failed.add(j.label)
+                        errors.append(
+                            f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} after "
+                            f"{summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
+                        )
+                        continue
+                    _copy_summary(j)
+                done.add(j.label)
     return errors
+
+
+def _copy_summary(job: Job) -> None:
+    """The finished SAC run's ``summary.json`` into the results folder (atomic: a stopped copy leaves none)."""
+    assert job.run_dir is not None and job.result is not None
+    job.result.parent.mkdir(parents=True, exist_ok=True)
+    tmp = job.result.with_name(f".{job.result.name}.tmp")
+    shutil.copyfile(job.run_dir / "summary.json", tmp)
+    os.replace(tmp, job.result)
 
 
 # ----------------------------------------------------------------------------------------------- results
@@ -1028,7 +1051,7 @@ def reproduce(
         for j in p.fits:
             if j.skip:
                 print(f"  {j.label}: skip, {j.skip}", flush=True)
-        errors = _execute(p.jobs, jobs, registry, runs)
+        errors = execute_jobs(p.jobs, jobs, registry, runs)
         if errors:
             raise SrlfdError(f"{len(errors)} jobs failed; first: {errors[0]}")
     if ship:
