@@ -17,7 +17,7 @@ RESULTS = ROOT / "results" / "reacher-zoo"
 # README blocks that are `srlfd reproduce reacher --report-only` output: (results folder, marker, SAC steps)
 README_TABLES = (
     ("reacher-zoo", "table1:zoo", BUDGETS["zoo"].timesteps),
-    ("reacher-sac40k", "table1:sac40k", 40_000),
+    ("reacher-zoo-40k", "table1:zoo-40k", 40_000),
     ("reacher-sac-normalised", "table1:normalised", BUDGETS["zoo"].timesteps),
 )
 

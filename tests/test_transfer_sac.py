@@ -355,6 +355,34 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
     assert "srlfd-reacher-s16: would run" in capsys.readouterr().out
 
 
+def test_reproduce_reacher_of_another_length_never_writes_among_the_budgets_results(
+    tmp_path, monkeypatch, capsys
+):
+    """Bug: `--budget zoo --timesteps 40000` without --results planned its runs into results/reacher-zoo, where
+    the committed 20 000-step summary of each seed is not "done" for 40 000 steps: the run went ahead and its
+    summary overwrote the committed one. Runs of another length now default to folders of their own, and
+    --sac-args (another SAC) is refused without both folders."""
+    from srlfd.reproduce.reacher_cli import folder_tag
+
+    _isolated_registry(tmp_path, monkeypatch)
+    assert folder_tag("zoo", 20_000) == "zoo" and folder_tag("zoo", 40_000) == "zoo-40k"
+    assert (
+        folder_tag("zoo", 40_000, "sac") == "zoo-40k-sac"
+        and folder_tag("quick", 12_345) == "quick-12345steps"
+    )
+    assert _reproduce(["--budget", "smoke", "--timesteps", "400", "--no-ground-truth", "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "--timesteps 400 " in out and "--out runs/reproduce-reacher-smoke-400steps " in out
+    assert "results/reacher-smoke " not in out
+    with pytest.raises(SrlfdError, match="--sac-args changes how SAC learns.*own --results and --runs"):
+        _reproduce(["--budget", "smoke", "--sac-args=--normalize-state", "--dry-run"])
+    assert _reproduce(["--budget", "smoke", "--sac-args=--normalize-state", "--results", "res", "--runs", "r",
+                       "--no-ground-truth", "--dry-run"]) == 0  # fmt: skip
+    assert "--normalize-state" in capsys.readouterr().out
+    with pytest.raises(SrlfdError, match="--timesteps must be at least 1"):
+        _reproduce(["--budget", "smoke", "--timesteps", "-5", "--dry-run"])
+
+
 def test_reproduce_reacher_on_another_oracle_fits_everything_on_its_own_demonstrations(
     tmp_path, monkeypatch, capsys
 ):

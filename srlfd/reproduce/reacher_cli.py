@@ -13,7 +13,7 @@ from srlfd.budgets import REACHER_BUDGETS, ReacherBudget
 from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
-__all__ = ["add_arguments", "run", "resolve_budget"]
+__all__ = ["add_arguments", "folder_tag", "run", "resolve_budget"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -80,9 +80,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--timesteps",
         type=int,
         default=None,
-        help="SAC steps per run (default: the budget's); runs of another length are neither skipped nor "
-        "reported, so give them their own --results and --runs, e.g. `--timesteps 40000 --results "
-        "results/reacher-sac40k --runs runs/reacher-sac40k`",
+        help="SAC steps per run (default: the budget's); runs of another length get folders of their own: "
+        "--runs and --results default to …-{budget}-{N}k, e.g. results/reacher-zoo-40k for `--budget zoo "
+        "--timesteps 40000`",
     )
     parser.add_argument("--no-ground-truth", action="store_true", help="skip the ground-truth SAC runs")
     parser.add_argument(
@@ -93,7 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="",
         help="extra `srlfd transfer sac` arguments for every SAC run, one string, e.g. the authors' update "
         "schedule `--sac-args '--train-freq 100 --gradient-steps 64'`; runs with other SAC settings are other "
-        "runs, so give them their own --results and --runs",
+        "runs, so they need their own --results and --runs (refused without both)",
     )
     parser.add_argument(
         "--oracle",
@@ -131,6 +131,8 @@ def resolve_budget(
             sac=tuple(c for c in budget.sac if c[0] in methods),
             fit_only=tuple(c for c in budget.fit_only if c[0] in methods),
         )
+    if timesteps is not None and timesteps < 1:
+        raise SrlfdError(f"--timesteps must be at least 1, got {timesteps}")
     if timesteps:
         budget = replace(budget, timesteps=timesteps, eval_every=min(budget.eval_every, timesteps))
     if not ground_truth:
@@ -140,6 +142,16 @@ def resolve_budget(
     if oracle != budget.oracle:
         budget = replace(budget, oracle=oracle)
     return budget
+
+
+def folder_tag(budget: str, timesteps: int, oracle: str = "analytic") -> str:
+    """The name the default ``--runs`` / ``--results`` folders end in: the budget, then the SAC length when it
+    is not the budget's (``zoo-40k``), then the oracle when it is not the analytic one (``zoo-sac``), so runs of
+    another length or on other demonstrations never land among (and overwrite) the budget's own results."""
+    tag = budget
+    if timesteps != REACHER_BUDGETS[budget].timesteps:
+        tag += f"-{timesteps // 1000}k" if timesteps % 1000 == 0 else f"-{timesteps}steps"
+    return tag + (f"-{oracle_slug(oracle)}" if oracle_slug(oracle) else "")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -154,7 +166,12 @@ def run(args: argparse.Namespace) -> int:
     seeds = args.seeds or budget.seeds
     if seeds < 1 or args.jobs < 1:
         raise SrlfdError("--seeds and --jobs must be at least 1")
-    tag = args.budget + (f"-{oracle_slug(args.oracle)}" if oracle_slug(args.oracle) else "")
+    tag = folder_tag(args.budget, budget.timesteps, args.oracle)
+    if args.sac_args and not (args.results and args.runs):
+        raise SrlfdError(
+            "--sac-args changes how SAC learns, so its runs must not mix with the budget's: give them their own "
+            f"--results and --runs (e.g. --results results/reacher-{tag}-mine --runs runs/reacher-{tag}-mine)"
+        )
     runs = Path(args.runs or f"runs/reproduce-reacher-{tag}")
     from srlfd.reproduce.reacher import reproduce  # torch, Lightning: only once the command runs
 
