@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -11,6 +12,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parent.parent
 TESTS = Path(__file__).resolve().parent
+FIT_TIMEOUT_S = 600
 
 
 def _fit_ddp(tmp_path: Path, config: Path, *overrides: str) -> Path:
@@ -37,8 +39,26 @@ def _fit_ddp(tmp_path: Path, config: Path, *overrides: str) -> Path:
         f"--trainer.callbacks.out_dir={probe}",
         *overrides,
     ]
-    proc = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr[-3000:]
+    # Its own session: on a timeout the whole group goes (Lightning's rank-1 process would outlive rank 0 and wait
+    # on its collective forever).
+    proc = subprocess.Popen(
+        cmd,
+        cwd=tmp_path,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    try:
+        _, stderr = proc.communicate(timeout=FIT_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        _, stderr = proc.communicate()
+        pytest.fail(
+            f"the DDP fit ran past {FIT_TIMEOUT_S} s (killed with its ranks); stderr tail:\n{stderr[-3000:]}"
+        )
+    assert proc.returncode == 0, stderr[-3000:]
     return probe
 
 
