@@ -64,7 +64,8 @@ def _fmt(v: Any) -> str:
 
 
 def _fmt_transfer(transfer: Any) -> str:
-    """``{"tracker": {"tracking_error_x1e3": 57.1, "seeds": [0, 1]}}`` → ``tracker 57.1e-3 (2 seeds)``."""
+    """``{"tracker": {"tracking_error_x1e3": 57.1, "seeds": [0, 1]}}`` → ``tracker 57.1e-3 (2 seeds)``;
+    ``{"sac": {"success_rate": 0.8, "seeds": [0, 1], "timesteps": 20000}}`` → ``sac 0.8 (2 seeds, 20k steps)``."""
     if not isinstance(transfer, dict):
         return _fmt(transfer)
     parts = []
@@ -74,7 +75,12 @@ def _fmt_transfer(transfer: Any) -> str:
         for key, suffix in TRANSFER_KEYS:
             if key in result:
                 seeds = result.get("seeds")
-                n = f" ({len(seeds)} seed{'s' * (len(seeds) != 1)})" if isinstance(seeds, list) else ""
+                about = [f"{len(seeds)} seed{'s' * (len(seeds) != 1)}"] if isinstance(seeds, list) else []
+                # a SAC result's length: the README's longer runs end higher, and the card must say which it is
+                steps = result.get("timesteps")
+                if isinstance(steps, int):
+                    about.append(f"{steps // 1000}k steps" if steps % 1000 == 0 else f"{steps} steps")
+                n = f" ({', '.join(about)})" if about else ""
                 ci = result.get(f"{key}_ci95")
                 # the interval carries the value's unit suffix too, so `1.49e-3 [0.874e-3, 2.69e-3]` is unambiguous
                 band = (
