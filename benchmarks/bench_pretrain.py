@@ -136,10 +136,16 @@ def run(quick: bool = False) -> list[dict]:
             }
         )
         # The recipe `srlfd fit` uses (srlfd.optim.auto_precision): bf16 autocast where the hardware has it.
+        # Without native bf16 the recipe is fp32 too: say so, or a ratio of ~1 reads as a failed speed-up.
+        why = (
+            ""
+            if recipe != "32-true"
+            else "; no native bf16 on this hardware, so the recipe is fp32 and ~1 is expected"
+        )
         rows.append(
             {
                 "name": f"Lightning MultiHeadSRLfD {recipe} (the fit recipe) samples/s ({tag}), "
-                "ratio vs the plain fp32 loop",
+                f"ratio vs the plain fp32 loop (target >= 1.5 with native bf16{why})",
                 "value": r,
                 "unit": "samples/s",
                 "ratio": r / p,
