@@ -72,6 +72,27 @@ def test_the_zoo_budget_transfers_every_shipped_reacher_encoder():
     assert shipped - planned == set()
 
 
+@pytest.mark.parametrize("folder, marker, timesteps", README_TABLES)
+def test_shipped_cards_carry_the_committed_results_of_their_own_encoder(folder, marker, timesteps):
+    """Each configuration of the zoo budget's SAC (at its length: ``sac``; run longer: ``sac-40k``) is on the
+    shipped card of the very encoder it used, with the committed seeds and mean; other SAC settings are not."""
+    from srlfd.registry import list_encoders, shipped_zoo
+    from srlfd.reproduce.reacher import shipped_transfer_key
+
+    cards = {c["sha256"]: c for c in list_encoders(registry=shipped_zoo())}
+    for cell in load_results(ROOT / "results" / folder, timesteps=timesteps):
+        key = shipped_transfer_key(cell)
+        for sha in cell.encoder_sha256 & cards.keys():
+            card = cards[sha]
+            if key is None:
+                assert all(v.get("timesteps") != timesteps or k == "sac" for k, v in card["transfer"].items())
+                continue
+            got = card["transfer"][key]
+            assert got["seeds"] == sorted(cell.finals), (card["name"], key)
+            assert got["success_rate"] == pytest.approx(sum(cell.finals.values()) / len(cell.finals))
+            assert got["timesteps"] == timesteps and got["experiment"] == cell.experiment
+
+
 def test_methods_flag_names_the_budgets_methods_on_a_typo(capsys):
     from srlfd.cli import main
 

@@ -643,15 +643,21 @@ def test_normalize_state_is_refused_for_raw_pixels(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "timesteps, config",
-    [(40_000, {}), (20_000, {"normalize_state": True}), (20_000, {"train_freq": 100, "gradient_steps": 64})],
+    "timesteps, config, key",
+    [
+        (40_000, {}, "sac-40k"),
+        (20_000, {"normalize_state": True}, None),
+        (20_000, {"train_freq": 100, "gradient_steps": 64}, None),
+    ],
 )
 def test_side_experiments_never_overwrite_the_shipped_cards_transfer_results(
-    tmp_path, monkeypatch, timesteps, config
+    tmp_path, monkeypatch, timesteps, config, key
 ):
     """`--report-only --budget zoo` of a side experiment's results (longer SAC, another SAC setting) wrote them
     onto the shipped cards, replacing the zoo's 5-seed results with, e.g., 2 seeds of 40 000 steps. The shipped
-    cards hold the zoo budget's results only; other registries (the side experiment's own) still get theirs."""
+    cards' ``sac`` holds the zoo budget's results only; the same SAC run longer goes beside it (``sac-40k``, with
+    its own command), other SAC settings stay off the shipped cards; other registries (the side experiment's
+    own) still get theirs."""
     import srlfd.reproduce.reacher as rr
 
     zoo, own = tmp_path / "zoo", tmp_path / "own"
@@ -660,31 +666,37 @@ def test_side_experiments_never_overwrite_the_shipped_cards_transfer_results(
     sha = json.loads((zoo / "srlfd-reacher-s16.json").read_text())["sha256"]
     monkeypatch.setattr(rr, "shipped_zoo", lambda: zoo)
     res = tmp_path / "res"
-    for seed in range(3):
-        s = _summary(seed, [0.5, 0.9], sha=sha)
-        s["timesteps_done"] = timesteps
-        s["eval"] = [
-            {"timesteps": timesteps // 2 * (i + 1), "success_rate": r} for i, r in enumerate([0.5, 0.9])
-        ]
-        s["config"] = {"seed": seed, **config}
-        path = res / "reacher" / "srlfd-reacher-s16" / f"seed{seed}.json"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(s))
-    before = (zoo / "srlfd-reacher-s16.json").read_text()
-    text = rr.report(res, tmp_path / "out", "zoo", cards=[own, zoo])
-    assert (zoo / "srlfd-reacher-s16.json").read_text() == before
-    assert "shipped cards left as they are for 1 configuration(s)" in text
+
+    def write(steps, cfg):
+        for seed in range(3):
+            s = _summary(seed, [0.5, 0.9], sha=sha)
+            s["timesteps_done"] = steps
+            s["eval"] = [
+                {"timesteps": steps // 2 * (i + 1), "success_rate": r} for i, r in enumerate([0.5, 0.9])
+            ]
+            s["config"] = {"seed": seed, **cfg}
+            path = res / "reacher" / "srlfd-reacher-s16" / f"seed{seed}.json"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(s))
+
+    write(20_000, {})  # the zoo budget's own results reach the shipped card
+    rr.report(res, tmp_path / "out", "zoo", cards=[zoo])
+    zoo_sac = json.loads((zoo / "srlfd-reacher-s16.json").read_text())["transfer"]["sac"]
+    assert zoo_sac["seeds"] == [0, 1, 2] and zoo_sac["timesteps"] == 20_000
+    write(timesteps, config)
+    text = rr.report(res, tmp_path / "out", "zoo", timesteps=timesteps, cards=[own, zoo])
+    transfer = json.loads((zoo / "srlfd-reacher-s16.json").read_text())["transfer"]
+    assert transfer["sac"] == zoo_sac  # never replaced by a side experiment
+    if key is None:
+        assert set(transfer) == {"sac"}
+        assert "shipped cards left as they are for 1 configuration(s)" in text
+    else:
+        assert set(transfer) == {"sac", key} and transfer[key]["timesteps"] == timesteps
+        assert transfer[key]["command"] == f"srlfd reproduce reacher --budget zoo --timesteps {timesteps}"
+        assert "left as they are" not in text
     assert (
         json.loads((own / "srlfd-reacher-s16.json").read_text())["transfer"]["sac"]["timesteps"] == timesteps
     )
-    # the zoo budget's own results do reach the shipped card
-    for path in res.glob("*/*/seed*.json"):
-        s = json.loads(path.read_text())
-        s.update(timesteps_done=20_000, config={"seed": s["seed"]})
-        s["eval"] = [{"timesteps": 10_000 * (i + 1), "success_rate": r} for i, r in enumerate([0.5, 0.9])]
-        path.write_text(json.dumps(s))
-    rr.report(res, tmp_path / "out", "zoo", cards=[zoo])
-    assert json.loads((zoo / "srlfd-reacher-s16.json").read_text())["transfer"]["sac"]["seeds"] == [0, 1, 2]
 
 
 def _interrupt_at(monkeypatch, step: int) -> None:

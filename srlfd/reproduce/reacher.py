@@ -845,12 +845,12 @@ def plot_pretraining(results: Path, path: Path) -> bool:
     return True
 
 
-def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
-    """The ``transfer`` entry a card gets from one configuration's runs."""
+def transfer_fields(cell: Cell, budget: str, command: str, key: str = "sac") -> dict[str, Any]:
+    """The ``transfer`` entry a card gets from one configuration's runs, under ``key``."""
     vals = [cell.finals[s] for s in sorted(cell.finals)]
     ci = bootstrap_mean(vals) if len(vals) >= MIN_SEEDS_FOR_INTERVALS else None
     return {
-        "sac": {
+        key: {
             "experiment": cell.experiment,
             "success_rate": float(np.mean(vals)),
             "success_rate_std": float(np.std(vals, ddof=1)) if len(vals) > 1 else 0.0,
@@ -867,16 +867,30 @@ def transfer_fields(cell: Cell, budget: str, command: str) -> dict[str, Any]:
 
 def is_zoo_setting(cell: Cell) -> bool:
     """Whether ``cell``'s runs are the ``zoo`` budget's SAC (its step count, every other setting SAC's default):
-    the only results the shipped cards hold, so every card of ``srlfd zoo list`` measures the same thing."""
+    the results every shipped card holds under ``transfer.sac``, so that column of ``srlfd zoo list`` measures the
+    same thing on every card."""
     return cell.timesteps == BUDGETS["zoo"].timesteps and not cell.sac_settings
+
+
+def shipped_transfer_key(cell: Cell) -> str | None:
+    """Where a shipped card keeps ``cell``'s result: ``sac`` for the zoo budget's SAC, ``sac-40k`` for the same SAC
+    run longer (SRLfD's curves flatten later than the zoo budget's 20 000 steps), ``None`` for other SAC settings
+    (``--normalize-state``, another update schedule: a side experiment, not a property of the encoder)."""
+    if cell.sac_settings:
+        return None
+    if is_zoo_setting(cell):
+        return "sac"
+    steps = cell.timesteps
+    return f"sac-{steps // 1000}k" if steps % 1000 == 0 else f"sac-{steps}steps"
 
 
 def update_cards(
     cells: list[Cell], budget: str, command: str, registries: list[Path]
 ) -> tuple[list[str], list[Cell]]:
     """Write each configuration's transfer result onto the cards of the very encoder its runs used (same
-    sha256) in ``registries``; returns the names updated and the cells held back from the shipped zoo (those
-    not of :func:`is_zoo_setting`, e.g. a 40 000-step or ``--normalize-state`` side experiment)."""
+    sha256) in ``registries``; returns the names updated and the cells held back from the shipped zoo (other SAC
+    settings, e.g. ``--normalize-state``). On the shipped cards a longer run goes under its own key
+    (:func:`shipped_transfer_key`), beside the zoo budget's ``sac``."""
     updated: list[str] = []
     held_back: list[Cell] = []
     zoo = shipped_zoo().resolve()
@@ -885,13 +899,16 @@ def update_cards(
             continue
         by_sha = {c.get("sha256"): c["name"] for c in list_encoders(registry=folder)}
         for cell in cells:
-            if folder.resolve() == zoo and not is_zoo_setting(cell):
+            key = shipped_transfer_key(cell) if folder.resolve() == zoo else "sac"
+            if key is None:
                 held_back += [cell] if cell.encoder_sha256 & by_sha.keys() else []
                 continue
             for sha in cell.encoder_sha256:
                 if sha in by_sha and len(cell.encoder_sha256) == 1:
                     update_card(
-                        by_sha[sha], {"transfer": transfer_fields(cell, budget, command)}, registry=folder
+                        by_sha[sha],
+                        {"transfer": transfer_fields(cell, budget, command, key)},
+                        registry=folder,
                     )
                     updated.append(by_sha[sha])
     return updated, held_back
@@ -957,14 +974,16 @@ def report(
     plot_curves(cells, out / "curves.png")
     plot_pretraining(results, out / "pretraining.png")
     if cards:
-        names, held_back = update_cards(cells, budget, f"srlfd reproduce reacher --budget {budget}", cards)
+        command = f"srlfd reproduce reacher --budget {budget}"
+        if timesteps is not None and timesteps != BUDGETS[budget].timesteps:
+            command += f" --timesteps {timesteps}"
+        names, held_back = update_cards(cells, budget, command, cards)
         if names:
             text += f"\ntransfer results written on {len(names)} cards: {', '.join(sorted(set(names)))}\n"
         if held_back:
             text += (
-                f"\nshipped cards left as they are for {len(held_back)} configuration(s): their runs are not the zoo "
-                f"budget's SAC ({BUDGETS['zoo'].timesteps} steps, default settings), which every shipped card "
-                "holds\n"
+                f"\nshipped cards left as they are for {len(held_back)} configuration(s): their runs use SAC "
+                "settings other than the zoo budget's (shipped cards hold its SAC only, at any length)\n"
             )
     return text
 
