@@ -594,6 +594,8 @@ def test_reproduce_reacher_sac_args_reach_every_sac_run(tmp_path, monkeypatch, c
         "--dry-run",
         "--runs",
         "r",
+        "--results",
+        "res",
         "--sac-args",
         "--train-freq 100 --gradient-steps 64",
     ]
