@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 __all__ = [
+    "steps_tag",
     "ReacherPretrain",
     "REACHER_PRETRAIN",
     "REACHER_PRETRAIN_NAME",
@@ -60,6 +61,13 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
 # ------------------------------------------------------------------------------------- the Reacher reproduction
 REACHER_EXPERIMENTS = ("reacher", "reacher-noisy")
 """The two Reacher experiments: clean frames, and frames with pixel noise and a moving distractor."""
+
+
+def steps_tag(steps: int) -> str:
+    """A SAC length as a name part: ``40000`` → ``40k``, ``12345`` → ``12345steps`` (folder names, card keys)."""
+    return f"{steps // 1000}k" if steps % 1000 == 0 else f"{steps}steps"
+
+
 SAC_ONLY_STATES = ("raw-pixels", "ground-truth")
 """SAC states of Table 1 that are not registry encoders (nothing to pretrain)."""
 

@@ -9,6 +9,7 @@ import sys
 from typing import Any
 
 from srlfd._subcommands import print_table
+from srlfd.budgets import steps_tag
 
 #: quality / metric keys shown in the table, in order (absent ones print as "—")
 TABLE_METRICS = (
@@ -79,7 +80,7 @@ def _fmt_transfer(transfer: Any) -> str:
                 # a SAC result's length: the README's longer runs end higher, and the card must say which it is
                 steps = result.get("timesteps")
                 if isinstance(steps, int):
-                    about.append(f"{steps // 1000}k steps" if steps % 1000 == 0 else f"{steps} steps")
+                    about.append(f"{steps_tag(steps).removesuffix('steps')} steps")
                 n = f" ({', '.join(about)})" if about else ""
                 ci = result.get(f"{key}_ci95")
                 # the interval carries the value's unit suffix too, so `1.49e-3 [0.874e-3, 2.69e-3]` is unambiguous

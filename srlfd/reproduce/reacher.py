@@ -54,7 +54,7 @@ import numpy as np
 import srlfd.configs
 from srlfd.budgets import REACHER_BUDGETS as BUDGETS
 from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
-from srlfd.budgets import REACHER_PRETRAIN_NAME
+from srlfd.budgets import REACHER_PRETRAIN_NAME, steps_tag
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
 from srlfd.compare import read_scalars
@@ -880,8 +880,7 @@ def shipped_transfer_key(cell: Cell) -> str | None:
         return None
     if is_zoo_setting(cell):
         return "sac"
-    steps = cell.timesteps
-    return f"sac-{steps // 1000}k" if steps % 1000 == 0 else f"sac-{steps}steps"
+    return f"sac-{steps_tag(cell.timesteps)}"
 
 
 def update_cards(

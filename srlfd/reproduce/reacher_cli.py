@@ -9,7 +9,7 @@ import shlex
 from dataclasses import replace
 from pathlib import Path
 
-from srlfd.budgets import REACHER_BUDGETS, ReacherBudget
+from srlfd.budgets import REACHER_BUDGETS, ReacherBudget, steps_tag
 from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
@@ -150,7 +150,7 @@ def folder_tag(budget: str, timesteps: int, oracle: str = "analytic") -> str:
     another length or on other demonstrations never land among (and overwrite) the budget's own results."""
     tag = budget
     if timesteps != REACHER_BUDGETS[budget].timesteps:
-        tag += f"-{timesteps // 1000}k" if timesteps % 1000 == 0 else f"-{timesteps}steps"
+        tag += f"-{steps_tag(timesteps)}"
     return tag + (f"-{oracle_slug(oracle)}" if oracle_slug(oracle) else "")
 
 
