@@ -188,3 +188,14 @@ def test_the_report_shows_the_scale_of_the_state_sac_saw(tmp_path):
         "| experiment | SAC + | dim | state std (median over seeds) [range] | runs |",
         "| reacher | random network | 16 | 0.0012 [0.0006, 0.0018] | 3 |",
     ]
+
+
+def test_sizes_flag_narrows_the_plan_to_one_state_size(capsys):
+    """`--methods ae --sizes 48` plans the AE-48 runs only, and a size the budget lacks is a one-line error."""
+    from srlfd.cli import main
+    from srlfd.reproduce.reacher_cli import resolve_budget
+
+    budget = resolve_budget("zoo", ["ae"], None, sizes=[48])
+    assert budget.sac == (("ae", 48),) and budget.encoders() == [("ae", 48)]
+    assert main(["reproduce", "reacher", "--budget", "zoo", "--sizes", "32", "--dry-run"]) != 0
+    assert "--sizes: 32 not among the state sizes" in capsys.readouterr().err

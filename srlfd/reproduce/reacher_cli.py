@@ -9,7 +9,7 @@ import shlex
 from dataclasses import replace
 from pathlib import Path
 
-from srlfd.budgets import REACHER_BUDGETS, ReacherBudget, steps_tag
+from srlfd.budgets import REACHER_BUDGETS, SAC_ONLY_STATES, ReacherBudget, steps_tag
 from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
@@ -77,6 +77,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ground truth runs unless --no-ground-truth (default: every method of the budget)",
     )
     parser.add_argument(
+        "--sizes",
+        nargs="+",
+        type=int,
+        default=None,
+        metavar="S",
+        help="run only these state sizes of the budget, e.g. `--methods ae --sizes 48`; ground truth and raw "
+        "pixels have no size and are not narrowed (default: every size of the budget)",
+    )
+    parser.add_argument(
         "--timesteps",
         type=int,
         default=None,
@@ -113,8 +122,9 @@ def resolve_budget(
     ground_truth: bool = True,
     sac_args: list[str] | None = None,
     oracle: str = "analytic",
+    sizes: list[int] | None = None,
 ) -> ReacherBudget:
-    """Budget ``name`` narrowed to ``methods`` (``None``: all of them), with ``timesteps`` SAC steps per run
+    """Budget ``name`` narrowed to ``methods`` and state ``sizes`` (``None``: all of them), with ``timesteps`` SAC steps per run
     (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args`` after the budget's own
     ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s demonstrations. Raises on a method the
     budget lacks."""
@@ -130,6 +140,19 @@ def resolve_budget(
             budget,
             sac=tuple(c for c in budget.sac if c[0] in methods),
             fit_only=tuple(c for c in budget.fit_only if c[0] in methods),
+        )
+    if sizes:
+        known_sizes = sorted({c[1] for c in (*budget.sac, *budget.fit_only) if c[0] not in SAC_ONLY_STATES})
+        unknown_sizes = sorted(set(sizes) - set(known_sizes))
+        if unknown_sizes:
+            raise SrlfdError(
+                f"--sizes: {', '.join(map(str, unknown_sizes))} not among the state sizes of these methods in the "
+                f"{name} budget; choose from {', '.join(map(str, known_sizes))}"
+            )
+        budget = replace(
+            budget,
+            sac=tuple(c for c in budget.sac if c[0] in SAC_ONLY_STATES or c[1] in sizes),
+            fit_only=tuple(c for c in budget.fit_only if c[1] in sizes),
         )
     if timesteps is not None and timesteps < 1:
         raise SrlfdError(f"--timesteps must be at least 1, got {timesteps}")
@@ -162,6 +185,7 @@ def run(args: argparse.Namespace) -> int:
         not args.no_ground_truth,
         shlex.split(args.sac_args),
         args.oracle,
+        args.sizes,
     )
     seeds = args.seeds or budget.seeds
     if seeds < 1 or args.jobs < 1:
