@@ -23,6 +23,9 @@ TABLE_METRICS = (
 )
 #: the headline figure of each transfer result on a card, in order of preference
 TRANSFER_KEYS = (("tracking_error_x1e3", "e-3"), ("success_rate", ""), ("tracking_error", ""))
+RATE_KEYS = ("success_rate",)
+"""Transfer results that are rates in [0, 1]: printed with three decimals (``0.800``, not ``0.8``), so a column of
+them lines up and reads like the README's tables."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -64,9 +67,13 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def _fmt_rate(v: Any) -> str:
+    return f"{v:.3f}" if isinstance(v, (int, float)) and not isinstance(v, bool) else _fmt(v)
+
+
 def _fmt_transfer(transfer: Any) -> str:
     """``{"tracker": {"tracking_error_x1e3": 57.1, "seeds": [0, 1]}}`` → ``tracker 57.1e-3 (2 seeds)``;
-    ``{"sac": {"success_rate": 0.8, "seeds": [0, 1], "timesteps": 20000}}`` → ``sac 0.8 (2 seeds, 20k steps)``."""
+    ``{"sac": {"success_rate": 0.8, "seeds": [0, 1], "timesteps": 20000}}`` → ``sac 0.800 (2 seeds, 20k steps)``."""
     if not isinstance(transfer, dict):
         return _fmt(transfer)
     parts = []
@@ -83,13 +90,14 @@ def _fmt_transfer(transfer: Any) -> str:
                     about.append(f"{steps_tag(steps).removesuffix('steps')} steps")
                 n = f" ({', '.join(about)})" if about else ""
                 ci = result.get(f"{key}_ci95")
+                fmt = _fmt_rate if key in RATE_KEYS else _fmt
                 # the interval carries the value's unit suffix too, so `1.49e-3 [0.874e-3, 2.69e-3]` is unambiguous
                 band = (
-                    f" [{_fmt(ci[0])}{suffix}, {_fmt(ci[1])}{suffix}]"
+                    f" [{fmt(ci[0])}{suffix}, {fmt(ci[1])}{suffix}]"
                     if isinstance(ci, list) and len(ci) == 2
                     else ""
                 )
-                parts.append(f"{runner} {_fmt(result[key])}{suffix}{band}{n}")
+                parts.append(f"{runner} {fmt(result[key])}{suffix}{band}{n}")
                 break
     return "; ".join(parts) or "—"
 

@@ -169,13 +169,13 @@ def test_zoo_list_transfer_column_counts_seeds_in_words():
 
     one = {"sac": {"success_rate": 0.32, "seeds": [0]}}
     five = {"sac": {"success_rate": 0.8, "success_rate_ci95": [0.676, 0.884], "seeds": [0, 1, 2, 3, 4]}}
-    assert _fmt_transfer(one) == "sac 0.32 (1 seed)"
-    assert _fmt_transfer(five) == "sac 0.8 [0.676, 0.884] (5 seeds)"
+    assert _fmt_transfer(one) == "sac 0.320 (1 seed)"
+    assert _fmt_transfer(five) == "sac 0.800 [0.676, 0.884] (5 seeds)"
     assert (
         _fmt_transfer({"sac": {**five["sac"], "timesteps": 20_000}})
-        == "sac 0.8 [0.676, 0.884] (5 seeds, 20k steps)"
+        == "sac 0.800 [0.676, 0.884] (5 seeds, 20k steps)"
     )
-    assert _fmt_transfer({"sac": {"success_rate": 0.5, "timesteps": 2_500}}) == "sac 0.5 (2500 steps)"
+    assert _fmt_transfer({"sac": {"success_rate": 0.5, "timesteps": 2_500}}) == "sac 0.500 (2500 steps)"
 
 
 def test_zoo_list_tracking_error_interval_is_in_the_same_unit_as_its_mean():
