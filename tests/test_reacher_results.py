@@ -199,3 +199,15 @@ def test_sizes_flag_narrows_the_plan_to_one_state_size(capsys):
     assert budget.sac == (("ae", 48),) and budget.encoders() == [("ae", 48)]
     assert main(["reproduce", "reacher", "--budget", "zoo", "--sizes", "32", "--dry-run"]) != 0
     assert "--sizes: 32 not among the state sizes" in capsys.readouterr().err
+
+
+def test_every_curve_of_the_zoo_figure_has_a_line_of_its_own():
+    """Eleven configurations (every method at 16 and 48, ground truth) ran past tab10's ten colors, and AE-16
+    was drawn in SRLfD-48's: color is now the method, line style the size."""
+    from srlfd.budgets import REACHER_BUDGETS
+    from srlfd.reproduce.reacher import curve_styles
+
+    keys = [*REACHER_BUDGETS["zoo"].sac, ("ground-truth", 4)]
+    styles = curve_styles(keys)
+    assert len(keys) > 10 and len(set(styles.values())) == len(keys)
+    assert len({styles[k][0] for k in keys if k[0] == "srlfd"}) == 1  # one method, one color

@@ -733,6 +733,23 @@ def state_scales(cells: list[Cell]) -> str:
     return "\n".join(lines) + "\n" if len(lines) > 2 else ""
 
 
+def curve_styles(keys: list[tuple[str, int]]) -> dict[tuple[str, int], tuple[str, str]]:
+    """(color, line style) of each (method, size) in the learning-curve figure: the color says the method
+    (tab10, in ``keys``' order), the line style the state size (the largest solid, then dashed, dotted, dash-dot);
+    ground truth is black and dotted. One color per configuration would run past tab10's ten once every method
+    has two sizes, and two configurations would share a line."""
+    from matplotlib import colormaps, colors
+
+    methods = [m for m in dict.fromkeys(k[0] for k in keys) if m != "ground-truth"]
+    method_colors = {m: colors.to_hex(colormaps["tab10"](i % 10)) for i, m in enumerate(methods)}
+    sizes = sorted({k[1] for k in keys if k[0] != "ground-truth"}, reverse=True)
+    size_styles = {sz: ("-", "--", ":", "-.")[i % 4] for i, sz in enumerate(sizes)}
+    return {
+        k: ("black", ":") if k[0] == "ground-truth" else (method_colors[k[0]], size_styles[k[1]])
+        for k in keys
+    }
+
+
 def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -> None:
     """The paper's Figure 3: success rate against env steps, one panel per experiment, mean line and shaded
     95 % bootstrap band over seeds for every configuration. ``names``: one legend label per cell (default: the
@@ -751,7 +768,7 @@ def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -
         {(c.method, c.size) for c in cells},
         key=lambda k: list(PAPER_TABLE1).index(k) if k in PAPER_TABLE1 else 99,
     )
-    colors = {k: plt.get_cmap("tab10")(i % 10) for i, k in enumerate(keys)}
+    styles = curve_styles(keys)
     named = dict(zip(map(id, cells), names, strict=True)) if names is not None else {}
     # one color per name when named, else per configuration
     name_colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(dict.fromkeys(names or []))}
@@ -763,13 +780,13 @@ def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -
             label = named.get(id(c)) or f"{labels().get(c.method, c.method)}" + (
                 "" if c.method == "ground-truth" else f"-{c.size}"
             )
-            col = name_colors[named[id(c)]] if named else colors[(c.method, c.size)]
+            col, ls = (name_colors[named[id(c)]], "-") if named else styles[(c.method, c.size)]
             ax.plot(
                 steps,
                 y.mean(0),
                 color=col,
                 label=f"{label} (n={len(y)})",
-                ls="--" if c.method == "ground-truth" else "-",
+                ls=ls,
             )
             ax.fill_between(steps, [b.low for b in band], [b.high for b in band], color=col, alpha=0.15, lw=0)
         ax.set_title(f"SAC on {e}: success rate of the deterministic policy")
