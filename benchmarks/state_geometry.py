@@ -1,0 +1,155 @@
+"""Does the KNN-MSE of a Reacher state measure what it holds, or how it is laid out? One study, one report.
+
+The cards' KNN-MSE (``srlfd.quality.knn_mse``) is measured on the paper's state ``s_t = [φ(o_{t−1}), φ(o_t)]``.
+In that layout a joint velocity is the small difference of two nearly equal halves, so Euclidean neighbours are
+chosen mostly by where the arm is. ``python -m benchmarks.state_geometry`` measures every shipped Reacher encoder
+of an experiment twice on the same frames: on ``s_t`` as the cards do, and on ``[φ(o_t), φ(o_t) − φ(o_{t−1})]``,
+an invertible linear map of the same numbers (same information, other distances). Beside each it puts the
+encoder's SAC result of the zoo budget (``results/reacher-zoo/``, final success rate over its seeds) and the
+Spearman rank correlation of each KNN-MSE with SAC over the encoders.
+
+Frames: the zoo's validation split of ``srlfd/{experiment}-k16-train-v0`` (the card's seeded 10 000 pairs;
+``srlfd demos reacher --experiment E`` creates it, ~5 min per experiment on one core). Results go to
+``results/state-geometry/{experiment}.json``; ``--report`` prints the tables of the committed ones
+(``docs/notes/reacher-pretraining.md`` shows them). Not part of ``python -m benchmarks`` (no ``bench_`` prefix):
+~1 min per experiment on one core, after the frames.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from srlfd.quality import TARGET_NAMES, dataset_quality_data, encode_states, knn_mse_per_target, probe_targets
+from srlfd.registry import list_encoders, load_encoder
+from srlfd.reproduce.reacher import load_results
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "results" / "state-geometry"
+ZOO_RESULTS = ROOT / "results" / "reacher-zoo"
+"""The zoo budget's SAC summaries (``srlfd reproduce reacher --budget zoo``): each encoder's transfer result."""
+EXPERIMENTS = ("reacher", "reacher-noisy")
+LAYOUTS = {
+    "prev_obs": "[φ(o_{t−1}), φ(o_t)] (the cards')",
+    "obs_delta": "[φ(o_t), φ(o_t) − φ(o_{t−1})]",
+}
+VELOCITIES = ("dtheta1", "dtheta2")
+
+
+def relayout(state: np.ndarray) -> np.ndarray:
+    """``(N, S)`` states ``[φ(o_{t−1}), φ(o_t)]`` → ``[φ(o_t), φ(o_t) − φ(o_{t−1})]``, same shape."""
+    half = state.shape[1] // 2
+    prev, obs = state[:, :half], state[:, half:]
+    return np.concatenate([obs, obs - prev], axis=1)
+
+
+def sac_finals(results: Path = ZOO_RESULTS) -> dict[str, list[float]]:
+    """Encoder sha256 → the final success rates of its zoo-budget SAC seeds."""
+    out: dict[str, list[float]] = {}
+    for cell in load_results(results) if results.is_dir() else []:
+        for sha in cell.encoder_sha256:
+            out[sha] = list(cell.finals.values())
+    return out
+
+
+def measure(experiment: str, max_eval: int = 10_000) -> dict[str, Any]:
+    """KNN-MSE per target in both layouts for every shipped Reacher encoder of ``experiment``."""
+    _, val = dataset_quality_data(f"srlfd/{experiment}-k16-train-v0", max_fit=2_000, max_eval=max_eval)
+    y = probe_targets(val["state"])
+    rows = []
+    for card in list_encoders(experiment=experiment):
+        z = encode_states(load_encoder(card["name"]), val["prev"], val["obs"])
+        per = {
+            "prev_obs": knn_mse_per_target(z, y),
+            "obs_delta": knn_mse_per_target(relayout(z), y),
+        }
+        rows.append(
+            {
+                "encoder": card["name"],
+                "method": card.get("method"),
+                "state_dim": card.get("state_dim"),
+                "sha256": card.get("sha256"),
+                **{f"knn_mse_{k}": dict(zip(TARGET_NAMES, v, strict=True)) for k, v in per.items()},
+            }
+        )
+        print(f"  {card['name']}: " + ", ".join(f"{k} {sum(v):.3f}" for k, v in per.items()), flush=True)
+    return {
+        "experiment": experiment,
+        "dataset": f"srlfd/{experiment}-k16-train-v0",
+        "pairs": len(y),
+        "rows": rows,
+    }
+
+
+def spearman(a: list[float], b: list[float]) -> float:
+    """Spearman's rank correlation of two equal-length lists (average ranks for ties)."""
+    from scipy.stats import spearmanr
+
+    return float(spearmanr(a, b).statistic)
+
+
+def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
+    """Markdown tables of every committed experiment, with SAC beside each encoder."""
+    finals = sac_finals(zoo)
+    out = []
+    order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
+    for path in sorted(results.glob("*.json"), key=lambda p: (order.get(p.name, len(order)), p.name)):
+        r = json.loads(path.read_text())
+        out.append(f"**{r['experiment']}**, {r['pairs']} validation pairs of `{r['dataset']}`:\n")
+        out.append(
+            "| encoder | KNN-MSE "
+            + LAYOUTS["prev_obs"]
+            + " | θ̇1 / θ̇2 | KNN-MSE "
+            + LAYOUTS["obs_delta"]
+            + " | θ̇1 / θ̇2 "
+            "| SAC final success (20k steps) |"
+        )
+        out.append("| --- | ---: | ---: | ---: | ---: | ---: |")
+        pairs: dict[str, list[tuple[float, float]]] = {k: [] for k in LAYOUTS}
+        for row in sorted(r["rows"], key=lambda x: sum(x["knn_mse_prev_obs"].values())):
+            sac = finals.get(row["sha256"] or "")
+            cells = [row["encoder"]]
+            for k in LAYOUTS:
+                t = row[f"knn_mse_{k}"]
+                cells += [f"{sum(t.values()):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]
+                if sac:
+                    pairs[k].append((sum(t.values()), float(np.mean(sac))))
+            cells.append(f"{np.mean(sac):.3f} (n={len(sac)})" if sac else "—")
+            out.append("| " + " | ".join(cells) + " |")
+        rho = {k: spearman(*map(list, zip(*v, strict=True))) for k, v in pairs.items() if len(v) > 2}
+        if rho:
+            out.append(
+                "\nSpearman rank correlation of KNN-MSE with SAC's final success over these encoders (−1: a lower "
+                "KNN-MSE always goes with a higher success): "
+                + "; ".join(f"{LAYOUTS[k]} {v:.2f}" for k, v in rho.items())
+                + "\n"
+            )
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m benchmarks.state_geometry", description=__doc__.split("\n")[0]
+    )
+    parser.add_argument("--experiment", nargs="+", choices=EXPERIMENTS, default=list(EXPERIMENTS))
+    parser.add_argument("--max-eval", type=int, default=10_000, help="validation pairs (the cards': 10 000)")
+    parser.add_argument(
+        "--report", action="store_true", help="print the tables of the committed results and stop"
+    )
+    args = parser.parse_args(argv)
+    if not args.report:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        for e in args.experiment:
+            print(f"[{e}]", flush=True)
+            (RESULTS / f"{e}.json").write_text(json.dumps(measure(e, args.max_eval), indent=1) + "\n")
+    print(report())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""The state-layout study (``python -m benchmarks.state_geometry``): its re-layout, its committed results, its
+table in the notes."""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks import state_geometry  # noqa: E402
+from srlfd.quality import knn_mse  # noqa: E402
+
+RESULTS = sorted(state_geometry.RESULTS.glob("*.json"))
+
+
+def test_relayout_keeps_the_information_and_changes_the_distances():
+    """``[prev, obs]`` → ``[obs, obs − prev]`` is invertible, yet a velocity hidden as a small difference of two
+    large halves becomes visible to nearest neighbours."""
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(-3, 3, size=(2000, 1))
+    vel = rng.normal(0, 0.05, size=(2000, 1))
+    state = np.concatenate([pos - vel, pos], axis=1)  # φ(o_{t−1}), φ(o_t) of a 1-D "arm"
+    z = state_geometry.relayout(state)
+    assert np.allclose(z[:, :1], pos) and np.allclose(z[:, 1:], vel)
+    assert np.allclose(np.concatenate([z[:, :1] - z[:, 1:], z[:, :1]], axis=1), state)  # the inverse
+    y = np.concatenate([pos, vel], axis=1)
+    assert knn_mse(z, y) < 0.7 * knn_mse(state, y)  # measured: 0.14 vs 0.27
+
+
+def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
+    def row(name: str, sha: str, card: float, delta: float) -> dict:
+        per = lambda total: {t: total / 6 for t in ("c1", "s1", "c2", "s2", "dtheta1", "dtheta2")}  # noqa: E731
+        return {
+            "encoder": name,
+            "sha256": sha,
+            "knn_mse_prev_obs": per(card),
+            "knn_mse_obs_delta": per(delta),
+        }
+
+    rows = [row("a", "1", 1.0, 0.9), row("b", "2", 2.0, 0.5), row("c", "3", 3.0, 3.0)]
+    (tmp_path / "reacher.json").write_text(
+        json.dumps(
+            {"experiment": "reacher", "dataset": "srlfd/reacher-k16-train-v0", "pairs": 10, "rows": rows}
+        )
+    )
+    monkeypatch.setattr(state_geometry, "sac_finals", lambda zoo: {"1": [0.6], "2": [0.9, 0.9], "3": [0.1]})
+    text = state_geometry.report(tmp_path)
+    lines = [
+        ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith(("| encoder", "| ---"))
+    ]
+    assert [ln.split(" | ")[0] for ln in lines] == ["| a", "| b", "| c"]  # sorted by the cards' KNN-MSE
+    assert lines[1].endswith("| 0.900 (n=2) |")
+    assert "(the cards') -0.50; [φ(o_t), φ(o_t) − φ(o_{t−1})] -1.00" in text
+
+
+@pytest.mark.skipif(not RESULTS, reason="no committed state-geometry results")
+def test_notes_table_is_the_reports_output():
+    """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.state_geometry --report`` (paste it between
+    the ``<!-- state-geometry -->`` markers after a new result lands)."""
+    notes = (ROOT / "docs" / "notes" / "reacher-pretraining.md").read_text()
+    block = re.search(r"<!-- state-geometry -->\n(.*?)<!-- /state-geometry -->", notes, re.S)
+    assert block is not None, "the notes lack the <!-- state-geometry --> block"
+    assert block.group(1) == state_geometry.report() + "\n"
+
+
+@pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])
+def test_each_result_measures_every_shipped_encoder_of_its_experiment(path):
+    from srlfd.registry import list_encoders
+
+    r = json.loads(path.read_text())
+    assert path.stem == r["experiment"]
+    shipped = {c["name"]: c["sha256"] for c in list_encoders(experiment=r["experiment"])}
+    assert {x["encoder"]: x["sha256"] for x in r["rows"]} == shipped
