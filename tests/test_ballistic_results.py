@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+from doc_blocks import doc_block
 from test_zoo import _leaves  # one flattening of a nested config, shared with the zoo's card tests
 
 import srlfd.ballistic_budgets as bb
@@ -63,16 +64,13 @@ def test_an_exported_card_holds_the_config_the_reproduction_writes_today(card_pa
     assert card["tasks"] == int(match.group(2)) and card["state_dim"] == int(match.group(1))
 
 
-TABLE2_BLOCK = re.compile(r"<!-- table2:quick -->\n(.*?)<!-- /table2:quick -->", re.S)
-
-
 @pytest.mark.skipif(len(RECORDS) < len(JOBS), reason="the committed quick reproduction is not complete")
 def test_readme_table2_is_the_report_of_the_committed_runs(tmp_path: Path) -> None:
     tables, _ = rb._tables(RESULTS, tmp_path, *SEEDS)
-    block = TABLE2_BLOCK.search((ROOT / "README.md").read_text())
-    assert block is not None, "README.md lacks the <!-- table2:quick --> block"
     ours = [line for table in tables.values() for line in table.splitlines() if line.startswith("|")]
-    readme = [line for line in block.group(1).splitlines() if line.startswith("|")]
+    readme = [
+        line for line in doc_block(ROOT / "README.md", "table2:quick").splitlines() if line.startswith("|")
+    ]
     assert readme == ours, (
         "README's Table 2 is stale: paste `srlfd reproduce ballistic --budget quick --out results/ballistic-quick "
         "--report-only`"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -11,6 +10,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from doc_blocks import doc_block  # noqa: E402
 
 from benchmarks import demo_oracles  # noqa: E402
 from srlfd.reproduce import reacher  # noqa: E402
@@ -22,10 +23,8 @@ RESULTS = sorted(demo_oracles.RESULTS.glob("*-s*-*.json"))
 def test_notes_table_is_the_reports_output():
     """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.demo_oracles --report`` (paste it between
     the ``<!-- demo-oracles -->`` markers after a new result lands)."""
-    notes = (ROOT / "docs" / "notes" / "reacher-pretraining.md").read_text()
-    block = re.search(r"<!-- demo-oracles -->\n(.*?)<!-- /demo-oracles -->", notes, re.S)
-    assert block is not None, "the notes lack the <!-- demo-oracles --> block"
-    assert block.group(1) == demo_oracles.report()
+    notes = ROOT / "docs" / "notes" / "reacher-pretraining.md"
+    assert doc_block(notes, "demo-oracles") == demo_oracles.report()
 
 
 @pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])

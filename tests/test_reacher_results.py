@@ -4,11 +4,11 @@ results, and the committed results are well-formed."""
 from __future__ import annotations
 
 import json
-import re
 import time
 from pathlib import Path
 
 import pytest
+from doc_blocks import doc_block
 
 from srlfd.reproduce.reacher import BUDGETS, load_results, report
 
@@ -33,11 +33,9 @@ def test_readme_table1_is_the_report_of_the_committed_results(tmp_path, folder, 
     t0 = time.perf_counter()
     text = report(results, tmp_path, "zoo", timesteps=timesteps)
     assert time.perf_counter() - t0 < 60  # the --report-only promise: under a minute on a fresh clone
-    block = re.search(rf"<!-- {marker} -->\n(.*?)<!-- /{marker} -->", (ROOT / "README.md").read_text(), re.S)
-    assert block is not None, f"README.md lacks the <!-- {marker} --> block"
     # the table and comparison lines, without the header line that names the results folder's path
     ours = [line for line in text.splitlines() if line.startswith("|")]
-    readme = [line for line in block.group(1).splitlines() if line.startswith("|")]
+    readme = [line for line in doc_block(ROOT / "README.md", marker).splitlines() if line.startswith("|")]
     assert readme == ours, (
         f"README's <!-- {marker} --> table is stale: paste `srlfd reproduce reacher --budget zoo --results "
         f"results/{folder} --timesteps {timesteps} --report-only`"

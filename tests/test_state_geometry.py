@@ -4,7 +4,6 @@ table in the notes."""
 from __future__ import annotations
 
 import json
-import re
 import sys
 from pathlib import Path
 
@@ -13,6 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from doc_blocks import doc_block  # noqa: E402
 
 from benchmarks import state_geometry  # noqa: E402
 from srlfd.quality import knn_mse  # noqa: E402
@@ -64,10 +65,8 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
 def test_notes_table_is_the_reports_output():
     """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.state_geometry --report`` (paste it between
     the ``<!-- state-geometry -->`` markers after a new result lands)."""
-    notes = (ROOT / "docs" / "notes" / "reacher-pretraining.md").read_text()
-    block = re.search(r"<!-- state-geometry -->\n(.*?)<!-- /state-geometry -->", notes, re.S)
-    assert block is not None, "the notes lack the <!-- state-geometry --> block"
-    assert block.group(1) == state_geometry.report() + "\n"
+    notes = ROOT / "docs" / "notes" / "reacher-pretraining.md"
+    assert doc_block(notes, "state-geometry") == state_geometry.report() + "\n"
 
 
 @pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
+from doc_blocks import doc_block
 
 import srlfd.ballistic_budgets as bb
 import srlfd.reproduce.ballistic as rb
@@ -155,11 +156,9 @@ def test_readme_zoo_table_is_the_zoo_list_of_the_shipped_cards():
     from srlfd.registry import scan_cards
     from srlfd.zoo import markdown_table
 
-    block = re.search(r"<!-- zoo:list -->\n(.*?)<!-- /zoo:list -->", (ROOT / "README.md").read_text(), re.S)
-    assert block is not None, "README.md lacks the <!-- zoo:list --> block"
     cards, skipped = scan_cards(None, registry=ZOO)
     assert skipped == []
-    assert block.group(1) == markdown_table(cards), (
+    assert doc_block(ROOT / "README.md", "zoo:list") == markdown_table(cards), (
         "README's zoo table is stale: paste `srlfd zoo list --markdown`"
     )
 
