@@ -209,3 +209,4 @@ def test_every_curve_of_the_zoo_figure_has_a_line_of_its_own():
     styles = curve_styles(keys)
     assert len(keys) > 10 and len(set(styles.values())) == len(keys)
     assert len({styles[k][0] for k in keys if k[0] == "srlfd"}) == 1  # one method, one color
+    assert curve_styles([("ae", 48), ("pca", 16)])[("ae", 48)][0] == styles[("ae", 48)][0]  # in every figure

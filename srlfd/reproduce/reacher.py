@@ -735,12 +735,14 @@ def state_scales(cells: list[Cell]) -> str:
 
 def curve_styles(keys: list[tuple[str, int]]) -> dict[tuple[str, int], tuple[str, str]]:
     """(color, line style) of each (method, size) in the learning-curve figure: the color says the method
-    (tab10, in ``keys``' order), the line style the state size (the largest solid, then dashed, dotted, dash-dot);
+    (tab10, the same in every figure), the line style the state size (the largest solid, then dashed, dotted, dash-dot);
     ground truth is black and dotted. One color per configuration would run past tab10's ten once every method
     has two sizes, and two configurations would share a line."""
     from matplotlib import colormaps, colors
 
-    methods = [m for m in dict.fromkeys(k[0] for k in keys) if m != "ground-truth"]
+    # a fixed order (the paper's methods, then the others by name), so a method keeps its color in every figure
+    paper = [m for m in dict.fromkeys(m for m, _ in PAPER_TABLE1) if m != "ground-truth"]
+    methods = paper + sorted({k[0] for k in keys} - {*paper, "ground-truth"})
     method_colors = {m: colors.to_hex(colormaps["tab10"](i % 10)) for i, m in enumerate(methods)}
     sizes = sorted({k[1] for k in keys if k[0] != "ground-truth"}, reverse=True)
     size_styles = {sz: ("-", "--", ":", "-.")[i % 4] for i, sz in enumerate(sizes)}
