@@ -766,11 +766,7 @@ def plot_curves(cells: list[Cell], path: Path, names: list[str] | None = None) -
         return
     gt = [c for c in cells if c.method == "ground-truth"]
     fig, axes = plt.subplots(1, len(exps), figsize=(6.2 * len(exps), 4.2), squeeze=False, sharey=True)
-    keys = sorted(
-        {(c.method, c.size) for c in cells},
-        key=lambda k: list(PAPER_TABLE1).index(k) if k in PAPER_TABLE1 else 99,
-    )
-    styles = curve_styles(keys)
+    styles = curve_styles(sorted({(c.method, c.size) for c in cells}))
     named = dict(zip(map(id, cells), names, strict=True)) if names is not None else {}
     # one color per name when named, else per configuration
     name_colors = {n: plt.get_cmap("tab10")(i % 10) for i, n in enumerate(dict.fromkeys(names or []))}

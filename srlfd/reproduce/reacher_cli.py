@@ -124,10 +124,10 @@ def resolve_budget(
     oracle: str = "analytic",
     sizes: list[int] | None = None,
 ) -> ReacherBudget:
-    """Budget ``name`` narrowed to ``methods`` and state ``sizes`` (``None``: all of them), with ``timesteps`` SAC steps per run
-    (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args`` after the budget's own
-    ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s demonstrations. Raises on a method the
-    budget lacks."""
+    """Budget ``name`` narrowed to ``methods`` and state ``sizes`` (``None``: all of them), with ``timesteps``
+    SAC steps per run (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args``
+    after the budget's own ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s demonstrations.
+    Raises on a method or size the budget lacks."""
     budget = REACHER_BUDGETS[name]
     if methods:
         known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
