@@ -8,6 +8,11 @@ an invertible linear map of the same numbers (same information, other distances)
 encoder's SAC result of the zoo budget (``results/reacher-zoo/``, final success rate over its seeds) and the
 Spearman rank correlation of each KNN-MSE with SAC over the encoders.
 
+Two reference rows put a floor under the metric: the ground truth of each frame laid out the same way, as the
+joint angles ``(cos θ1, sin θ1, cos θ2, sin θ2)`` and as what the pixels show, the elbow's and fingertip's
+``(x, y)``. Both know each frame's arm exactly and nothing else, so what they lose on the velocities is the
+layout's own cost, not missing information.
+
 Frames: the zoo's validation split of ``srlfd/{experiment}-k16-train-v0`` (the card's seeded 10 000 pairs;
 ``srlfd demos reacher --experiment E`` creates it, ~5 min per experiment on one core). Results go to
 ``results/state-geometry/{experiment}.json``; ``--report`` prints the tables of the committed ones
@@ -25,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from srlfd.envs.reacher import LINK_LENGTHS, fingertip
 from srlfd.quality import TARGET_NAMES, dataset_quality_data, encode_states, knn_mse_per_target, probe_targets
 from srlfd.registry import list_encoders, load_encoder
 from srlfd.reproduce.reacher import load_results
@@ -48,6 +54,42 @@ def relayout(state: np.ndarray) -> np.ndarray:
     return np.concatenate([obs, obs - prev], axis=1)
 
 
+def _angles(state: np.ndarray) -> np.ndarray:
+    """``(N, 4)`` ground truth ``(θ1, θ̇1, θ2, θ̇2)`` → ``(N, 4)`` ``(cos θ1, sin θ1, cos θ2, sin θ2)``."""
+    t1, t2 = state[:, 0], state[:, 2]
+    return np.stack([np.cos(t1), np.sin(t1), np.cos(t2), np.sin(t2)], axis=1)
+
+
+def _elbow_fingertip(state: np.ndarray) -> np.ndarray:
+    """``(N, 4)`` ground truth → ``(N, 4)`` elbow and fingertip ``(x, y)`` in m (forward kinematics)."""
+    t1, t2 = state[:, 0], state[:, 2]
+    elbow = LINK_LENGTHS[0] * np.stack([np.cos(t1), np.sin(t1)], axis=1)
+    return np.concatenate([elbow, fingertip(t1, t2)], axis=1)
+
+
+REFERENCES = {
+    "ground truth (cos θ, sin θ) of both joints": _angles,
+    "ground truth elbow and fingertip (x, y)": _elbow_fingertip,
+}
+"""Per-frame ground-truth embeddings, laid out like an encoder's state ``[g(o_{t−1}), g(o_t)]``."""
+
+
+def reference_states(prev_state: np.ndarray, state: np.ndarray) -> dict[str, np.ndarray]:
+    """Each :data:`REFERENCES` embedding of the ground truths of ``o_{t−1}`` and ``o_t`` (``(N, 4)`` each) as a
+    ``(N, 8)`` state ``[g(o_{t−1}), g(o_t)]``."""
+    prev_state, state = np.asarray(prev_state, np.float64), np.asarray(state, np.float64)
+    return {name: np.concatenate([g(prev_state), g(state)], axis=1) for name, g in REFERENCES.items()}
+
+
+def _both_layouts(z: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
+    per = {"prev_obs": knn_mse_per_target(z, y), "obs_delta": knn_mse_per_target(relayout(z), y)}
+    return {f"knn_mse_{k}": dict(zip(TARGET_NAMES, v, strict=True)) for k, v in per.items()}
+
+
+def _line(name: str, row: dict[str, Any]) -> str:
+    return f"  {name}: " + ", ".join(f"{k} {sum(row[f'knn_mse_{k}'].values()):.3f}" for k in LAYOUTS)
+
+
 def sac_finals(results: Path = ZOO_RESULTS) -> dict[str, list[float]]:
     """Encoder sha256 → the final success rates of its zoo-budget SAC seeds."""
     out: dict[str, list[float]] = {}
@@ -58,31 +100,32 @@ def sac_finals(results: Path = ZOO_RESULTS) -> dict[str, list[float]]:
 
 
 def measure(experiment: str, max_eval: int = 10_000) -> dict[str, Any]:
-    """KNN-MSE per target in both layouts for every shipped Reacher encoder of ``experiment``."""
+    """KNN-MSE per target in both layouts for every shipped Reacher encoder of ``experiment`` and for the
+    :data:`REFERENCES`."""
     _, val = dataset_quality_data(f"srlfd/{experiment}-k16-train-v0", max_fit=2_000, max_eval=max_eval)
     y = probe_targets(val["state"])
-    rows = []
+    rows, references = [], []
     for card in list_encoders(experiment=experiment):
         z = encode_states(load_encoder(card["name"]), val["prev"], val["obs"])
-        per = {
-            "prev_obs": knn_mse_per_target(z, y),
-            "obs_delta": knn_mse_per_target(relayout(z), y),
-        }
         rows.append(
             {
                 "encoder": card["name"],
                 "method": card.get("method"),
                 "state_dim": card.get("state_dim"),
                 "sha256": card.get("sha256"),
-                **{f"knn_mse_{k}": dict(zip(TARGET_NAMES, v, strict=True)) for k, v in per.items()},
+                **_both_layouts(z, y),
             }
         )
-        print(f"  {card['name']}: " + ", ".join(f"{k} {sum(v):.3f}" for k, v in per.items()), flush=True)
+        print(_line(card["name"], rows[-1]), flush=True)
+    for name, z in reference_states(val["prev_state"].numpy(), val["state"].numpy()).items():
+        references.append({"reference": name, **_both_layouts(z, y)})
+        print(_line(name, references[-1]), flush=True)
     return {
         "experiment": experiment,
         "dataset": f"srlfd/{experiment}-k16-train-v0",
         "pairs": len(y),
         "rows": rows,
+        "references": references,
     }
 
 
@@ -94,7 +137,8 @@ def spearman(a: list[float], b: list[float]) -> float:
 
 
 def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
-    """Markdown tables of every committed experiment, with SAC beside each encoder."""
+    """Markdown tables of every committed experiment, with SAC beside each encoder; the ground-truth references
+    (italic, no SAC, outside the rank correlation) sit among them by their KNN-MSE."""
     finals = sac_finals(zoo)
     out = []
     order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
@@ -111,9 +155,10 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
         )
         out.append("| --- | ---: | ---: | ---: | ---: | ---: |")
         pairs: dict[str, list[tuple[float, float]]] = {k: [] for k in LAYOUTS}
-        for row in sorted(r["rows"], key=lambda x: sum(x["knn_mse_prev_obs"].values())):
-            sac = finals.get(row["sha256"] or "")
-            cells = [row["encoder"]]
+        rows = r["rows"] + r.get("references", [])
+        for row in sorted(rows, key=lambda x: sum(x["knn_mse_prev_obs"].values())):
+            sac = finals.get(row.get("sha256") or "")
+            cells = [row["encoder"] if "encoder" in row else f"*{row['reference']}*"]
             for k in LAYOUTS:
                 t = row[f"knn_mse_{k}"]
                 cells += [f"{sum(t.values()):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]

@@ -411,7 +411,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
 
     # --- ground truth for representation quality ---------------------------------------------------------------------
     def quality_data(self, split: str, max_samples: int | None = None, seed: int = 0) -> dict[str, Tensor]:
-        """Every observation of ``split`` as ``{"prev", "obs": (N, H, W, 3) uint8, "state": (N, 4)}``.
+        """Every observation of ``split`` as ``{"prev", "obs": (N, H, W, 3) uint8, "state", "prev_state": (N, 4)}``
+        (``prev_state`` is the ground truth of ``prev``, the frame ``o_{t-1}``).
 
         With ``max_samples``, a seeded uniform subset (sorted) of that size, so memory stays bounded.
         """
@@ -422,7 +423,12 @@ class ReacherDemoDataModule(L.LightningDataModule):
         if max_samples is not None and idx.numel() > max_samples:
             gen = torch.Generator().manual_seed(seed)
             idx = torch.sort(torch.randperm(idx.numel(), generator=gen)[:max_samples]).values
-        return {"prev": s.pixels[s.prev[idx]], "obs": s.pixels[idx], "state": s.state[idx]}
+        return {
+            "prev": s.pixels[s.prev[idx]],
+            "obs": s.pixels[idx],
+            "state": s.state[idx],
+            "prev_state": s.state[s.prev[idx]],
+        }
 
     def describe(self) -> dict[str, Any]:
         """Sizes for logs and notes."""

@@ -96,6 +96,11 @@ def test_quality_data_bounded_and_aligned(demos):
     full = dm.quality_data("train")
     assert full["obs"].shape[0] == len(train.pixels)
     torch.testing.assert_close(full["state"], torch.from_numpy(train.state))
+    # o_{t-1}'s ground truth is the previous step of the same path; a path's first step repeats o_0
+    prev = np.arange(len(train.pixels)) - 1
+    prev[train.episode_start] = train.episode_start
+    torch.testing.assert_close(full["prev_state"], torch.from_numpy(train.state[prev]))
+    assert q["prev_state"].shape == q["state"].shape
 
 
 def test_errors_name_the_fix(demos):

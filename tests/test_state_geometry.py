@@ -46,9 +46,17 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
         }
 
     rows = [row("a", "1", 1.0, 0.9), row("b", "2", 2.0, 0.5), row("c", "3", 3.0, 3.0)]
+    ref = {k: v for k, v in row("ground truth", "", 1.5, 0.1).items() if k not in ("encoder", "sha256")}
+    ref["reference"] = "ground truth"
     (tmp_path / "reacher.json").write_text(
         json.dumps(
-            {"experiment": "reacher", "dataset": "srlfd/reacher-k16-train-v0", "pairs": 10, "rows": rows}
+            {
+                "experiment": "reacher",
+                "dataset": "srlfd/reacher-k16-train-v0",
+                "pairs": 10,
+                "rows": rows,
+                "references": [ref],
+            }
         )
     )
     monkeypatch.setattr(state_geometry, "sac_finals", lambda zoo: {"1": [0.6], "2": [0.9, 0.9], "3": [0.1]})
@@ -56,9 +64,28 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
     lines = [
         ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith(("| encoder", "| ---"))
     ]
-    assert [ln.split(" | ")[0] for ln in lines] == ["| a", "| b", "| c"]  # sorted by the cards' KNN-MSE
-    assert lines[1].endswith("| 0.900 (n=2) |")
+    # sorted by the cards' KNN-MSE, the reference among the encoders, in italics and without SAC
+    assert [ln.split(" | ")[0] for ln in lines] == ["| a", "| *ground truth*", "| b", "| c"]
+    assert lines[1].endswith("| — |") and lines[2].endswith("| 0.900 (n=2) |")
+    # the reference is outside the rank correlation: the encoders alone give these
     assert "(the cards') -0.50; [φ(o_t), φ(o_t) − φ(o_{t−1})] -1.00" in text
+
+
+def test_references_are_exact_per_frame_ground_truth_in_the_papers_layout():
+    from srlfd.envs.reacher import LINK_LENGTHS, fingertip
+    from srlfd.quality import probe_targets
+
+    rng = np.random.default_rng(1)
+    state = rng.uniform(-3, 3, size=(50, 4))
+    prev = state + rng.normal(0, 0.1, size=(50, 4))
+    refs = state_geometry.reference_states(prev, state)
+    assert set(refs) == set(state_geometry.REFERENCES)
+    angles = refs["ground truth (cos θ, sin θ) of both joints"]
+    assert np.allclose(angles[:, 4:], probe_targets(state)[:, :4])  # o_t's half: the probe's angle targets
+    assert np.allclose(angles[:, :4], probe_targets(prev)[:, :4])  # o_{t−1}'s half
+    xy = refs["ground truth elbow and fingertip (x, y)"]
+    assert np.allclose(np.linalg.norm(xy[:, 4:6], axis=1), LINK_LENGTHS[0])
+    assert np.allclose(xy[:, 6:], fingertip(state[:, 0], state[:, 2]))
 
 
 @pytest.mark.skipif(not RESULTS, reason="no committed state-geometry results")
