@@ -21,8 +21,8 @@ RESULTS = sorted(demo_oracles.RESULTS.glob("*-s*-*.json"))
 
 @pytest.mark.skipif(not RESULTS, reason="no committed demo-oracle results")
 def test_notes_table_is_the_reports_output():
-    """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.demo_oracles --report`` (paste it between
-    the ``<!-- demo-oracles -->`` markers after a new result lands)."""
+    """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.demo_oracles --report`` (after a new result
+    lands, ``python tools/update_docs.py`` pastes it between the ``<!-- demo-oracles -->`` markers)."""
     notes = ROOT / "docs" / "notes" / "reacher-pretraining.md"
     assert doc_block(notes, "demo-oracles") == demo_oracles.report()
 

@@ -37,8 +37,8 @@ def test_readme_table1_is_the_report_of_the_committed_results(tmp_path, folder, 
     ours = [line for line in text.splitlines() if line.startswith("|")]
     readme = [line for line in doc_block(ROOT / "README.md", marker).splitlines() if line.startswith("|")]
     assert readme == ours, (
-        f"README's <!-- {marker} --> table is stale: paste `srlfd reproduce reacher --budget zoo --results "
-        f"results/{folder} --timesteps {timesteps} --report-only`"
+        f"README's <!-- {marker} --> table is stale: run `python tools/update_docs.py` (it pastes `srlfd "
+        f"reproduce reacher --budget zoo --results results/{folder} --timesteps {timesteps} --report-only`)"
     )
 
 

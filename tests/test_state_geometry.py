@@ -90,8 +90,8 @@ def test_references_are_exact_per_frame_ground_truth_in_the_papers_layout():
 
 @pytest.mark.skipif(not RESULTS, reason="no committed state-geometry results")
 def test_notes_table_is_the_reports_output():
-    """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.state_geometry --report`` (paste it between
-    the ``<!-- state-geometry -->`` markers after a new result lands)."""
+    """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.state_geometry --report`` (after a new result
+    lands, ``python tools/update_docs.py`` pastes it between the ``<!-- state-geometry -->`` markers)."""
     notes = ROOT / "docs" / "notes" / "reacher-pretraining.md"
     assert doc_block(notes, "state-geometry") == state_geometry.report() + "\n"
 

@@ -159,7 +159,7 @@ def test_readme_zoo_table_is_the_zoo_list_of_the_shipped_cards():
     cards, skipped = scan_cards(None, registry=ZOO)
     assert skipped == []
     assert doc_block(ROOT / "README.md", "zoo:list") == markdown_table(cards), (
-        "README's zoo table is stale: paste `srlfd zoo list --markdown`"
+        "README's zoo table is stale: run `python tools/update_docs.py` (it pastes `srlfd zoo list --markdown`)"
     )
 
 
