@@ -75,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="write nothing; exit 1 naming each stale block")
     args = parser.parse_args(argv)
     stale: list[str] = []
+    notes: list[str] = []  # what the reports say they did to the cards
     docs: dict[Path, str] = {README: README.read_text(), PRETRAINING_NOTES: PRETRAINING_NOTES.read_text()}
 
     def update(path: Path, marker: str, block: str) -> None:
@@ -89,6 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             cards = [shipped_zoo()] if on_cards and not args.check else []
             text = report(ROOT / "results" / folder, out, "zoo", timesteps=steps, cards=cards)
             update(README, marker, table1_block(text))
+            notes += [f"{folder}: {line}" for line in text.splitlines() if line.startswith(CARD_LINES)]
             if figure and not args.check:
                 shutil.copyfile(out / "curves.png", ROOT / figure)
     cards, _ = scan_cards(None, registry=shipped_zoo())
@@ -106,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     for path, text in docs.items():
         path.write_text(text)
     print(f"rewrote {len(stale)} block(s)" + (": " + ", ".join(stale) if stale else ""))
+    print("\n".join(notes))
     return 0
 
 
