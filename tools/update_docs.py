@@ -22,7 +22,6 @@ import re
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,12 +94,8 @@ def main(argv: list[str] | None = None) -> int:
                 shutil.copyfile(out / "curves.png", ROOT / figure)
     cards, _ = scan_cards(None, registry=shipped_zoo())
     update(README, "zoo:list", markdown_table(cards))
-    studies: tuple[tuple[str, Callable[[], str]], ...] = (
-        ("state-geometry", lambda: state_geometry.report() + "\n"),
-        ("demo-oracles", demo_oracles.report),
-    )
-    for marker, make in studies:
-        update(PRETRAINING_NOTES, marker, make())
+    update(PRETRAINING_NOTES, "state-geometry", state_geometry.report() + "\n")
+    update(PRETRAINING_NOTES, "demo-oracles", demo_oracles.report())
     if args.check:
         for item in stale:
             print(f"stale: {item}")
