@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import sys
 from collections.abc import Sequence
 from types import ModuleType
+from typing import Any
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -24,6 +26,53 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         ):
             return text
         return super()._get_help_string(action)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse, except that an option taking one value takes the next word as its value even when that word
+    starts with ``-`` (``--sac-args --normalize-state``), unless the word is one of the command's own options.
+    Plain argparse refuses it ("expected one argument") unless written ``--sac-args=--normalize-state``.
+    Subparsers made by :func:`add_subcommands` are of this class too; a parser with subcommands leaves its
+    words alone (they belong to the subcommand's parser, which glues its own)."""
+
+    def parse_known_args(  # type: ignore[override]
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> tuple[argparse.Namespace, list[str]]:
+        words = list(sys.argv[1:] if args is None else args)
+        if not any(isinstance(a, argparse._SubParsersAction) for a in self._actions):
+            words = self._glue_values(words)
+        return super().parse_known_args(words, namespace)
+
+    def _glue_values(self, words: list[str]) -> list[str]:
+        out: list[str] = []
+        i = 0
+        while i < len(words):
+            word = words[i]
+            if word == "--":  # everything after is positional: leave it as written
+                return out + words[i:]
+            action: Any = self._option_string_actions.get(word)
+            nxt = words[i + 1] if i + 1 < len(words) else None
+            if (
+                isinstance(action, argparse._StoreAction)
+                and action.nargs is None
+                and nxt is not None
+                and nxt.startswith("-")
+                and nxt != "--"
+                and not self._names_an_option(nxt)
+            ):
+                out.append(f"{word}={nxt}")
+                i += 2
+                continue
+            out.append(word)
+            i += 1
+        return out
+
+    def _names_an_option(self, word: str) -> bool:
+        """Whether argparse would read ``word`` as one of this parser's options (exactly, or abbreviated)."""
+        name = word.split("=", 1)[0]
+        return any(
+            o == name or (self.allow_abbrev and o.startswith(name)) for o in self._option_string_actions
+        )
 
 
 def add_subcommands(parser: argparse.ArgumentParser, table: dict[str, tuple[str, str]]) -> None:

@@ -14,7 +14,7 @@ import os
 import sys
 from collections.abc import Sequence
 
-from srlfd._subcommands import HelpFormatter, own_parser
+from srlfd._subcommands import ArgumentParser, HelpFormatter, own_parser
 from srlfd.errors import SrlfdError
 from srlfd.runs import record_invocation
 
@@ -125,7 +125,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             owner := own_parser(module, rest)
         ) is not None:  # e.g. `srlfd transfer sac`: a jsonargparse parser
             return int(owner.main(rest[1:]) or 0)
-        parser = argparse.ArgumentParser(
+        parser = ArgumentParser(
             prog=f"srlfd {command}",
             description=COMMANDS[command][1],
             formatter_class=HelpFormatter,

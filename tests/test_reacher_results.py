@@ -199,6 +199,28 @@ def test_sizes_flag_narrows_the_plan_to_one_state_size(capsys):
     assert "--sizes: 32 not among the state sizes" in capsys.readouterr().err
 
 
+def test_experiments_flag_narrows_the_plan_to_one_experiment(capsys):
+    """`--experiments reacher` plans the clean images' runs only (ground truth with them), and an experiment the
+    budget lacks is a one-line error."""
+    from srlfd.cli import main
+    from srlfd.reproduce.reacher_cli import resolve_budget
+
+    clean = resolve_budget("zoo", ["pca"], None, sizes=[16], experiments=["reacher"])
+    assert clean.experiments == ("reacher",) and clean.sac == (("pca", 16),)
+    assert resolve_budget("zoo", None, None, experiments=["reacher-noisy"]).experiments == ("reacher-noisy",)
+    assert main(["reproduce", "reacher", "--budget", "zoo", "--methods", "pca", "--sizes", "16",
+                 "--experiments", "reacher", "--dry-run"]) == 0  # fmt: skip
+    sac = [line for line in capsys.readouterr().out.splitlines() if line.lstrip().startswith("sac ")]
+    assert sac and all(" reacher seed" in line and "noisy" not in line for line in sac)
+    assert (
+        main(["reproduce", "reacher", "--budget", "quick", "--experiments", "reacher-noisy", "--dry-run"])
+        != 0
+    )
+    assert (
+        "--experiments: reacher-noisy not in the quick budget; choose from reacher" in capsys.readouterr().err
+    )
+
+
 def test_every_curve_of_the_zoo_figure_has_a_line_of_its_own():
     """Eleven configurations (every method at 16 and 48, ground truth) ran past tab10's ten colors, and AE-16
     was drawn in SRLfD-48's: color is now the method, line style the size."""

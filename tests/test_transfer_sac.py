@@ -586,6 +586,39 @@ def test_report_refuses_seeds_of_one_configuration_with_other_sac_settings(tmp_p
     )
 
 
+def test_a_pass_through_value_may_start_with_a_dash(tmp_path, monkeypatch, capsys):
+    """Bug: the README's `srlfd reproduce reacher … --sac-args "--normalize-state"` failed with "argument
+    --sac-args: expected one argument" (argparse takes a word starting with '-' for an option); only
+    `--sac-args=--normalize-state` worked. The word after an option that takes one value is now its value unless
+    it is one of the command's own options."""
+    from srlfd.cli import main
+
+    _isolated_registry(tmp_path, monkeypatch)
+    argv = [
+        "reproduce",
+        "reacher",
+        "--budget",
+        "smoke",
+        "--no-ground-truth",
+        "--results",
+        "res",
+        "--runs",
+        "r",
+    ]
+    assert (
+        main([*argv, "--sac-args", "--normalize-state", "--fit-args", "--trainer.max_steps=3", "--dry-run"])
+        == 0
+    )
+    out = capsys.readouterr().out
+    sac_lines = [line for line in out.splitlines() if line.lstrip().startswith("sac ")]
+    assert sac_lines and all(line.endswith("--normalize-state") for line in sac_lines)
+    assert "--trainer.max_steps=3" in out
+    # an option of the command itself is still an option, so a missing value stays argparse's one-line error
+    with pytest.raises(SystemExit):
+        main([*argv, "--sac-args", "--dry-run"])
+    assert "--sac-args: expected one argument" in capsys.readouterr().err
+
+
 def test_reproduce_reacher_sac_args_reach_every_sac_run(tmp_path, monkeypatch, capsys):
     _isolated_registry(tmp_path, monkeypatch)
     argv = [

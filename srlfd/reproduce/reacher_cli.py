@@ -86,6 +86,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "pixels have no size and are not narrowed (default: every size of the budget)",
     )
     parser.add_argument(
+        "--experiments",
+        nargs="+",
+        default=None,
+        metavar="E",
+        help="run only these experiments of the budget, e.g. `--experiments reacher` (the clean images); "
+        "ground truth belongs to the clean one (default: every experiment of the budget)",
+    )
+    parser.add_argument(
         "--timesteps",
         type=int,
         default=None,
@@ -123,11 +131,13 @@ def resolve_budget(
     sac_args: list[str] | None = None,
     oracle: str = "analytic",
     sizes: list[int] | None = None,
+    experiments: list[str] | None = None,
 ) -> ReacherBudget:
-    """Budget ``name`` narrowed to ``methods`` and state ``sizes`` (``None``: all of them), with ``timesteps``
-    SAC steps per run (``None``: the budget's), without ground truth unless ``ground_truth``, and ``sac_args``
-    after the budget's own ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s demonstrations.
-    Raises on a method or size the budget lacks."""
+    """Budget ``name`` narrowed to ``methods``, state ``sizes`` and ``experiments`` (``None``: all of them), with
+    ``timesteps`` SAC steps per run (``None``: the budget's), without ground truth unless ``ground_truth``, and
+    ``sac_args`` after the budget's own ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s
+    demonstrations.
+    Raises on a method, size or experiment the budget lacks."""
     budget = REACHER_BUDGETS[name]
     if methods:
         known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
@@ -154,6 +164,14 @@ def resolve_budget(
             sac=tuple(c for c in budget.sac if c[0] in SAC_ONLY_STATES or c[1] in sizes),
             fit_only=tuple(c for c in budget.fit_only if c[1] in sizes),
         )
+    if experiments:
+        unknown_experiments = sorted(set(experiments) - set(budget.experiments))
+        if unknown_experiments:
+            raise SrlfdError(
+                f"--experiments: {', '.join(unknown_experiments)} not in the {name} budget; choose from "
+                f"{', '.join(budget.experiments)}"
+            )
+        budget = replace(budget, experiments=tuple(e for e in budget.experiments if e in experiments))
     if timesteps is not None and timesteps < 1:
         raise SrlfdError(f"--timesteps must be at least 1, got {timesteps}")
     if timesteps:
@@ -186,6 +204,7 @@ def run(args: argparse.Namespace) -> int:
         shlex.split(args.sac_args),
         args.oracle,
         args.sizes,
+        args.experiments,
     )
     seeds = args.seeds or budget.seeds
     if seeds < 1 or args.jobs < 1:
