@@ -97,6 +97,15 @@ def _cached_lightning_help(command: str) -> str | None:
     return cached_help(command)
 
 
+def command_parser(command: str) -> ArgumentParser:
+    """The argparse parser of ``srlfd COMMAND`` (one of :data:`COMMANDS`), subcommands included."""
+    parser = ArgumentParser(
+        prog=f"srlfd {command}", description=COMMANDS[command][1], formatter_class=HelpFormatter
+    )
+    importlib.import_module(COMMANDS[command][0]).add_arguments(parser)
+    return parser
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help", "--version"):
@@ -125,13 +134,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             owner := own_parser(module, rest)
         ) is not None:  # e.g. `srlfd transfer sac`: a jsonargparse parser
             return int(owner.main(rest[1:]) or 0)
-        parser = ArgumentParser(
-            prog=f"srlfd {command}",
-            description=COMMANDS[command][1],
-            formatter_class=HelpFormatter,
-        )
-        module.add_arguments(parser)
-        args = parser.parse_args(rest)
+        args = command_parser(command).parse_args(rest)
         return int(module.run(args) or 0)
     except KeyboardInterrupt:
         print(f"srlfd {command}: interrupted", file=sys.stderr)

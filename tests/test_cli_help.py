@@ -8,13 +8,16 @@ import argparse
 import importlib
 import json
 import re
+import shlex
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from srlfd import cli, lightning_help
 
+ROOT = Path(__file__).resolve().parents[1]
 HEAVY = ("torch", "lightning", "stable_baselines3", "pybullet", "minari")
 
 
@@ -134,3 +137,59 @@ def test_every_option_says_what_it_does():
         importlib.import_module(module).add_arguments(parser)
         missing += _undocumented(parser, (name,))
     assert missing == []
+
+
+def _documented_commands() -> list[str]:
+    """Every ``srlfd …`` command the README and ``docs/`` show as code (fenced shell blocks and inline spans),
+    except schematic ones (placeholders such as ``{a,b}``, ``[--flag]``, ``…``, ``<runs>`` or a capitalised word
+    like ``N`` / ``NAME`` standing for a value)."""
+    schematic = re.compile(r"[{}\[\]<>|…]|(?<![\w.-])[A-Z][A-Z_]*(?![\w.-])")
+    found: list[str] = []
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        text = path.read_text(encoding="utf-8")
+        for block in re.findall(r"```(?:bash|sh|console)?\n(.*?)```", text, re.S):
+            found += [line.split(" #")[0].strip() for line in block.replace("\\\n", " ").splitlines()]
+        found += re.findall(r"`(srlfd [^`]+)`", text.replace("\n", " "))
+    return sorted({c for c in found if c.startswith("srlfd ") and not schematic.search(c)})
+
+
+DOCUMENTED = _documented_commands()
+
+
+def test_the_docs_show_commands_to_check():
+    assert len(DOCUMENTED) > 30 and any("--sac-args" in c for c in DOCUMENTED)
+
+
+@pytest.mark.parametrize("command", DOCUMENTED)
+def test_every_documented_command_parses(command):
+    """What a reader copies from the README or the notes is accepted by the command's parser (parsed only,
+    nothing runs; a bare command name, as prose mentions one, has nothing to parse). Bug: `srlfd reproduce
+    reacher … --sac-args "--normalize-state"`, as the README showed it, was refused ("expected one argument")."""
+    from srlfd._subcommands import own_parser
+    from srlfd.transfer import sac_cli
+
+    words = shlex.split(command)[1:]
+    if words[0].startswith("-"):
+        parser: argparse.ArgumentParser = cli._top_parser()
+    else:
+        name, rest = words[0], words[1:]
+        if name in cli.LIGHTNING_COMMANDS:
+            return  # LightningCLI's own parser: the configs' tests parse those
+        assert name in cli.COMMANDS, f"{command!r}: no such command"
+        if max(len(p) for p in COMMANDS if tuple(words[: len(p)]) == tuple(p)) == len(words):
+            return  # a bare command name
+        owner = own_parser(importlib.import_module(cli.COMMANDS[name][0]), rest)
+        assert owner in (None, sac_cli), f"{command!r}: a parser this test does not know"
+        if owner is sac_cli:
+            # a flag the prose shows alone still needs the required --encoder; a --config file is the reader's
+            words = [w for w in rest[1:] if w != "--print_config"]
+            if "--config" in words:
+                del words[words.index("--config") : words.index("--config") + 2]
+            words = words if "--encoder" in words else ["--encoder", "srlfd-reacher-s16", *words]
+            sac_cli.parse(words)
+            return
+        parser, words = cli.command_parser(name), rest
+    try:
+        parser.parse_args(words)
+    except SystemExit as e:  # --help exits 0; anything else is the parser refusing the command
+        assert e.code == 0, f"{command!r} is refused by its parser"
