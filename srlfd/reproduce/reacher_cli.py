@@ -136,8 +136,7 @@ def resolve_budget(
     """Budget ``name`` narrowed to ``methods``, state ``sizes`` and ``experiments`` (``None``: all of them), with
     ``timesteps`` SAC steps per run (``None``: the budget's), without ground truth unless ``ground_truth``, and
     ``sac_args`` after the budget's own ``srlfd transfer sac`` arguments, its encoders fitted on ``oracle``'s
-    demonstrations.
-    Raises on a method, size or experiment the budget lacks."""
+    demonstrations. Raises on a method, size or experiment the budget lacks."""
     budget = REACHER_BUDGETS[name]
     if methods:
         known = sorted({c[0] for c in (*budget.sac, *budget.fit_only)})
