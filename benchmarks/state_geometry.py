@@ -8,6 +8,10 @@ an invertible linear map of the same numbers (same information, other distances)
 encoder's SAC result of the zoo budget (``results/reacher-zoo/``, final success rate over its seeds) and the
 Spearman rank correlation of each KNN-MSE with SAC over the encoders.
 
+A third number per encoder, the **near-twin spread** (:func:`near_twin_spread`), says how noisy φ is at the scale
+of one step: the φ distance between two frames of almost the same arm, in units of a one-step move. A velocity is
+read from ``φ(o_t) − φ(o_{t−1})``, so whatever moves φ between near-identical arms blurs it.
+
 Two reference rows put a floor under the metric: the ground truth of each frame laid out the same way, as the
 joint angles ``(cos θ1, sin θ1, cos θ2, sin θ2)`` and as what the pixels show, the elbow's and fingertip's
 ``(x, y)``. Both know each frame's arm exactly and nothing else, so what they lose on the velocities is the
@@ -81,6 +85,36 @@ def reference_states(prev_state: np.ndarray, state: np.ndarray) -> dict[str, np.
     return {name: np.concatenate([g(prev_state), g(state)], axis=1) for name, g in REFERENCES.items()}
 
 
+NEAR_TWIN = 0.25
+"""Two frames are near twins when their ground-truth joint angles (``(cos θ, sin θ)`` of both joints) are nearer
+than this fraction of the median one-step move of those angles."""
+
+
+def near_twin_spread(state: np.ndarray, prev_gt: np.ndarray, gt: np.ndarray) -> float:
+    """How much φ moves between frames of almost the same arm, in units of how much it moves in one step.
+
+    ``state``: ``(N, 2·L)`` states ``[φ(o_{t−1}), φ(o_t)]``; ``prev_gt``, ``gt``: ``(N, 4)`` ground truths
+    ``(θ1, θ̇1, θ2, θ̇2)`` of ``o_{t−1}`` and ``o_t``. Each ``o_t`` is paired with the ``o_t`` of another pair whose
+    joint angles are nearest (a near twin when nearer than :data:`NEAR_TWIN` of the median step of the angles);
+    returns the median φ(o_t) distance of the near twins over the median one-step distance
+    ``|φ(o_t) − φ(o_{t−1})|``. An exact, smooth function of the angles scores the twins' own angle distance in steps
+    (~0.13 on the zoo's frames); pixel noise, a distractor or a jittery encoder add to it."""
+    from sklearn.neighbors import NearestNeighbors
+
+    ang, ang_prev = _angles(np.asarray(gt, np.float64)), _angles(np.asarray(prev_gt, np.float64))
+    _, nbr = NearestNeighbors(n_neighbors=2).fit(ang).kneighbors(ang)
+    # the nearest other sample (with exact duplicates the sample itself may not come first)
+    idx = np.arange(len(ang))
+    twin = np.where(nbr[:, 0] == idx, nbr[:, 1], nbr[:, 0])
+    near = np.linalg.norm(ang - ang[twin], axis=1) < NEAR_TWIN * np.median(
+        np.linalg.norm(ang - ang_prev, axis=1)
+    )
+    half = state.shape[1] // 2
+    obs = state[:, half:]
+    step = np.median(np.linalg.norm(obs - state[:, :half], axis=1))
+    return float(np.median(np.linalg.norm(obs - obs[twin], axis=1)[near]) / step)
+
+
 def _both_layouts(z: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
     per = {"prev_obs": knn_mse_per_target(z, y), "obs_delta": knn_mse_per_target(relayout(z), y)}
     return {f"knn_mse_{k}": dict(zip(TARGET_NAMES, v, strict=True)) for k, v in per.items()}
@@ -114,11 +148,13 @@ def measure(experiment: str, max_eval: int = 10_000) -> dict[str, Any]:
                 "state_dim": card.get("state_dim"),
                 "sha256": card.get("sha256"),
                 **_both_layouts(z, y),
+                "near_twin_spread": near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy()),
             }
         )
         print(_line(card["name"], rows[-1]), flush=True)
     for name, z in reference_states(val["prev_state"].numpy(), val["state"].numpy()).items():
-        references.append({"reference": name, **_both_layouts(z, y)})
+        spread = near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy())
+        references.append({"reference": name, **_both_layouts(z, y), "near_twin_spread": spread})
         print(_line(name, references[-1]), flush=True)
     return {
         "experiment": experiment,
@@ -151,9 +187,9 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
             + " | θ̇1 / θ̇2 | KNN-MSE "
             + LAYOUTS["obs_delta"]
             + " | θ̇1 / θ̇2 "
-            "| SAC final success (20k steps) |"
+            "| near-twin spread (steps) | SAC final success (20k steps) |"
         )
-        out.append("| --- | ---: | ---: | ---: | ---: | ---: |")
+        out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
         pairs: dict[str, list[tuple[float, float]]] = {k: [] for k in LAYOUTS}
         rows = r["rows"] + r.get("references", [])
         for row in sorted(rows, key=lambda x: sum(x["knn_mse_prev_obs"].values())):
@@ -164,6 +200,8 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
                 cells += [f"{sum(t.values()):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]
                 if sac:
                     pairs[k].append((sum(t.values()), float(np.mean(sac))))
+            spread = row.get("near_twin_spread")
+            cells.append("—" if spread is None else f"{spread:.3f}")
             cells.append(f"{np.mean(sac):.3f} (n={len(sac)})" if sac else "—")
             out.append("| " + " | ".join(cells) + " |")
         rho = {k: spearman(*map(list, zip(*v, strict=True))) for k, v in pairs.items() if len(v) > 2}

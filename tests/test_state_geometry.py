@@ -88,6 +88,29 @@ def test_references_are_exact_per_frame_ground_truth_in_the_papers_layout():
     assert np.allclose(xy[:, 6:], fingertip(state[:, 0], state[:, 2]))
 
 
+def test_near_twin_spread_sees_jitter_and_not_scale():
+    """An exact function of the arm scores the near twins' own distance (below :data:`NEAR_TWIN` steps by their
+    definition); noise in φ of a fifth of a step raises it; scaling the state changes nothing."""
+    rng = np.random.default_rng(2)
+    n = 4000
+    gt = np.stack(
+        [rng.uniform(-np.pi, np.pi, n), rng.normal(0, 7, n), rng.uniform(-2.6, 2.6, n), rng.normal(0, 7, n)],
+        1,
+    )
+    prev = gt.copy()
+    prev[:, 0] -= 0.02 * gt[:, 1]  # one 0.02 s step back
+    prev[:, 2] -= 0.02 * gt[:, 3]
+    mix = rng.normal(size=(4, 16))  # a smooth, exact 16-d code of the arm
+    code = lambda g: state_geometry._angles(g) @ mix  # noqa: E731
+    exact = np.concatenate([code(prev), code(gt)], axis=1)
+    clean = state_geometry.near_twin_spread(exact, prev, gt)
+    assert 0 < clean < state_geometry.NEAR_TWIN
+    assert state_geometry.near_twin_spread(3.0 * exact, prev, gt) == pytest.approx(clean)
+    step = np.median(np.linalg.norm(exact[:, 16:] - exact[:, :16], axis=1))
+    jitter = exact + rng.normal(0, 0.2 * step / np.sqrt(16), size=exact.shape)
+    assert state_geometry.near_twin_spread(jitter, prev, gt) > 1.5 * clean
+
+
 @pytest.mark.skipif(not RESULTS, reason="no committed state-geometry results")
 def test_notes_table_is_the_reports_output():
     """docs/notes/reacher-pretraining.md shows ``python -m benchmarks.state_geometry --report`` (after a new result
