@@ -40,6 +40,22 @@ ZOO_RESULTS = ROOT / "results" / "reacher-zoo"
 """The SAC summaries of the shipped zoo (``srlfd reproduce reacher --budget zoo``), for the shipped rows."""
 EXPERIMENTS = ("reacher", "reacher-noisy")
 STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
+RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
+    "zoo": ("the zoo config", ()),
+    "ema": (
+        "the zoo config plus an exponential moving average of the weights (decay 0.99, a ~100-step horizon; "
+        "Lightning's EMAWeightAveraging), which is what is validated, checkpointed and exported",
+        (
+            "--trainer.callbacks+=lightning.pytorch.callbacks.EMAWeightAveraging",
+            "--trainer.callbacks.decay=0.99",
+        ),
+    ),
+}
+"""``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
+
+
+def _suffix(recipe: str) -> str:
+    return "" if recipe == "zoo" else f"-{recipe}"
 
 
 def slug(oracle: str) -> str:
@@ -57,14 +73,14 @@ def own_dataset(experiment: str, oracle: str) -> str:
     return dataset_id(experiment, 16, "train", oracle=oracle)
 
 
-def result_path(experiment: str, oracle: str, state_dim: int, steps: int) -> Path:
-    return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}.json"
+def result_path(experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo") -> Path:
+    return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}{_suffix(recipe)}.json"
 
 
-def sac_results(experiment: str, oracle: str, state_dim: int, steps: int) -> Path:
+def sac_results(experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo") -> Path:
     """Where the study's SAC summaries go: ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
     :func:`srlfd.reproduce.reacher.load_results` reads."""
-    return RESULTS / "sac" / result_path(experiment, oracle, state_dim, steps).stem
+    return RESULTS / "sac" / result_path(experiment, oracle, state_dim, steps, recipe).stem
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -91,23 +107,28 @@ def _pca_on_own_frames(experiment: str, oracle: str, state_dim: int) -> dict[str
 
 
 def _paths(
-    oracle: str, steps: int, state_dim: int, out: Path, experiment: str
+    oracle: str, steps: int, state_dim: int, out: Path, experiment: str, recipe: str = "zoo"
 ) -> tuple[Path, str, Path, str]:
     """(oracle folder, run tag, registry, encoder name) of one study: fits log to ``{folder}/pretrain-{tag}``,
     export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``."""
     folder = out / slug(oracle)
-    tag = f"{experiment}-s{state_dim}-{steps}"
+    tag = f"{experiment}-s{state_dim}-{steps}{_suffix(recipe)}"
     return folder, tag, folder / f"registry-{tag}", _zoo_name("srlfd", experiment, state_dim)
 
 
-def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = "reacher") -> dict[str, Any]:
-    """Demonstrations → fit → read-outs for one oracle; returns (and writes) its result file."""
+def study(
+    oracle: str, steps: int, state_dim: int, out: Path, experiment: str = "reacher", recipe: str = "zoo"
+) -> dict[str, Any]:
+    """Demonstrations → fit (the zoo config plus :data:`RECIPES` ``[recipe]``) → read-outs for one oracle; returns
+    (and writes) its result file."""
     from srlfd.quality import quality_on_dataset
     from srlfd.registry import load_encoder
 
     if steps % STEPS_PER_EPOCH:
         raise SystemExit(f"--steps must be a multiple of {STEPS_PER_EPOCH} (one validation per epoch)")
-    path = result_path(experiment, oracle, state_dim, steps)
+    if recipe not in RECIPES:
+        raise SystemExit(f"unknown recipe {recipe!r}: use one of {', '.join(RECIPES)}")
+    path = result_path(experiment, oracle, state_dim, steps, recipe)
     if path.is_file():  # committed: nothing to do
         return json.loads(path.read_text())
     _run(
@@ -115,13 +136,13 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
          "--no-progress"],
         _env(),
     )  # fmt: skip
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment)
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
     if not (registry / f"{name}.json").is_file():
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
              f"--data.init_args.dataset={own_dataset(experiment, oracle)}",
              f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}"],
+             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}", *RECIPES[recipe][1]],
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
     encoder = load_encoder(name, registry=registry)
@@ -130,6 +151,7 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
         "oracle": oracle,
         "state_dim": state_dim,
         "steps": steps,
+        "recipe": recipe,
         "fit_wall_s": encoder.card.get("fit_wall_s"),
         "val_loss": encoder.card.get("metrics", {}).get("val/loss"),
         "own_dataset_quality": encoder.card.get("quality", {}),
@@ -138,19 +160,21 @@ def study(oracle: str, steps: int, state_dim: int, out: Path, experiment: str = 
         "own_dataset": own_dataset(experiment, oracle),
         "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
-        f"--steps {steps} --state-dim {state_dim}",
+        f"--steps {steps} --state-dim {state_dim}" + (f" --recipe {recipe}" if recipe != "zoo" else ""),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
     return result
 
 
-def transfer(oracle: str, steps: int, state_dim: int, out: Path, experiment: str, seeds: int) -> Path:
+def transfer(
+    oracle: str, steps: int, state_dim: int, out: Path, experiment: str, seeds: int, recipe: str = "zoo"
+) -> Path:
     """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, one at a time; a seed whose
     summary is committed is skipped (the reproduction's own jobs: :func:`srlfd.reproduce.reacher.sac_job`).
     Returns the results folder."""
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment)
-    results = sac_results(experiment, oracle, state_dim, steps)
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
+    results = sac_results(experiment, oracle, state_dim, steps, recipe)
     runs = folder / f"transfer-{tag}"
     jobs = [
         sac_job(REACHER_BUDGETS["zoo"], runs, results, experiment, "srlfd", state_dim, seed, None, registry)
@@ -159,7 +183,7 @@ def transfer(oracle: str, steps: int, state_dim: int, out: Path, experiment: str
     if any(not j.skip for j in jobs) and not (registry / f"{name}.json").is_file():
         raise SystemExit(
             f"the encoder of this study is not in {registry} (its fit is not committed): delete "
-            f"{result_path(experiment, oracle, state_dim, steps)} and rerun to fit it again"
+            f"{result_path(experiment, oracle, state_dim, steps, recipe)} and rerun to fit it again"
         )
     errors = execute_jobs(jobs, 1, registry, runs)
     if errors:
@@ -193,11 +217,27 @@ def _loss(v: float | None) -> str:
     return f"{v:.3f}" if v is not None else "—"
 
 
+def _recipe(r: dict[str, Any]) -> str:
+    return r.get("recipe", "zoo")
+
+
+def _demos(r: dict[str, Any]) -> str:
+    """The demonstrations cell of a result: its oracle, and its recipe when it is not the zoo's."""
+    return r["oracle"] + ("" if _recipe(r) == "zoo" else f", {_recipe(r)} recipe")
+
+
 def results() -> list[dict[str, Any]]:
     """Every committed result, ordered by experiment, state size, steps and oracle."""
     found = [json.loads(p.read_text()) for p in RESULTS.glob("*-s*-*.json")]
     return sorted(
-        found, key=lambda r: (EXPERIMENTS.index(r["experiment"]), r["state_dim"], r["steps"], r["oracle"])
+        found,
+        key=lambda r: (
+            EXPERIMENTS.index(r["experiment"]),
+            r["state_dim"],
+            r["steps"],
+            r["oracle"],
+            _recipe(r),
+        ),
     )
 
 
@@ -220,7 +260,7 @@ def report() -> str:
         lines += ["", _row(header), _row(["---"] * len(header))]
         for r in rs:
             lines.append(
-                _row([_zoo_name("srlfd", experiment, r["state_dim"]), r["oracle"], str(r["steps"]),
+                _row([_zoo_name("srlfd", experiment, r["state_dim"]), _demos(r), str(r["steps"]),
                       f"{r['fit_wall_s']:.0f}", _loss(r["val_loss"]), *_cells(r["common_quality"])])
             )  # fmt: skip
         for size in sorted({r["state_dim"] for r in rs}):
@@ -239,7 +279,7 @@ def report() -> str:
                 (_zoo_name("srlfd", experiment, r["state_dim"]), r["own_dataset_quality"]),
                 (_zoo_name("pca", experiment, r["state_dim"]) + " (shipped)", r["pca_own_dataset_quality"]),
             ):
-                lines.append(_row([r["oracle"], str(r["steps"]), label, *_cells(q)]))
+                lines.append(_row([_demos(r), str(r["steps"]), label, *_cells(q)]))
         lines += _transfer_rows(experiment, rs)
         lines.append("")
     return "\n".join(lines)
@@ -264,9 +304,9 @@ def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tup
     )
     studies = []
     for r in rs:
-        folder = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"])
+        folder = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r))
         for cell in load_results(folder) if folder.is_dir() else []:
-            label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {r['oracle']} demonstrations"
+            label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {_demos(r)} demonstrations"
             studies.append((label, str(r["steps"]), cell))
     shipped = {}
     for size in sorted({c.size for _, _, c in studies}):
@@ -332,6 +372,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=1000, help="SRLfD optimisation steps (multiple of 250)")
     parser.add_argument("--state-dim", type=int, default=48, choices=(16, 48), help="state size S")
     parser.add_argument(
+        "--recipe",
+        default="zoo",
+        choices=list(RECIPES),
+        help="; ".join(f"{k}: {v[0]}" for k, v in RECIPES.items()),
+    )
+    parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "demo-oracles", help="datasets, fits, logs"
     )
     parser.add_argument(
@@ -351,10 +397,12 @@ def main(argv: list[str] | None = None) -> int:
     if not args.oracle and not args.report and args.plot is None:
         parser.error("give --oracle NAME (one study), --report and/or --plot PATH")
     for oracle in args.oracle:
-        r = study(oracle, args.steps, args.state_dim, args.out, args.experiment)
+        r = study(oracle, args.steps, args.state_dim, args.out, args.experiment, args.recipe)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
         if args.sac_seeds > 0:
-            folder = transfer(oracle, args.steps, args.state_dim, args.out, args.experiment, args.sac_seeds)
+            folder = transfer(
+                oracle, args.steps, args.state_dim, args.out, args.experiment, args.sac_seeds, args.recipe
+            )
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]
                 print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)

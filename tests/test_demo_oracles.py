@@ -30,11 +30,40 @@ def test_notes_table_is_the_reports_output():
 @pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])
 def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     r = json.loads(path.read_text())
-    assert path == demo_oracles.result_path(r["experiment"], r["oracle"], r["state_dim"], r["steps"])
+    recipe = r.get("recipe", "zoo")
+    assert path == demo_oracles.result_path(r["experiment"], r["oracle"], r["state_dim"], r["steps"], recipe)
     assert r["common_dataset"] == demo_oracles.common_dataset(r["experiment"])
     for q in (r["common_quality"], r["own_dataset_quality"], r["pca_own_dataset_quality"]):
         assert sum(q["knn_mse_per_target"].values()) == pytest.approx(q["knn_mse"])
     assert r["command"].startswith("python -m benchmarks.demo_oracles --oracle ")
+
+
+def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkeypatch):
+    """``--recipe ema``: the fit gets the recipe's ``srlfd fit`` overrides and writes to its own registry and
+    result file, so it never collides with the zoo recipe's study of the same oracle and size."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    calls: list[list[str]] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run(cmd, env):
+        calls.append(cmd)
+        if "fit" in cmd:
+            assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s48-1000-ema")
+            raise Stop
+
+    monkeypatch.setattr(demo_oracles, "_run", fake_run)
+    with pytest.raises(Stop):
+        demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "ema")
+    assert calls[-1][-2:] == list(demo_oracles.RECIPES["ema"][1])
+    assert (
+        demo_oracles.result_path("reacher", "analytic", 48, 1000, "ema").name
+        == "reacher-analytic-s48-1000-ema.json"
+    )
+    assert demo_oracles.result_path("reacher", "analytic", 48, 1000).name == "reacher-analytic-s48-1000.json"
+    with pytest.raises(SystemExit, match="unknown recipe 'swa'"):
+        demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "swa")
 
 
 def test_slug_is_a_folder_name():
