@@ -116,6 +116,32 @@ def _paths(
     return folder, tag, folder / f"registry-{tag}", _zoo_name("srlfd", experiment, state_dim)
 
 
+SPREAD = "common_near_twin_spread"
+"""Result key: :func:`benchmarks.state_geometry.near_twin_spread` of the encoder on the zoo's frames."""
+
+
+def _common_spread(encoder: Any, experiment: str) -> float:
+    """The near-twin spread of ``encoder`` on the zoo's validation frames (the 10 000 pairs of the cards and of
+    ``python -m benchmarks.state_geometry``, whose column it matches)."""
+    from benchmarks.state_geometry import near_twin_spread
+    from srlfd.quality import dataset_quality_data, encode_states
+
+    _, val = dataset_quality_data(common_dataset(experiment), encoder.obs_shape, max_fit=2_000)
+    z = encode_states(encoder, val["prev"], val["obs"])
+    return near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy())
+
+
+def _shipped_spread(name: str, experiment: str) -> float | None:
+    """A shipped encoder's near-twin spread from the committed ``results/state-geometry/{experiment}.json``."""
+    path = ROOT / "results" / "state-geometry" / f"{experiment}.json"
+    rows = json.loads(path.read_text())["rows"] if path.is_file() else []
+    return next((r.get("near_twin_spread") for r in rows if r["encoder"] == name), None)
+
+
+def _spread(v: float | None) -> str:
+    return f"{v:.3f}" if v is not None else "—"
+
+
 def study(
     oracle: str, steps: int, state_dim: int, out: Path, experiment: str = "reacher", recipe: str = "zoo"
 ) -> dict[str, Any]:
@@ -129,14 +155,18 @@ def study(
     if recipe not in RECIPES:
         raise SystemExit(f"unknown recipe {recipe!r}: use one of {', '.join(RECIPES)}")
     path = result_path(experiment, oracle, state_dim, steps, recipe)
-    if path.is_file():  # committed: nothing to do
-        return json.loads(path.read_text())
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
+    if path.is_file():  # committed: nothing to do but fill in a spread measured after it was written
+        result = json.loads(path.read_text())
+        if SPREAD not in result and (registry / f"{name}.json").is_file():
+            result[SPREAD] = _common_spread(load_encoder(name, registry=registry), experiment)
+            path.write_text(json.dumps(result, indent=2) + "\n")
+        return result
     _run(
         [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", experiment, "--oracle", oracle,
          "--no-progress"],
         _env(),
     )  # fmt: skip
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
     if not (registry / f"{name}.json").is_file():
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
@@ -157,6 +187,7 @@ def study(
         "own_dataset_quality": encoder.card.get("quality", {}),
         "common_dataset": common_dataset(experiment),
         "common_quality": quality_on_dataset(encoder, common_dataset(experiment)),
+        SPREAD: _common_spread(encoder, experiment),
         "own_dataset": own_dataset(experiment, oracle),
         "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
@@ -253,7 +284,8 @@ def report() -> str:
         rs = [r for r in results() if r["experiment"] == experiment]
         if not rs:
             continue
-        header = ["encoder", "demonstrations", "steps", "fit wall (s)", "val/loss (own)", *metrics]
+        header = ["encoder", "demonstrations", "steps", "fit wall (s)", "val/loss (own)", *metrics,
+                  "near-twin spread (steps)"]  # fmt: skip
         lines += [
             f"**{experiment}**, on the frames of `{common_dataset(experiment)}` (analytic oracle, pole 0.5):"
         ]
@@ -261,7 +293,8 @@ def report() -> str:
         for r in rs:
             lines.append(
                 _row([_zoo_name("srlfd", experiment, r["state_dim"]), _demos(r), str(r["steps"]),
-                      f"{r['fit_wall_s']:.0f}", _loss(r["val_loss"]), *_cells(r["common_quality"])])
+                      f"{r['fit_wall_s']:.0f}", _loss(r["val_loss"]), *_cells(r["common_quality"]),
+                      _spread(r.get(SPREAD))])
             )  # fmt: skip
         for size in sorted({r["state_dim"] for r in rs}):
             for method in ("srlfd", "pca"):
@@ -269,7 +302,8 @@ def report() -> str:
                 lines.append(
                     _row([f"{card['name']} (shipped)", "analytic" if method == "srlfd" else "— (frames only)",
                           str(card.get("global_step", "—")), f"{card.get('fit_wall_s') or 0:.0f}",
-                          _loss(card.get("metrics", {}).get("val/loss")), *_cells(card["quality"])])
+                          _loss(card.get("metrics", {}).get("val/loss")), *_cells(card["quality"]),
+                          _spread(_shipped_spread(card["name"], experiment))])
                 )  # fmt: skip
         header = ["demonstrations (their own frames)", "steps", "encoder", *metrics]
         lines += ["", f"**{experiment}**, on each oracle's own frames (same goals and start seeds):", ""]

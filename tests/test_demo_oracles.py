@@ -66,6 +66,24 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
         demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "swa")
 
 
+def test_a_result_written_before_the_spread_gets_it_while_its_encoder_is_there(tmp_path, monkeypatch):
+    """A committed result is never refitted; a missing near-twin spread is measured on the encoder if its registry
+    is still there, and stays missing (— in the report) if it is not."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    path = demo_oracles.result_path("reacher", "sac", 48, 1000)
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"experiment": "reacher", "oracle": "sac"}))
+    monkeypatch.setattr(demo_oracles, "_run", lambda cmd, env: pytest.fail(f"ran {cmd}"))
+    monkeypatch.setattr(demo_oracles, "_common_spread", lambda encoder, experiment: 0.25)
+    monkeypatch.setattr("srlfd.registry.load_encoder", lambda name, registry: (name, registry))
+    assert demo_oracles.SPREAD not in demo_oracles.study("sac", 1000, 48, tmp_path / "runs")
+    _, _, registry, name = demo_oracles._paths("sac", 1000, 48, tmp_path / "runs", "reacher")
+    registry.mkdir(parents=True)
+    (registry / f"{name}.json").write_text("{}")
+    assert demo_oracles.study("sac", 1000, 48, tmp_path / "runs")[demo_oracles.SPREAD] == 0.25
+    assert json.loads(path.read_text())[demo_oracles.SPREAD] == 0.25
+
+
 def test_slug_is_a_folder_name():
     assert demo_oracles.slug("analytic:0.8") == "analytic-0.8"
     assert demo_oracles.slug("sac") == "sac"
