@@ -199,24 +199,31 @@ def study(
 
 
 def transfer(
-    oracle: str, steps: int, state_dim: int, out: Path, experiment: str, seeds: int, recipe: str = "zoo"
+    oracle: str,
+    steps: int,
+    state_dim: int,
+    out: Path,
+    experiment: str,
+    seeds: int,
+    recipe: str = "zoo",
+    jobs: int = 1,
 ) -> Path:
-    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, one at a time; a seed whose
-    summary is committed is skipped (the reproduction's own jobs: :func:`srlfd.reproduce.reacher.sac_job`).
+    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, ``jobs`` at a time (one
+    thread each); a seed whose summary is committed is skipped (the reproduction's own jobs: :func:`srlfd.reproduce.reacher.sac_job`).
     Returns the results folder."""
     folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
     results = sac_results(experiment, oracle, state_dim, steps, recipe)
     runs = folder / f"transfer-{tag}"
-    jobs = [
+    sac_jobs = [
         sac_job(REACHER_BUDGETS["zoo"], runs, results, experiment, "srlfd", state_dim, seed, None, registry)
         for seed in range(seeds)
     ]
-    if any(not j.skip for j in jobs) and not (registry / f"{name}.json").is_file():
+    if any(not j.skip for j in sac_jobs) and not (registry / f"{name}.json").is_file():
         raise SystemExit(
             f"the encoder of this study is not in {registry} (its fit is not committed): delete "
             f"{result_path(experiment, oracle, state_dim, steps, recipe)} and rerun to fit it again"
         )
-    errors = execute_jobs(jobs, 1, registry, runs)
+    errors = execute_jobs(sac_jobs, jobs, registry, runs)
     if errors:
         raise SystemExit("\n".join(errors))
     return results
@@ -420,6 +427,7 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC budget)",
     )
+    parser.add_argument("--jobs", type=int, default=1, help="SAC runs at a time (one thread each)")
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     parser.add_argument(
         "--plot",
@@ -435,7 +443,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
         if args.sac_seeds > 0:
             folder = transfer(
-                oracle, args.steps, args.state_dim, args.out, args.experiment, args.sac_seeds, args.recipe
+                oracle,
+                args.steps,
+                args.state_dim,
+                args.out,
+                args.experiment,
+                args.sac_seeds,
+                args.recipe,
+                args.jobs,
             )
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]
