@@ -209,8 +209,8 @@ def transfer(
     jobs: int = 1,
 ) -> Path:
     """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, ``jobs`` at a time (one
-    thread each); a seed whose summary is committed is skipped (the reproduction's own jobs: :func:`srlfd.reproduce.reacher.sac_job`).
-    Returns the results folder."""
+    thread each); a seed whose summary is committed is skipped (the reproduction's own jobs:
+    :func:`srlfd.reproduce.reacher.sac_job`). Returns the results folder."""
     folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
     results = sac_results(experiment, oracle, state_dim, steps, recipe)
     runs = folder / f"transfer-{tag}"
