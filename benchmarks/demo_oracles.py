@@ -120,26 +120,32 @@ SPREAD = "common_near_twin_spread"
 """Result key: :func:`benchmarks.state_geometry.near_twin_spread` of the encoder on the zoo's frames."""
 
 
-def _common_spread(encoder: Any, experiment: str) -> float:
-    """The near-twin spread of ``encoder`` on the zoo's validation frames (the 10 000 pairs of the cards and of
-    ``python -m benchmarks.state_geometry``, whose column it matches)."""
+def _spread_on(encoder: Any, val: dict[str, Any]) -> float:
+    """The near-twin spread of ``encoder`` on validation pairs ``val`` (``dataset_quality_data``'s second item)."""
     from benchmarks.state_geometry import near_twin_spread
-    from srlfd.quality import dataset_quality_data, encode_states
+    from srlfd.quality import encode_states
 
-    _, val = dataset_quality_data(common_dataset(experiment), encoder.obs_shape, max_fit=2_000)
     z = encode_states(encoder, val["prev"], val["obs"])
     return near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy())
 
 
+def _common_spread(encoder: Any, experiment: str) -> float:
+    """The near-twin spread of ``encoder`` on the zoo's validation frames (the 10 000 pairs of the cards and of
+    ``python -m benchmarks.state_geometry``, whose column it matches)."""
+    from srlfd.quality import dataset_quality_data
+
+    return _spread_on(
+        encoder, dataset_quality_data(common_dataset(experiment), encoder.obs_shape, max_fit=2_000)[1]
+    )
+
+
 def _shipped_spread(name: str, experiment: str) -> float | None:
     """A shipped encoder's near-twin spread from the committed ``results/state-geometry/{experiment}.json``."""
-    path = ROOT / "results" / "state-geometry" / f"{experiment}.json"
+    from benchmarks.state_geometry import RESULTS as GEOMETRY
+
+    path = GEOMETRY / f"{experiment}.json"
     rows = json.loads(path.read_text())["rows"] if path.is_file() else []
     return next((r.get("near_twin_spread") for r in rows if r["encoder"] == name), None)
-
-
-def _spread(v: float | None) -> str:
-    return f"{v:.3f}" if v is not None else "—"
 
 
 def study(
@@ -147,7 +153,7 @@ def study(
 ) -> dict[str, Any]:
     """Demonstrations → fit (the zoo config plus :data:`RECIPES` ``[recipe]``) → read-outs for one oracle; returns
     (and writes) its result file."""
-    from srlfd.quality import quality_on_dataset
+    from srlfd.quality import dataset_quality_data, representation_quality
     from srlfd.registry import load_encoder
 
     if steps % STEPS_PER_EPOCH:
@@ -176,6 +182,7 @@ def study(
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
     encoder = load_encoder(name, registry=registry)
+    common = dataset_quality_data(common_dataset(experiment), encoder.obs_shape)  # loaded once for both
     result = {
         "experiment": experiment,
         "oracle": oracle,
@@ -186,8 +193,8 @@ def study(
         "val_loss": encoder.card.get("metrics", {}).get("val/loss"),
         "own_dataset_quality": encoder.card.get("quality", {}),
         "common_dataset": common_dataset(experiment),
-        "common_quality": quality_on_dataset(encoder, common_dataset(experiment)),
-        SPREAD: _common_spread(encoder, experiment),
+        "common_quality": representation_quality(encoder, *common),
+        SPREAD: _spread_on(encoder, common[1]),
         "own_dataset": own_dataset(experiment, oracle),
         "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
@@ -251,7 +258,7 @@ def _row(cells: list[str]) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _loss(v: float | None) -> str:
+def _num(v: float | None) -> str:
     return f"{v:.3f}" if v is not None else "—"
 
 
@@ -300,8 +307,8 @@ def report() -> str:
         for r in rs:
             lines.append(
                 _row([_zoo_name("srlfd", experiment, r["state_dim"]), _demos(r), str(r["steps"]),
-                      f"{r['fit_wall_s']:.0f}", _loss(r["val_loss"]), *_cells(r["common_quality"]),
-                      _spread(r.get(SPREAD))])
+                      f"{r['fit_wall_s']:.0f}", _num(r["val_loss"]), *_cells(r["common_quality"]),
+                      _num(r.get(SPREAD))])
             )  # fmt: skip
         for size in sorted({r["state_dim"] for r in rs}):
             for method in ("srlfd", "pca"):
@@ -309,8 +316,8 @@ def report() -> str:
                 lines.append(
                     _row([f"{card['name']} (shipped)", "analytic" if method == "srlfd" else "— (frames only)",
                           str(card.get("global_step", "—")), f"{card.get('fit_wall_s') or 0:.0f}",
-                          _loss(card.get("metrics", {}).get("val/loss")), *_cells(card["quality"]),
-                          _spread(_shipped_spread(card["name"], experiment))])
+                          _num(card.get("metrics", {}).get("val/loss")), *_cells(card["quality"]),
+                          _num(_shipped_spread(card["name"], experiment))])
                 )  # fmt: skip
         header = ["demonstrations (their own frames)", "steps", "encoder", *metrics]
         lines += ["", f"**{experiment}**, on each oracle's own frames (same goals and start seeds):", ""]
