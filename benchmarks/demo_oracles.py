@@ -24,20 +24,30 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from srlfd.budgets import REACHER_BUDGETS
+from srlfd.budgets import REACHER_BUDGETS, steps_tag
 from srlfd.demos import dataset_id
 from srlfd.reproduce.reacher import execute_jobs, format_cell, load_results, plot_curves, sac_job
+from srlfd.reproduce.reacher_cli import folder_tag
 from srlfd.stats import bootstrap_diff
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "demo-oracles"
-ZOO_RESULTS = ROOT / "results" / "reacher-zoo"
-"""The SAC summaries of the shipped zoo (``srlfd reproduce reacher --budget zoo``), for the shipped rows."""
+ZOO_SAC_STEPS = REACHER_BUDGETS["zoo"].timesteps
+"""The zoo budget's SAC length: a study's SAC runs default to it."""
+
+
+def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
+    """The SAC summaries of the shipped zoo at ``timesteps`` (``srlfd reproduce reacher --budget zoo
+    [--timesteps N]``'s default results folder), for the shipped rows."""
+    return ROOT / "results" / f"reacher-{folder_tag('zoo', timesteps)}"
+
+
 EXPERIMENTS = ("reacher", "reacher-noisy")
 STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -77,10 +87,23 @@ def result_path(experiment: str, oracle: str, state_dim: int, steps: int, recipe
     return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}{_suffix(recipe)}.json"
 
 
-def sac_results(experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo") -> Path:
-    """Where the study's SAC summaries go: ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
+def _sac_suffix(timesteps: int) -> str:
+    return "" if timesteps == ZOO_SAC_STEPS else f"-sac{steps_tag(timesteps)}"
+
+
+def sac_results(
+    experiment: str,
+    oracle: str,
+    state_dim: int,
+    steps: int,
+    recipe: str = "zoo",
+    timesteps: int = ZOO_SAC_STEPS,
+) -> Path:
+    """Where the study's SAC summaries of ``timesteps`` SAC steps go (a folder of its own per length, ``-sac40k``
+    beyond the zoo's): ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
     :func:`srlfd.reproduce.reacher.load_results` reads."""
-    return RESULTS / "sac" / result_path(experiment, oracle, state_dim, steps, recipe).stem
+    stem = result_path(experiment, oracle, state_dim, steps, recipe).stem
+    return RESULTS / "sac" / f"{stem}{_sac_suffix(timesteps)}"
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -214,15 +237,17 @@ def transfer(
     seeds: int,
     recipe: str = "zoo",
     jobs: int = 1,
+    timesteps: int = ZOO_SAC_STEPS,
 ) -> Path:
-    """SAC on the study's encoder at the zoo budget's settings, seeds ``0 … seeds−1``, ``jobs`` at a time (one
-    thread each); a seed whose summary is committed is skipped (the reproduction's own jobs:
-    :func:`srlfd.reproduce.reacher.sac_job`). Returns the results folder."""
+    """SAC on the study's encoder at the zoo budget's settings but ``timesteps`` steps, seeds ``0 … seeds−1``,
+    ``jobs`` at a time (one thread each); a seed whose summary is committed is skipped (the reproduction's own
+    jobs: :func:`srlfd.reproduce.reacher.sac_job`). Returns the results folder."""
     folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
-    results = sac_results(experiment, oracle, state_dim, steps, recipe)
-    runs = folder / f"transfer-{tag}"
+    results = sac_results(experiment, oracle, state_dim, steps, recipe, timesteps)
+    runs = folder / f"transfer-{tag}{_sac_suffix(timesteps)}"
+    budget = replace(REACHER_BUDGETS["zoo"], timesteps=timesteps)
     sac_jobs = [
-        sac_job(REACHER_BUDGETS["zoo"], runs, results, experiment, "srlfd", state_dim, seed, None, registry)
+        sac_job(budget, runs, results, experiment, "srlfd", state_dim, seed, None, registry)
         for seed in range(seeds)
     ]
     if any(not j.skip for j in sac_jobs) and not (registry / f"{name}.json").is_file():
@@ -341,30 +366,41 @@ def _per_seed(cell: Any) -> tuple[list[float], list[float]]:
 
 
 def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tuple[str, str, Any]], dict]:
-    """The studies' SAC cells ``(label, fit steps, cell)`` of ``experiment`` and the shipped SRLfD / PCA cells of
-    their sizes, ``{(method, size): (label, fit steps, cell)}`` (runs of the shipped encoder only, by sha256)."""
+    """The studies' SAC cells ``(label, fit steps, cell)`` of ``experiment`` (every SAC length they were run at,
+    shortest first) and the shipped SRLfD / PCA cells of their sizes and lengths, ``{(method, size, SAC steps):
+    (label, fit steps, cell)}`` (runs of the shipped encoder only, by sha256)."""
     from srlfd.registry import find_entry, read_card
 
-    zoo = (
-        {(c.experiment, c.method, c.size): c for c in load_results(ZOO_RESULTS)}
-        if ZOO_RESULTS.is_dir()
-        else {}
-    )
     studies = []
     for r in rs:
-        folder = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r))
-        for cell in load_results(folder) if folder.is_dir() else []:
-            label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {_demos(r)} demonstrations"
-            studies.append((label, str(r["steps"]), cell))
+        base = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r))
+        for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac*"))]:
+            for cell in load_results(folder) if folder.is_dir() else []:
+                label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {_demos(r)} demonstrations"
+                studies.append((label, str(r["steps"]), cell))
     shipped = {}
-    for size in sorted({c.size for _, _, c in studies}):
+    for size, timesteps in sorted({(c.size, c.timesteps) for _, _, c in studies}):
+        folder = zoo_results(timesteps)
+        zoo = {(c.experiment, c.method, c.size): c for c in load_results(folder)} if folder.is_dir() else {}
         for method in ("srlfd", "pca"):
             card = read_card(find_entry(_zoo_name(method, experiment, size)))
             cell = zoo.get((experiment, method, size))
             if cell is not None and cell.encoder_sha256 == {card.get("sha256")}:
                 label = f"{card['name']} (shipped)"
-                shipped[(method, size)] = (label, str(card.get("global_step") or "—"), cell)
+                shipped[(method, size, timesteps)] = (label, str(card.get("global_step") or "—"), cell)
     return studies, shipped
+
+
+def _by_length(studies: list[tuple[str, str, Any]], shipped: dict) -> list[tuple[str, str, Any]]:
+    """The studies' cells then the shipped ones, per SAC length (shortest first)."""
+    return [
+        row
+        for t in sorted({c.timesteps for _, _, c in studies})
+        for row in [
+            *(s for s in studies if s[2].timesteps == t),
+            *(v for k, v in shipped.items() if k[2] == t),
+        ]
+    ]
 
 
 def plot(path: Path) -> bool:
@@ -375,10 +411,9 @@ def plot(path: Path) -> bool:
         studies, shipped = _transfer_cells(
             experiment, [r for r in results() if r["experiment"] == experiment]
         )
-        if studies:
-            for label, _, cell in [*studies, *shipped.values()]:
-                cells.append(cell)
-                names.append(label)
+        for label, _, cell in _by_length(studies, shipped):
+            cells.append(cell)
+            names.append(f"{label}, SAC {steps_tag(cell.timesteps)}")
     if cells:
         plot_curves(cells, path, names=names)
     return bool(cells)
@@ -386,15 +421,15 @@ def plot(path: Path) -> bool:
 
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
     """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
-    runs in :data:`ZOO_RESULTS`, the summaries their cards' transfer fields come from), as Table 1 prints a cell,
-    with each study's difference to the shipped SRLfD (bootstrap interval)."""
+    runs under :func:`zoo_results`, the summaries their cards' transfer fields come from) at the same SAC length,
+    as Table 1 prints a cell, with each study's difference to the shipped SRLfD (bootstrap interval)."""
     studies, shipped = _transfer_cells(experiment, rs)
     if not studies:
         return []
     rows = []
-    for label, steps, cell in [*studies, *shipped.values()]:
+    for label, steps, cell in _by_length(studies, shipped):
         finals, means = _per_seed(cell)
-        base = shipped.get(("srlfd", cell.size))
+        base = shipped.get(("srlfd", cell.size, cell.timesteps))
         diffs = ["—", "—"]
         if base is not None and base[2] is not cell:
             b_finals, b_means = _per_seed(base[2])
@@ -434,6 +469,13 @@ def main(argv: list[str] | None = None) -> int:
         default=0,
         help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC budget)",
     )
+    parser.add_argument(
+        "--sac-timesteps",
+        type=int,
+        default=ZOO_SAC_STEPS,
+        help=f"SAC steps per run (default the zoo budget's {ZOO_SAC_STEPS}; another length gets its own results "
+        "folder and is set against the shipped zoo's runs of that length)",
+    )
     parser.add_argument("--jobs", type=int, default=1, help="SAC runs at a time (one thread each)")
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     parser.add_argument(
@@ -458,6 +500,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.sac_seeds,
                 args.recipe,
                 args.jobs,
+                args.sac_timesteps,
             )
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]

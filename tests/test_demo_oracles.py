@@ -128,6 +128,40 @@ def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, mo
     assert cell.finals == {0: 0.5, 1: 0.6}
 
 
+def test_transfer_at_another_sac_length_keeps_its_own_folders(tmp_path, monkeypatch):
+    """``--sac-timesteps 40000``: runs of that length, in results and runs folders of their own (``-sac40k``), so
+    the zoo-length summaries of the same seeds are neither skipped for them nor overwritten."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    out = tmp_path / "runs"
+    _, _, registry, name = demo_oracles._paths("sac", 3000, 48, out, "reacher")
+    registry.mkdir(parents=True)
+    (registry / f"{name}.json").write_text("{}")
+    short = demo_oracles.sac_results("reacher", "sac", 48, 3000) / "reacher" / name
+    short.mkdir(parents=True)
+    (short / "seed0.json").write_text(json.dumps({"status": "done", "timesteps_done": 20_000}))
+    calls: list[list[str]] = []
+
+    def fake_run(label, argv, log, reg):
+        calls.append(argv)
+        run = Path(argv[argv.index("--out") + 1]) / "transfer" / "reacher" / name / "seed0"
+        run.mkdir(parents=True)
+        summary = {"status": "done", "timesteps_done": 40_000, "encoder": name, "experiment": "reacher",
+                   "seed": 0, "state_dim": 48, "encoder_card": {"method": "srlfd", "sha256": "x"},
+                   "eval": [{"timesteps": 40_000, "success_rate": 0.9}]}  # fmt: skip
+        (run / "summary.json").write_text(json.dumps(summary))
+        return 1.0
+
+    monkeypatch.setattr(reacher, "_run", fake_run)
+    results = demo_oracles.transfer("sac", 3000, 48, out, "reacher", 1, timesteps=40_000)
+    assert results.name.endswith("-s48-3000-sac40k")
+    (argv,) = calls
+    assert argv[argv.index("--timesteps") + 1] == "40000"
+    assert Path(argv[argv.index("--out") + 1]).name == "transfer-reacher-s48-3000-sac40k"
+    (cell,) = demo_oracles.load_results(results)
+    assert cell.timesteps == 40_000 and cell.finals == {0: 0.9}
+    assert json.loads((short / "seed0.json").read_text())["timesteps_done"] == 20_000
+
+
 def test_plot_draws_the_studies_sac_curves_or_nothing(tmp_path, monkeypatch):
     """``--plot PATH``: the learning curves of every study with SAC runs beside the shipped SRLfD and PCA; with
     no SAC runs it writes nothing and says so."""
