@@ -51,9 +51,19 @@ def _interval(
     if all(np.ptp(x) == 0 for x in samples):  # no spread: every resample gives the same statistic
         value = float(statistic(*samples))  # type: ignore[operator]
         return value, value
+    # A one-seed group resamples to itself: hold it fixed and resample the others (scipy needs two or more values
+    # in each sample it resamples).
+    varying = [i for i, x in enumerate(samples) if x.size > 1]
+
+    def held(*resampled: np.ndarray, axis: int = -1) -> np.ndarray:
+        args = list(samples)
+        for i, x in zip(varying, resampled, strict=True):
+            args[i] = x
+        return statistic(*args, axis=axis)  # type: ignore[operator]
+
     res = bootstrap(
-        samples,
-        statistic,
+        tuple(samples[i] for i in varying),
+        held,
         n_resamples=n,
         confidence_level=level,
         method="percentile",
