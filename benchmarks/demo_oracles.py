@@ -374,7 +374,7 @@ def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tup
     studies = []
     for r in rs:
         base = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r))
-        for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac*"))]:
+        for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
             for cell in load_results(folder) if folder.is_dir() else []:
                 label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {_demos(r)} demonstrations"
                 studies.append((label, str(r["steps"]), cell))
@@ -403,20 +403,25 @@ def _by_length(studies: list[tuple[str, str, Any]], shipped: dict) -> list[tuple
     ]
 
 
-def plot(path: Path) -> bool:
+def plot(path: Path) -> list[Path]:
     """SAC learning curves of every study with SAC runs beside the shipped SRLfD and PCA of its size (one panel
-    per experiment, mean and 95 % bootstrap band over seeds); False (nothing written) if no study has SAC runs."""
-    cells, names = [], []
+    per experiment, mean and 95 % bootstrap band over seeds), one figure per SAC length: ``path`` for the zoo's,
+    ``{stem}-sac40k.png`` beside it for 40 000 steps. Returns the files written (none if no study has SAC runs)."""
+    by_length: dict[int, tuple[list[Any], list[str]]] = {}
     for experiment in EXPERIMENTS:
         studies, shipped = _transfer_cells(
             experiment, [r for r in results() if r["experiment"] == experiment]
         )
         for label, _, cell in _by_length(studies, shipped):
+            cells, names = by_length.setdefault(cell.timesteps, ([], []))
             cells.append(cell)
             names.append(f"{label}, SAC {steps_tag(cell.timesteps)}")
-    if cells:
-        plot_curves(cells, path, names=names)
-    return bool(cells)
+    written = []
+    for timesteps, (cells, names) in sorted(by_length.items()):
+        out = path.with_name(f"{path.stem}{_sac_suffix(timesteps)}{path.suffix}")
+        plot_curves(cells, out, names=names)
+        written.append(out)
+    return written
 
 
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
@@ -482,7 +487,8 @@ def main(argv: list[str] | None = None) -> int:
         "--plot",
         type=Path,
         default=None,
-        help="write the SAC learning curves of the studies with SAC runs (PNG)",
+        help="write the SAC learning curves of the studies with SAC runs (PNG; another SAC length than the "
+        "zoo's goes to PATH's stem plus -sac40k etc.)",
     )
     args = parser.parse_args(argv)
     if not args.oracle and not args.report and args.plot is None:
@@ -508,7 +514,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.report:
         print(report(), end="")
     if args.plot is not None:
-        print(f"wrote {args.plot}" if plot(args.plot) else "no study has SAC runs yet: nothing to plot")
+        written = plot(args.plot)
+        print(", ".join(f"wrote {p}" for p in written) or "no study has SAC runs yet: nothing to plot")
     return 0
 
 

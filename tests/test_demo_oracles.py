@@ -166,8 +166,17 @@ def test_plot_draws_the_studies_sac_curves_or_nothing(tmp_path, monkeypatch):
     """``--plot PATH``: the learning curves of every study with SAC runs beside the shipped SRLfD and PCA; with
     no SAC runs it writes nothing and says so."""
     if any((demo_oracles.RESULTS / "sac").glob("*/*/*/seed*.json")):
-        assert demo_oracles.plot(tmp_path / "curves.png")
-        assert (tmp_path / "curves.png").stat().st_size > 10_000
+        written = demo_oracles.plot(tmp_path / "curves.png")
+        assert tmp_path / "curves.png" in written
+        assert all(p.stat().st_size > 10_000 for p in written)
+        longer = {p.name for p in written} - {"curves.png"}
+        assert longer == {
+            f"curves-sac{demo_oracles.steps_tag(t)}.png"
+            for t in (
+                demo_oracles.load_results(f)[0].timesteps
+                for f in (demo_oracles.RESULTS / "sac").glob("*-sac[0-9]*")
+            )
+        }
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "empty")
     assert demo_oracles.main(["--plot", str(tmp_path / "none.png")]) == 0
     assert not (tmp_path / "none.png").exists()
