@@ -7,11 +7,11 @@ reacher --oracle sac`` writes them under their own id, ``srlfd/{experiment}-k16-
 config, its cosine schedule spread over the run) and measures the exported encoder's read-outs of the arm **on
 the same frames for every oracle**: the zoo's own dataset (the analytic oracle's, ``srlfd/{experiment}-k16-train-v0``),
 and on its own demonstrations beside the shipped PCA of the same size. ``--sac-seeds N`` then trains SAC on that
-encoder (the zoo budget's SAC: 20 000 steps, seeds 0 … N−1), so the read-outs can be set against transfer. Each
-step is skipped when its output exists, so calls accumulate; results go to
+encoder (the zoo budget's SAC: 20 000 steps, or ``--sac-timesteps``; seeds 0 … N−1), so the read-outs can be set
+against transfer. Each step is skipped when its output exists, so calls accumulate; results go to
 ``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` (SAC summaries under
-``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``) and ``--report`` prints the tables of every
-committed result (``docs/notes/reacher-pretraining.md`` shows them).
+``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps) and
+``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
 
 Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations,
 ~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min) and ~12 min per SAC seed.
@@ -41,13 +41,6 @@ RESULTS = ROOT / "results" / "demo-oracles"
 ZOO_SAC_STEPS = REACHER_BUDGETS["zoo"].timesteps
 """The zoo budget's SAC length: a study's SAC runs default to it."""
 
-
-def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
-    """The SAC summaries of the shipped zoo at ``timesteps`` (``srlfd reproduce reacher --budget zoo
-    [--timesteps N]``'s default results folder), for the shipped rows."""
-    return ROOT / "results" / f"reacher-{folder_tag('zoo', timesteps)}"
-
-
 EXPERIMENTS = ("reacher", "reacher-noisy")
 STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -62,6 +55,12 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
     ),
 }
 """``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
+
+
+def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
+    """The SAC summaries of the shipped zoo at ``timesteps`` (``srlfd reproduce reacher --budget zoo
+    [--timesteps N]``'s default results folder), for the shipped rows."""
+    return ROOT / "results" / f"reacher-{folder_tag('zoo', timesteps)}"
 
 
 def _suffix(recipe: str) -> str:
@@ -384,10 +383,10 @@ def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tup
         zoo = {(c.experiment, c.method, c.size): c for c in load_results(folder)} if folder.is_dir() else {}
         for method in ("srlfd", "pca"):
             card = read_card(find_entry(_zoo_name(method, experiment, size)))
-            cell = zoo.get((experiment, method, size))
-            if cell is not None and cell.encoder_sha256 == {card.get("sha256")}:
+            run = zoo.get((experiment, method, size))
+            if run is not None and run.encoder_sha256 == {card.get("sha256")}:
                 label = f"{card['name']} (shipped)"
-                shipped[(method, size, timesteps)] = (label, str(card.get("global_step") or "—"), cell)
+                shipped[(method, size, timesteps)] = (label, str(card.get("global_step") or "—"), run)
     return studies, shipped
 
 
@@ -472,7 +471,7 @@ def main(argv: list[str] | None = None) -> int:
         "--sac-seeds",
         type=int,
         default=0,
-        help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC budget)",
+        help="then SAC on the encoder, seeds 0 … N-1 (the zoo's SAC settings, --sac-timesteps steps)",
     )
     parser.add_argument(
         "--sac-timesteps",
@@ -493,6 +492,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not args.oracle and not args.report and args.plot is None:
         parser.error("give --oracle NAME (one study), --report and/or --plot PATH")
+    if args.sac_timesteps <= 0:
+        parser.error(f"--sac-timesteps must be a positive number of SAC steps, not {args.sac_timesteps}")
+    if args.sac_timesteps != ZOO_SAC_STEPS and args.sac_seeds <= 0:
+        parser.error("--sac-timesteps sets the length of the SAC runs: give --sac-seeds N too")
     for oracle in args.oracle:
         r = study(oracle, args.steps, args.state_dim, args.out, args.experiment, args.recipe)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)

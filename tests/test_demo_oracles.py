@@ -180,3 +180,19 @@ def test_plot_draws_the_studies_sac_curves_or_nothing(tmp_path, monkeypatch):
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "empty")
     assert demo_oracles.main(["--plot", str(tmp_path / "none.png")]) == 0
     assert not (tmp_path / "none.png").exists()
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--oracle", "sac", "--sac-seeds", "1", "--sac-timesteps", "0"], "must be a positive number"),
+        (["--oracle", "sac", "--sac-timesteps", "40000"], "give --sac-seeds N too"),
+    ],
+)
+def test_bad_sac_length_is_a_one_line_error(argv, message, capsys):
+    """A SAC length that cannot run, or one given without SAC seeds (it would be ignored), stops before any
+    work with a usage error that says what to change."""
+    with pytest.raises(SystemExit) as exc:
+        demo_oracles.main(argv)
+    assert exc.value.code == 2
+    assert message in capsys.readouterr().err
