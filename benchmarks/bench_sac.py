@@ -3,7 +3,9 @@
 * env steps/s of SAC (256-256, batch 256, one gradient step per env step) on a frozen image encoder's state
   ``[phi(o_{t-1}), phi(o_t)]`` — rendering 64×64 frames and encoding them every step — vs SAC on the ground-truth
   state in the same env; ratio = encoder / ground truth (target ≥ 0.85). The two agents learn in alternating
-  chunks of 100 steps, so load from other processes hits both alike. Raw pixels (phi trained inside SAC) too.
+  chunks of 100 steps, so load from other processes hits both alike. Raw pixels (phi trained inside SAC) too,
+  in fp32 and under bf16 autocast (``--precision bf16-mixed``), the two alternating in chunks of 20 steps; ratio =
+  bf16 / fp32 (a speed-up only where the CPU has native bf16).
 * replay-buffer bytes per transition and at the default capacities: vector states (1e6 transitions) and raw
   pixels (50 000) with :class:`srlfd.transfer.sac_parts.PairFrameReplayBuffer` vs SB3's plain ``ReplayBuffer``.
 
@@ -74,6 +76,7 @@ def run(quick: bool) -> list[dict]:
     from gymnasium import spaces
     from stable_baselines3.common.buffers import ReplayBuffer
 
+    from srlfd.optim import native_bf16
     from srlfd.transfer.sac_parts import PairFrameReplayBuffer
 
     torch.set_num_threads(1)
@@ -84,9 +87,12 @@ def run(quick: bool) -> list[dict]:
         gt_model = _build("ground-truth", None)
         enc_model = _build(name, registry)
         rates = _interleaved_steps_per_s({"gt": gt_model, "enc": enc_model}, steps, chunk=100)
-        raw_model = _build("raw-pixels", None, buffer_size=2000)
-        raw = _interleaved_steps_per_s({"raw": raw_model}, 20 if quick else 100, chunk=20)["raw"]
-        for m in (gt_model, enc_model, raw_model):
+        raw_model = _build("raw-pixels", None, buffer_size=2000, precision="32-true")
+        raw_bf16_model = _build("raw-pixels", None, buffer_size=2000, precision="bf16-mixed")
+        raw_rates = _interleaved_steps_per_s(
+            {"fp32": raw_model, "bf16": raw_bf16_model}, 20 if quick else 100, chunk=20
+        )
+        for m in (gt_model, enc_model, raw_model, raw_bf16_model):
             m.get_env().close()
     gt, enc = rates["gt"], rates["enc"]
     rows.append({"name": "SAC env steps/s, ground-truth state", "value": gt, "unit": "steps/s"})
@@ -98,12 +104,22 @@ def run(quick: bool) -> list[dict]:
             "ratio": enc / gt,
         }
     )
+    raw = raw_rates["fp32"]
     rows.append(
         {
-            "name": "SAC env steps/s, raw pixels (phi trained in SAC)",
+            "name": "SAC env steps/s, raw pixels (phi trained in SAC, fp32)",
             "value": raw,
             "unit": "steps/s",
             "ratio": raw / gt,
+        }
+    )
+    rows.append(
+        {
+            "name": "SAC env steps/s, raw pixels, phi under bf16 autocast vs fp32 (native bf16: "
+            f"{native_bf16('cpu')})",
+            "value": raw_rates["bf16"],
+            "unit": "steps/s",
+            "ratio": raw_rates["bf16"] / raw,
         }
     )
     act = spaces.Box(-1, 1, (2,), np.float32)

@@ -19,7 +19,7 @@ from srlfd.errors import SrlfdError
 from srlfd.nn import ConvEncoder, LinearRecurrentEncoder
 from srlfd.registry import load_encoder, save_encoder
 from srlfd.transfer import sac
-from srlfd.transfer.sac_parts import PairFrameReplayBuffer, replay_buffer_bytes
+from srlfd.transfer.sac_parts import PairConvExtractor, PairFrameReplayBuffer, replay_buffer_bytes
 from srlfd.wrappers import EncoderStateVecEnv, FramePairVecEnv, ShapedReward
 
 SIDE = 36  # smallest image the paper's conv stack accepts
@@ -288,6 +288,54 @@ def test_short_learn_raw_pixels_trains_phi_end_to_end(tmp_path):
     assert isinstance(agent.replay_buffer, PairFrameReplayBuffer)
     phi = agent.policy.actor.features_extractor.phi
     assert isinstance(phi, ConvEncoder) and phi.fc.weight.requires_grad
+
+
+def test_raw_pixels_bf16_extractor_keeps_fp32_features_and_weights():
+    space = spaces.Box(0, 255, (2, SIDE, SIDE, 3), np.uint8)
+    torch.manual_seed(0)
+    fp32 = PairConvExtractor(space, latent_dim=4)
+    bf16 = PairConvExtractor(space, latent_dim=4, bf16=True)
+    bf16.load_state_dict(fp32.state_dict())
+    frames = torch.randint(0, 256, (5, 2, SIDE, SIDE, 3)).float()
+    out = bf16(frames)
+    assert out.dtype == torch.float32 and out.shape == (5, 8)
+    # the conv ran in bf16 (8 mantissa bits): close to fp32, not equal
+    want = fp32(frames)
+    assert not torch.equal(out, want)
+    torch.testing.assert_close(out, want, atol=0.05 * float(want.abs().max()), rtol=0.05)
+    out.sum().backward()
+    grads = [p.grad for p in bf16.parameters()]
+    assert all(g is not None and g.dtype == torch.float32 and torch.isfinite(g).all() for g in grads)
+    assert all(p.dtype == torch.float32 for p in bf16.parameters())
+
+
+def test_raw_pixels_precision_resolves_auto_by_the_device(monkeypatch):
+    import srlfd.transfer.sac_config as sac_config
+
+    for native, want in ((True, "bf16-mixed"), (False, "32-true")):
+        monkeypatch.setattr(
+            sac_config, "auto_precision", lambda acc, n=native: "bf16-mixed" if n else "32-true"
+        )
+        assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels")) == want
+    assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels", precision="32-true")) == "32-true"
+    # frozen encoders and the ground truth run fp32 whatever the flag says
+    assert (
+        sac.raw_pixels_precision(sac.SacConfig(encoder="ground-truth", precision="bf16-mixed")) == "32-true"
+    )
+    with pytest.raises(SrlfdError, match="--precision 'fp16': use one of auto, 32-true, bf16-mixed"):
+        sac.SacConfig(encoder="raw-pixels", precision="fp16")
+
+
+def test_short_learn_raw_pixels_under_bf16_records_it(tmp_path):
+    summary = _short(tmp_path, "raw-pixels", latent_dim=4, precision="bf16-mixed")
+    assert summary["precision"] == "bf16-mixed" and summary["config"]["precision"] == "bf16-mixed"
+    from stable_baselines3 import SAC
+
+    folder = sac.run_dir_for(
+        sac.SacConfig(encoder="raw-pixels", seed=3, latent_dim=4, out=str(tmp_path / "runs"))
+    )
+    agent = SAC.load(folder / "agent.zip", device="cpu")
+    assert agent.policy.actor.features_extractor.bf16 and agent.policy.critic.features_extractor.bf16
 
 
 def test_short_learn_registry_encoder_leaves_it_frozen(tmp_path, monkeypatch):

@@ -54,6 +54,7 @@ from srlfd.transfer.sac_config import (
     SPECIAL_ENCODERS,
     SacConfig,
     parse_float_or_auto,
+    raw_pixels_precision,
     run_dir_for,
     run_group,
 )
@@ -168,7 +169,10 @@ def build(cfg: SacConfig) -> tuple[Any, Any, Any, Encoder | None]:
     if cfg.encoder == "raw-pixels":
         policy_kwargs.update(
             features_extractor_class=PairConvExtractor,
-            features_extractor_kwargs={"latent_dim": cfg.latent_dim},
+            features_extractor_kwargs={
+                "latent_dim": cfg.latent_dim,
+                "bf16": raw_pixels_precision(cfg) == "bf16-mixed",
+            },
             normalize_images=False,
         )
         kwargs["replay_buffer_class"] = PairFrameReplayBuffer
@@ -337,6 +341,7 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         if encoder is not None
         else None,
         "config": dataclasses.asdict(cfg),
+        "precision": raw_pixels_precision(cfg),
         "replay_buffer_bytes": replay_buffer_bytes(model.replay_buffer),
         "git_commit": git_commit(),
         "status": "running",

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from srlfd.errors import SrlfdError
+from srlfd.optim import auto_precision
 from srlfd.runs import run_dir
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "CardedEncoder",
     "EXPERIMENTS",
     "RUN_PLACE_FIELDS",
+    "raw_pixels_precision",
     "SPECIAL_ENCODERS",
     "run_dir_for",
     "run_group",
@@ -33,6 +35,7 @@ class CardedEncoder(Protocol):
 
 
 SPECIAL_ENCODERS = ("ground-truth", "raw-pixels")
+PRECISIONS = ("auto", "32-true", "bf16-mixed")
 #: SacConfig fields that say where a run lives and runs and how it reports, not how SAC learns: two runs that
 #: differ only in them measure the same thing (the reproduction's report and ``--resume`` compare the others)
 RUN_PLACE_FIELDS = ("out", "registry", "threads", "device", "verbose", "overwrite", "resume", "progress")
@@ -104,6 +107,12 @@ class SacConfig:
     reads unnormalised by default."""
     latent_dim: int = 8
     """raw-pixels only: phi's output per frame (state size 2 × latent_dim; the paper's 16 ↔ 8, 48 ↔ 24)."""
+    precision: str = "auto"
+    """raw-pixels only: the precision phi runs at inside SAC: ``bf16-mixed`` (bf16 autocast of the conv, forward
+    and backward; weights, optimiser and the MLPs stay fp32), ``32-true``, or ``auto`` = ``bf16-mixed`` where the
+    CPU / GPU has native bf16, else ``32-true`` (``srlfd.optim.auto_precision``; the summary records the choice).
+    ~1.36× the env steps per second on an AMX-BF16 CPU (``python -m benchmarks sac``). Frozen encoders and the
+    ground truth always run fp32."""
     threads: int = 1
     """``torch.set_num_threads`` (1: one run per core, seeds in parallel)."""
     device: str = "cpu"
@@ -140,6 +149,8 @@ class SacConfig:
                 "--normalize-state standardises a vector state; raw-pixels trains its own conv on the frames: "
                 "drop --normalize-state or pick an encoder"
             )
+        if self.precision not in PRECISIONS:
+            raise SrlfdError(f"--precision {self.precision!r}: use one of {', '.join(PRECISIONS)}")
         if self.reward not in ("sparse", "dense"):
             raise SrlfdError(
                 f"--reward {self.reward!r}: use 'sparse' (the paper's) or 'dense' (-distance shaping)"
@@ -189,6 +200,16 @@ def run_dir_for(cfg: SacConfig) -> Path:
 def run_group(cfg: SacConfig) -> tuple[str, int | None]:
     name = str(cfg.encoder)  # a module passed as encoder was replaced by its card's name in __post_init__
     return (name, 2 * cfg.latent_dim) if name == "raw-pixels" else (name, None)
+
+
+def raw_pixels_precision(cfg: SacConfig) -> str:
+    """The precision phi trains at inside SAC: ``cfg.precision`` resolved (``auto``: bf16 where native on
+    ``cfg.device``); ``32-true`` for every state but raw pixels."""
+    if cfg.encoder != "raw-pixels":
+        return "32-true"
+    if cfg.precision != "auto":
+        return cfg.precision
+    return auto_precision("cuda" if str(cfg.device).startswith("cuda") else "cpu")
 
 
 def parse_float_or_auto(text: str) -> float | str:

@@ -26,14 +26,19 @@ __all__ = ["PairConvExtractor", "PairFrameReplayBuffer", "SuccessEval", "atomic_
 class PairConvExtractor(BaseFeaturesExtractor):
     """The paper's phi applied to both frames of ``(B, 2, H, W, C)`` pixels -> ``(B, 2 * latent_dim)``,
     trained end to end with SAC (raw-pixels baseline). Pixels arrive as floats in 0–255; ``ConvEncoder``
-    divides by 255 itself."""
+    divides by 255 itself. ``bf16=True`` runs phi under bf16 autocast (its backward too) and returns fp32
+    features, so the MLPs, the weights and Adam stay fp32; worth it only where bf16 is native
+    (:func:`srlfd.optim.native_bf16`)."""
 
-    def __init__(self, observation_space: gym.spaces.Box, latent_dim: int = 8) -> None:
+    def __init__(self, observation_space: gym.spaces.Box, latent_dim: int = 8, bf16: bool = False) -> None:
         super().__init__(observation_space, features_dim=2 * latent_dim)
         self.phi = ConvEncoder(latent_dim, obs_shape=tuple(observation_space.shape[1:]))
+        self.bf16 = bf16
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
-        return self.phi.encode_pair(observations[:, 0], observations[:, 1])
+        with torch.autocast(observations.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            features = self.phi.encode_pair(observations[:, 0], observations[:, 1])
+        return features.float()
 
 
 class PairFrameReplayBuffer(ReplayBuffer):
