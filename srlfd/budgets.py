@@ -161,7 +161,7 @@ REACHER_BUDGETS: dict[str, ReacherBudget] = {
     "zoo": ReacherBudget(
         REACHER_EXPERIMENTS,
         # every shipped Reacher encoder gets its transfer result; the paper's rows first, AE (not in the paper's
-        # Table 1) last in each size
+        # Table 1) last in each size; raw pixels (phi trained inside SAC, hours per run on a CPU) after them all
         (
             ("srlfd", 16),
             ("pca", 16),
@@ -173,6 +173,8 @@ REACHER_BUDGETS: dict[str, ReacherBudget] = {
             ("vae", 48),
             ("random", 48),
             ("ae", 48),
+            ("raw-pixels", 16),
+            ("raw-pixels", 48),
         ),
         True,
         5,

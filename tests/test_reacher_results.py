@@ -96,7 +96,7 @@ def test_methods_flag_names_the_budgets_methods_on_a_typo(capsys):
 
     assert main(["reproduce", "reacher", "--budget", "zoo", "--methods", "srlfd", "pcaa", "--dry-run"]) != 0
     err = capsys.readouterr().err
-    assert "--methods: pcaa not in the zoo budget; choose from ae, pca, random, srlfd, vae" in err
+    assert "--methods: pcaa not in the zoo budget; choose from ae, pca, random, raw-pixels, srlfd, vae" in err
 
 
 def test_comparisons_put_srlfd_48_against_srlfd_16():

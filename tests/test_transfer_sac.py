@@ -310,12 +310,10 @@ def test_raw_pixels_bf16_extractor_keeps_fp32_features_and_weights():
 
 
 def test_raw_pixels_precision_resolves_auto_by_the_device(monkeypatch):
-    import srlfd.transfer.sac_config as sac_config
+    import srlfd.optim
 
     for native, want in ((True, "bf16-mixed"), (False, "32-true")):
-        monkeypatch.setattr(
-            sac_config, "auto_precision", lambda acc, n=native: "bf16-mixed" if n else "32-true"
-        )
+        monkeypatch.setattr(srlfd.optim, "native_bf16", lambda accelerator="auto", n=native: n)
         assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels")) == want
     assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels", precision="32-true")) == "32-true"
     # frozen encoders and the ground truth run fp32 whatever the flag says

@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from srlfd.errors import SrlfdError
-from srlfd.optim import auto_precision
 from srlfd.runs import run_dir
 
 __all__ = [
@@ -209,6 +208,8 @@ def raw_pixels_precision(cfg: SacConfig) -> str:
         return "32-true"
     if cfg.precision != "auto":
         return cfg.precision
+    from srlfd.optim import auto_precision  # imports torch: not at module level, `--help` must stay light
+
     return auto_precision("cuda" if str(cfg.device).startswith("cuda") else "cpu")
 
 
