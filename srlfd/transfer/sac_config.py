@@ -110,7 +110,7 @@ class SacConfig:
     """raw-pixels only: the precision phi runs at inside SAC: ``bf16-mixed`` (bf16 autocast of the conv, forward
     and backward; weights, optimiser and the MLPs stay fp32), ``32-true``, or ``auto`` = ``bf16-mixed`` where the
     CPU / GPU has native bf16, else ``32-true`` (``srlfd.optim.auto_precision``; the summary records the choice).
-    ~1.36× the env steps per second on an AMX-BF16 CPU (``python -m benchmarks sac``). Frozen encoders and the
+    ~1.4× the env steps per second on an AMX-BF16 CPU (``python -m benchmarks sac``). Frozen encoders and the
     ground truth always run fp32."""
     threads: int = 1
     """``torch.set_num_threads`` (1: one run per core, seeds in parallel)."""
