@@ -324,6 +324,17 @@ def test_raw_pixels_precision_resolves_auto_by_the_device(monkeypatch):
         sac.SacConfig(encoder="raw-pixels", precision="fp16")
 
 
+def test_raw_pixels_precision_checks_the_accelerator_the_device_names(monkeypatch):
+    # regression: `--device auto` on a CUDA machine was resolved by the CPU's bf16 flags
+    import srlfd.optim
+
+    asked: list[str] = []
+    monkeypatch.setattr(srlfd.optim, "native_bf16", lambda accelerator="auto": asked.append(accelerator) or True)
+    for device, want in (("auto", "auto"), ("cuda", "cuda"), ("cuda:1", "cuda"), ("cpu", "cpu")):
+        assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels", device=device)) == "bf16-mixed"
+        assert asked.pop() == want
+
+
 def test_short_learn_raw_pixels_under_bf16_records_it(tmp_path):
     summary = _short(tmp_path, "raw-pixels", latent_dim=4, precision="bf16-mixed")
     assert summary["precision"] == "bf16-mixed" and summary["config"]["precision"] == "bf16-mixed"

@@ -21,6 +21,7 @@ __all__ = [
     "EXPERIMENTS",
     "RUN_PLACE_FIELDS",
     "raw_pixels_precision",
+    "accelerator_of",
     "SPECIAL_ENCODERS",
     "run_dir_for",
     "run_group",
@@ -210,7 +211,16 @@ def raw_pixels_precision(cfg: SacConfig) -> str:
         return cfg.precision
     from srlfd.optim import auto_precision  # imports torch: not at module level, `--help` must stay light
 
-    return auto_precision("cuda" if str(cfg.device).startswith("cuda") else "cpu")
+    return auto_precision(accelerator_of(cfg.device))
+
+
+def accelerator_of(device: str) -> str:
+    """A torch/SB3 device string -> what :func:`srlfd.optim.native_bf16` checks: ``cuda…`` -> ``cuda``, ``auto``
+    -> ``auto`` (SB3 puts ``auto`` on the GPU when there is one, and so does the check), anything else -> ``cpu``."""
+    device = str(device)
+    if device == "auto":
+        return "auto"
+    return "cuda" if device.startswith("cuda") else "cpu"
 
 
 def parse_float_or_auto(text: str) -> float | str:
