@@ -329,7 +329,9 @@ def test_raw_pixels_precision_checks_the_accelerator_the_device_names(monkeypatc
     import srlfd.optim
 
     asked: list[str] = []
-    monkeypatch.setattr(srlfd.optim, "native_bf16", lambda accelerator="auto": asked.append(accelerator) or True)
+    monkeypatch.setattr(
+        srlfd.optim, "native_bf16", lambda accelerator="auto": asked.append(accelerator) or True
+    )
     for device, want in (("auto", "auto"), ("cuda", "cuda"), ("cuda:1", "cuda"), ("cpu", "cpu")):
         assert sac.raw_pixels_precision(sac.SacConfig(encoder="raw-pixels", device=device)) == "bf16-mixed"
         assert asked.pop() == want
