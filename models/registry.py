@@ -110,8 +110,9 @@ class MethodSpec:
         """Whether the class is one of the package's (``srlfd.models.*``), i.e. has configs under ``configs/``."""
         return self.cls.__module__.startswith("srlfd.models.")
 
-    def schedule(self) -> ReacherPretrain | None:
-        """The Reacher pretraining schedule of a ``steps`` method on Reacher data (``None`` otherwise)."""
+    def schedule(self, state_dim: int | None = None) -> ReacherPretrain | None:
+        """The Reacher pretraining schedule of a ``steps`` method on Reacher data (``None`` otherwise), at state
+        size ``state_dim`` when given (:meth:`ReacherPretrain.at`)."""
         if self.training != "steps" or self.data == "ballistic":
             return None
         schedule = REACHER_PRETRAIN.get(self.name, self.pretrain)
@@ -121,7 +122,7 @@ class MethodSpec:
                 f"REACHER_PRETRAIN[{self.name!r}] in srlfd/budgets.py or pass pretrain=ReacherPretrain(...) "
                 "to @register_method"
             )
-        return schedule
+        return schedule if state_dim is None else schedule.at(state_dim)
 
     def budget_name(self) -> str:
         """The ``budget`` its default config writes on the card: the zoo's recipe name, or ``<name>-default``
@@ -143,7 +144,7 @@ class MethodSpec:
             )
         if self.data == "ballistic":
             return self._ballistic_config(state_dim)
-        schedule = self.schedule()
+        schedule = self.schedule(state_dim)
         model_args = self.cls.default_init_args(
             experiment=experiment, state_dim=state_dim, schedule=schedule, tasks=REACHER_TASKS
         )

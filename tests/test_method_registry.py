@@ -225,3 +225,20 @@ def test_ballistic_random_network_fits_and_exports_with_quality(tmp_path):
     ref = LinearRecurrentEncoder(4, init_std=0.02, seed=0)
     for a, b in zip(enc.state_dict().values(), ref.state_dict().values(), strict=True):
         torch.testing.assert_close(a, b)
+
+
+def test_schedule_can_be_longer_at_one_state_size():
+    """A method's budget may give one state size more validations (srlfd: S = 48); the configs follow it."""
+    long = ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((48, 24),))
+    assert long.at(16) is long and long.at(16).steps == 3_000
+    assert long.at(48).steps == 6_000 and long.at(48).max_epochs_at == () and long.at(48).lr == 1e-3
+    from srlfd.budgets import REACHER_PRETRAIN
+
+    for name in ("srlfd", "ae"):
+        spec = get_method(name, "reacher")
+        for state_dim in PAPER_STATE_DIMS["reacher"]:
+            want = REACHER_PRETRAIN[name].at(state_dim).max_epochs
+            assert spec.schedule(state_dim).max_epochs == want
+            assert spec.config("reacher", state_dim)["trainer"]["max_epochs"] == want
+    assert get_method("srlfd", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
+    assert get_method("ae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 12
