@@ -20,7 +20,7 @@ from srlfd.budgets import ReacherPretrain
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.models.registry import REACHER_EXPERIMENTS, register_method
-from srlfd.nn import ConvEncoder
+from srlfd.nn import ConvEncoder, unit_pixels
 
 __all__ = ["ConvDecoder", "AutoEncoder", "VAE"]
 
@@ -198,8 +198,7 @@ class VAE(AutoEncoder):
         self.logvar = nn.Linear(self.phi.fc.in_features, latent)
 
     def reconstruct(self, obs: Tensor) -> tuple[Tensor, dict[str, Tensor]]:
-        x = obs.permute(0, 3, 1, 2).float() / 255.0  # same normalisation as ConvEncoder.forward
-        h = self.phi.conv(x)
+        h = self.phi.conv(unit_pixels(obs.permute(0, 3, 1, 2)))  # same normalisation as ConvEncoder.forward
         mu, logvar = self.phi.fc(h), self.logvar(h).clamp(-10, 10)
         # Sample while training; the posterior mean at validation (what the export computes).
         z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar) if self.training else mu

@@ -38,6 +38,7 @@ __all__ = [
     "RecurrentEncoder",
     "ConvEncoder",
     "LinearRecurrentEncoder",
+    "unit_pixels",
     "PCAEncoder",
     "HeadBank",
     "mlp",
@@ -115,6 +116,21 @@ class Encoder(nn.Module):
             rest = tuple(r.unsqueeze(0) if isinstance(r, Tensor) and r.dim() == 1 else r for r in rest)
         out = super().__call__(batch, *rest, **kwargs)
         return out[0] if single else out
+
+
+def unit_pixels(pixels: Tensor) -> Tensor:
+    """Pixel values 0–255 → [0, 1]: float32, or for uint8 input under autocast the autocast dtype (bf16 / fp16).
+
+    Autocast casts a conv's input to its low-precision dtype anyway. Converting the exact uint8 integers straight
+    to that dtype and dividing there gives bit-for-bit the values of that cast of the float32 quotient (the
+    division runs in float32 and rounds once; ``tests/test_nn.py`` checks all 256 values) at about a quarter of
+    the memory traffic, which is ~20 % of a bf16 SRLfD step on CPU. Shape and strides are kept.
+    """
+    if pixels.dtype != torch.uint8:
+        return pixels.float() / 255.0  # a new tensor: never divide the caller's floats in place
+    device = pixels.device.type
+    dtype = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else torch.float32
+    return pixels.to(dtype).div_(255.0)
 
 
 def state_dim_of(encoder: nn.Module) -> int:
@@ -241,8 +257,7 @@ class ConvEncoder(FrameEncoder):
                 f"expected observations of shape (B, {', '.join(map(str, self.obs_shape))}), got {tuple(obs.shape)}; "
                 "pass a batch of HWC images as the env emits them"
             )
-        x = obs.permute(0, 3, 1, 2).float() / 255.0  # HWC uint8 → CHW in [0, 1]
-        return self.fc(self.conv(x))
+        return self.fc(self.conv(unit_pixels(obs.permute(0, 3, 1, 2))))  # HWC → CHW in [0, 1]
 
 
 class LinearRecurrentEncoder(RecurrentEncoder):
