@@ -7,7 +7,9 @@ datamodule (one gather per step) inside ``Trainer.fit``. Samples = transitions `
 ``K × batch_per_task`` per step; the first steps are warm-up and not timed. Runs alternate (plain, Lightning, …)
 and the median of the repeats is reported; ratio = Lightning / plain (target ≥ 0.9). A third variant is the
 recipe ``srlfd fit`` trains the Reacher methods with: Lightning at :func:`srlfd.optim.auto_precision` (bf16 mixed
-precision on CPUs with AMX-BF16 / AVX512-BF16), its ratio against the plain fp32 loop (target ≥ 1.5).
+precision on CPUs with AMX-BF16 / AVX512-BF16), its ratio against the plain fp32 loop (target ≥ 1.5); a fourth
+is the same recipe with the float32 pixel path it had before :func:`srlfd.nn.unit_pixels` (same values, more
+memory traffic), its ratio against the recipe.
 
 Also: batches/s the datamodule serves vs indexing the same in-memory tensors directly (ratio, target ≥ 0.9).
 On CPU the benchmark uses one thread (``torch.set_num_threads(1)``) so that shared cores give stable numbers;
@@ -19,12 +21,19 @@ from __future__ import annotations
 import copy
 import statistics
 import time
+from unittest import mock
 
 import torch
+from torch import Tensor
 
 from srlfd.optim import auto_precision
 
 TASKS = 16
+
+
+def _float32_pixels(pixels: Tensor) -> Tensor:
+    """The pixel normalisation before :func:`srlfd.nn.unit_pixels`: always float32 (autocast casts it after)."""
+    return pixels.float() / 255.0
 
 
 def _data(quick: bool):
@@ -113,7 +122,7 @@ def run(quick: bool = False) -> list[dict]:
         batches = [{k: v.pin_memory() if pin else v for k, v in b.items()} for b in dm.train_dataloader()]
         base = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
         recipe = auto_precision(device.type)
-        plain, light, fast = [], [], []
+        plain, light, fast, before = [], [], [], []
         for _ in range(repeats):  # alternate, so load changes on a shared machine hit every variant alike
             plain.append(_plain(copy.deepcopy(base), batches, warm, device))
             fresh = from_arrays(
@@ -124,7 +133,13 @@ def run(quick: bool = False) -> list[dict]:
                 train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
             )
             fast.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
+            fresh = from_arrays(
+                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
+            )
+            with mock.patch("srlfd.nn.unit_pixels", _float32_pixels):
+                before.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
         p, q, r = statistics.median(plain), statistics.median(light), statistics.median(fast)
+        b = statistics.median(before)
         tag = f"{device.type}, K={TASKS}x{batch_per_task}, S=16"
         rows.append({"name": f"plain PyTorch loop fp32 samples/s ({tag})", "value": p, "unit": "samples/s"})
         rows.append(
@@ -149,6 +164,16 @@ def run(quick: bool = False) -> list[dict]:
                 "value": r,
                 "unit": "samples/s",
                 "ratio": r / p,
+            }
+        )
+
+        rows.append(
+            {
+                "name": f"the fit recipe with the float32 pixel path (uint8 -> float32 / 255, then autocast's cast; "
+                f"before srlfd.nn.unit_pixels) samples/s ({tag}), ratio vs the recipe",
+                "value": b,
+                "unit": "samples/s",
+                "ratio": b / r,
             }
         )
 
