@@ -123,21 +123,18 @@ def run(quick: bool = False) -> list[dict]:
         base = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
         recipe = auto_precision(device.type)
         plain, light, fast, before = [], [], [], []
+
+        def fresh():  # each Lightning run gets its own datamodule, seeded alike
+            return from_arrays(
+                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
+            )
+
         for _ in range(repeats):  # alternate, so load changes on a shared machine hit every variant alike
             plain.append(_plain(copy.deepcopy(base), batches, warm, device))
-            fresh = from_arrays(
-                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
-            )
-            light.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device))
-            fresh = from_arrays(
-                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
-            )
-            fast.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
-            fresh = from_arrays(
-                train, val, tasks=TASKS, batch_per_task=batch_per_task, steps_per_epoch=steps, seed=0
-            )
+            light.append(_lightning(copy.deepcopy(base), fresh(), steps, warm, device))
+            fast.append(_lightning(copy.deepcopy(base), fresh(), steps, warm, device, precision=recipe))
             with mock.patch("srlfd.nn.unit_pixels", _float32_pixels):
-                before.append(_lightning(copy.deepcopy(base), fresh, steps, warm, device, precision=recipe))
+                before.append(_lightning(copy.deepcopy(base), fresh(), steps, warm, device, precision=recipe))
         p, q, r = statistics.median(plain), statistics.median(light), statistics.median(fast)
         b = statistics.median(before)
         tag = f"{device.type}, K={TASKS}x{batch_per_task}, S=16"
