@@ -8,8 +8,11 @@ config, its cosine schedule spread over the run) and measures the exported encod
 the same frames for every oracle**: the zoo's own dataset (the analytic oracle's, ``srlfd/{experiment}-k16-train-v0``),
 and on its own demonstrations beside the shipped PCA of the same size. ``--sac-seeds N`` then trains SAC on that
 encoder (the zoo budget's SAC: 20 000 steps, or ``--sac-timesteps``; seeds 0 … N−1), so the read-outs can be set
-against transfer. Each step is skipped when its output exists, so calls accumulate; results go to
-``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` (SAC summaries under
+against transfer. ``--method ae`` (or ``vae``) runs the same study for that representation (its zoo config,
+fitted on the oracle's frames alone), so its length can be set against SRLfD's. Each step is skipped when its
+output exists, so calls accumulate; results go to
+``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` (``…-{steps}-ae.json`` for ``--method ae``; SAC
+summaries under
 ``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps) and
 ``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
 
@@ -30,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from srlfd.budgets import REACHER_BUDGETS, steps_tag
+from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
 from srlfd.demos import dataset_id
 from srlfd.reproduce.reacher import execute_jobs, format_cell, load_results, plot_curves, sac_job
 from srlfd.reproduce.reacher_cli import folder_tag
@@ -56,6 +59,9 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
 }
 """``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
 
+METHODS = tuple(REACHER_PRETRAIN)
+"""The methods a study can fit: those the zoo trains by gradient steps (PCA and the random network have none)."""
+
 
 def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
     """The SAC summaries of the shipped zoo at ``timesteps`` (``srlfd reproduce reacher --budget zoo
@@ -63,8 +69,9 @@ def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
     return ROOT / "results" / f"reacher-{folder_tag('zoo', timesteps)}"
 
 
-def _suffix(recipe: str) -> str:
-    return "" if recipe == "zoo" else f"-{recipe}"
+def _suffix(recipe: str, method: str = "srlfd") -> str:
+    """The file-name tail of a study that is not SRLfD's (``-ae``) or not the zoo recipe's (``-ema``)."""
+    return ("" if method == "srlfd" else f"-{method}") + ("" if recipe == "zoo" else f"-{recipe}")
 
 
 def slug(oracle: str) -> str:
@@ -82,8 +89,10 @@ def own_dataset(experiment: str, oracle: str) -> str:
     return dataset_id(experiment, 16, "train", oracle=oracle)
 
 
-def result_path(experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo") -> Path:
-    return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}{_suffix(recipe)}.json"
+def result_path(
+    experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo", method: str = "srlfd"
+) -> Path:
+    return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}{_suffix(recipe, method)}.json"
 
 
 def _sac_suffix(timesteps: int) -> str:
@@ -97,11 +106,12 @@ def sac_results(
     steps: int,
     recipe: str = "zoo",
     timesteps: int = ZOO_SAC_STEPS,
+    method: str = "srlfd",
 ) -> Path:
     """Where the study's SAC summaries of ``timesteps`` SAC steps go (a folder of its own per length, ``-sac40k``
     beyond the zoo's): ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
     :func:`srlfd.reproduce.reacher.load_results` reads."""
-    stem = result_path(experiment, oracle, state_dim, steps, recipe).stem
+    stem = result_path(experiment, oracle, state_dim, steps, recipe, method).stem
     return RESULTS / "sac" / f"{stem}{_sac_suffix(timesteps)}"
 
 
@@ -129,13 +139,19 @@ def _pca_on_own_frames(experiment: str, oracle: str, state_dim: int) -> dict[str
 
 
 def _paths(
-    oracle: str, steps: int, state_dim: int, out: Path, experiment: str, recipe: str = "zoo"
+    oracle: str,
+    steps: int,
+    state_dim: int,
+    out: Path,
+    experiment: str,
+    recipe: str = "zoo",
+    method: str = "srlfd",
 ) -> tuple[Path, str, Path, str]:
     """(oracle folder, run tag, registry, encoder name) of one study: fits log to ``{folder}/pretrain-{tag}``,
     export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``."""
     folder = out / slug(oracle)
-    tag = f"{experiment}-s{state_dim}-{steps}{_suffix(recipe)}"
-    return folder, tag, folder / f"registry-{tag}", _zoo_name("srlfd", experiment, state_dim)
+    tag = f"{experiment}-s{state_dim}-{steps}{_suffix(recipe, method)}"
+    return folder, tag, folder / f"registry-{tag}", _zoo_name(method, experiment, state_dim)
 
 
 SPREAD = "common_near_twin_spread"
@@ -171,10 +187,16 @@ def _shipped_spread(name: str, experiment: str) -> float | None:
 
 
 def study(
-    oracle: str, steps: int, state_dim: int, out: Path, experiment: str = "reacher", recipe: str = "zoo"
+    oracle: str,
+    steps: int,
+    state_dim: int,
+    out: Path,
+    experiment: str = "reacher",
+    recipe: str = "zoo",
+    method: str = "srlfd",
 ) -> dict[str, Any]:
-    """Demonstrations → fit (the zoo config plus :data:`RECIPES` ``[recipe]``) → read-outs for one oracle; returns
-    (and writes) its result file."""
+    """Demonstrations → fit of ``method`` (its zoo config plus :data:`RECIPES` ``[recipe]``) → read-outs for one
+    oracle; returns (and writes) its result file."""
     from srlfd.quality import dataset_quality_data, representation_quality
     from srlfd.registry import load_encoder
 
@@ -182,8 +204,10 @@ def study(
         raise SystemExit(f"--steps must be a multiple of {STEPS_PER_EPOCH} (one validation per epoch)")
     if recipe not in RECIPES:
         raise SystemExit(f"unknown recipe {recipe!r}: use one of {', '.join(RECIPES)}")
-    path = result_path(experiment, oracle, state_dim, steps, recipe)
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
+    if method not in METHODS:
+        raise SystemExit(f"unknown method {method!r}: a study fits one of {', '.join(METHODS)}")
+    path = result_path(experiment, oracle, state_dim, steps, recipe, method)
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
     if path.is_file():  # committed: nothing to do but fill in a spread measured after it was written
         result = json.loads(path.read_text())
         if SPREAD not in result and (registry / f"{name}.json").is_file():
@@ -207,6 +231,7 @@ def study(
     common = dataset_quality_data(common_dataset(experiment), encoder.obs_shape)  # loaded once for both
     result = {
         "experiment": experiment,
+        "method": method,
         "oracle": oracle,
         "state_dim": state_dim,
         "steps": steps,
@@ -220,7 +245,9 @@ def study(
         "own_dataset": own_dataset(experiment, oracle),
         "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
-        f"--steps {steps} --state-dim {state_dim}" + (f" --recipe {recipe}" if recipe != "zoo" else ""),
+        f"--steps {steps} --state-dim {state_dim}"
+        + (f" --method {method}" if method != "srlfd" else "")
+        + (f" --recipe {recipe}" if recipe != "zoo" else ""),
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
@@ -237,22 +264,23 @@ def transfer(
     recipe: str = "zoo",
     jobs: int = 1,
     timesteps: int = ZOO_SAC_STEPS,
+    method: str = "srlfd",
 ) -> Path:
     """SAC on the study's encoder at the zoo budget's settings but ``timesteps`` steps, seeds ``0 … seeds−1``,
     ``jobs`` at a time (one thread each); a seed whose summary is committed is skipped (the reproduction's own
     jobs: :func:`srlfd.reproduce.reacher.sac_job`). Returns the results folder."""
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe)
-    results = sac_results(experiment, oracle, state_dim, steps, recipe, timesteps)
+    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
+    results = sac_results(experiment, oracle, state_dim, steps, recipe, timesteps, method)
     runs = folder / f"transfer-{tag}{_sac_suffix(timesteps)}"
     budget = replace(REACHER_BUDGETS["zoo"], timesteps=timesteps)
     sac_jobs = [
-        sac_job(budget, runs, results, experiment, "srlfd", state_dim, seed, None, registry)
+        sac_job(budget, runs, results, experiment, method, state_dim, seed, None, registry)
         for seed in range(seeds)
     ]
     if any(not j.skip for j in sac_jobs) and not (registry / f"{name}.json").is_file():
         raise SystemExit(
             f"the encoder of this study is not in {registry} (its fit is not committed): delete "
-            f"{result_path(experiment, oracle, state_dim, steps, recipe)} and rerun to fit it again"
+            f"{result_path(experiment, oracle, state_dim, steps, recipe, method)} and rerun to fit it again"
         )
     errors = execute_jobs(sac_jobs, jobs, registry, runs)
     if errors:
@@ -290,6 +318,16 @@ def _recipe(r: dict[str, Any]) -> str:
     return r.get("recipe", "zoo")
 
 
+def _method(r: dict[str, Any]) -> str:
+    return r.get("method", "srlfd")  # results written before --method are SRLfD's
+
+
+def _shipped_methods(rs: list[dict[str, Any]], size: int) -> list[str]:
+    """The shipped encoders a study table sets beside its results of state size ``size``: SRLfD, PCA, and the
+    method of each study of that size."""
+    return list(dict.fromkeys(["srlfd", "pca", *(_method(r) for r in rs if r["state_dim"] == size)]))
+
+
 def _demos(r: dict[str, Any]) -> str:
     """The demonstrations cell of a result: its oracle, and its recipe when it is not the zoo's."""
     return r["oracle"] + ("" if _recipe(r) == "zoo" else f", {_recipe(r)} recipe")
@@ -304,6 +342,7 @@ def results() -> list[dict[str, Any]]:
             EXPERIMENTS.index(r["experiment"]),
             r["state_dim"],
             r["steps"],
+            METHODS.index(_method(r)),
             r["oracle"],
             _recipe(r),
         ),
@@ -330,12 +369,12 @@ def report() -> str:
         lines += ["", _row(header), _row(["---"] * len(header))]
         for r in rs:
             lines.append(
-                _row([_zoo_name("srlfd", experiment, r["state_dim"]), _demos(r), str(r["steps"]),
+                _row([_zoo_name(_method(r), experiment, r["state_dim"]), _demos(r), str(r["steps"]),
                       f"{r['fit_wall_s']:.0f}", _num(r["val_loss"]), *_cells(r["common_quality"]),
                       _num(r.get(SPREAD))])
             )  # fmt: skip
         for size in sorted({r["state_dim"] for r in rs}):
-            for method in ("srlfd", "pca"):
+            for method in _shipped_methods(rs, size):
                 card = read_card(find_entry(_zoo_name(method, experiment, size)))
                 lines.append(
                     _row([f"{card['name']} (shipped)", "analytic" if method == "srlfd" else "— (frames only)",
@@ -348,7 +387,7 @@ def report() -> str:
         lines += [_row(header), _row(["---"] * len(header))]
         for r in rs:
             for label, q in (
-                (_zoo_name("srlfd", experiment, r["state_dim"]), r["own_dataset_quality"]),
+                (_zoo_name(_method(r), experiment, r["state_dim"]), r["own_dataset_quality"]),
                 (_zoo_name("pca", experiment, r["state_dim"]) + " (shipped)", r["pca_own_dataset_quality"]),
             ):
                 lines.append(_row([_demos(r), str(r["steps"]), label, *_cells(q)]))
@@ -366,22 +405,23 @@ def _per_seed(cell: Any) -> tuple[list[float], list[float]]:
 
 def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tuple[str, str, Any]], dict]:
     """The studies' SAC cells ``(label, fit steps, cell)`` of ``experiment`` (every SAC length they were run at,
-    shortest first) and the shipped SRLfD / PCA cells of their sizes and lengths, ``{(method, size, SAC steps):
-    (label, fit steps, cell)}`` (runs of the shipped encoder only, by sha256)."""
+    shortest first) and the shipped SRLfD / PCA cells (and those of the studies' methods) of their sizes and
+    lengths, ``{(method, size, SAC steps): (label, fit steps, cell)}`` (runs of the shipped encoder only, by
+    sha256)."""
     from srlfd.registry import find_entry, read_card
 
     studies = []
     for r in rs:
-        base = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r))
+        base = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r), method=_method(r))
         for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
             for cell in load_results(folder) if folder.is_dir() else []:
-                label = f"{_zoo_name('srlfd', experiment, r['state_dim'])} on {_demos(r)} demonstrations"
+                label = f"{_zoo_name(_method(r), experiment, r['state_dim'])} on {_demos(r)} demonstrations"
                 studies.append((label, str(r["steps"]), cell))
     shipped = {}
     for size, timesteps in sorted({(c.size, c.timesteps) for _, _, c in studies}):
         folder = zoo_results(timesteps)
         zoo = {(c.experiment, c.method, c.size): c for c in load_results(folder)} if folder.is_dir() else {}
-        for method in ("srlfd", "pca"):
+        for method in _shipped_methods(rs, size):
             card = read_card(find_entry(_zoo_name(method, experiment, size)))
             run = zoo.get((experiment, method, size))
             if run is not None and run.encoder_sha256 == {card.get("sha256")}:
@@ -426,14 +466,17 @@ def plot(path: Path) -> list[Path]:
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
     """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
     runs under :func:`zoo_results`, the summaries their cards' transfer fields come from) at the same SAC length,
-    as Table 1 prints a cell, with each study's difference to the shipped SRLfD (bootstrap interval)."""
+    as Table 1 prints a cell, with each row's difference to the shipped SRLfD (bootstrap interval); a study of
+    another method is set against the shipped encoder of its own method instead."""
     studies, shipped = _transfer_cells(experiment, rs)
     if not studies:
         return []
     rows = []
+    study_cells = {id(c) for _, _, c in studies}
     for label, steps, cell in _by_length(studies, shipped):
         finals, means = _per_seed(cell)
-        base = shipped.get(("srlfd", cell.size, cell.timesteps))
+        against = cell.method if id(cell) in study_cells else "srlfd"
+        base = shipped.get((against, cell.size, cell.timesteps))
         diffs = ["—", "—"]
         if base is not None and base[2] is not cell:
             b_finals, b_means = _per_seed(base[2])
@@ -443,6 +486,8 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         )
     header = ["encoder", "fit steps", "SAC steps", "final success rate", "mean over the run",
               "final − shipped SRLfD", "mean over the run − shipped SRLfD"]  # fmt: skip
+    if any(_method(r) != "srlfd" for r in rs):
+        header[-2:] = [f"{h} (a study of AE / VAE: − its own shipped encoder)" for h in header[-2:]]
     return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC; mean over the run = mean success "
             "rate of every evaluation, the area under the learning curve):", "",
             _row(header), _row(["---"] * len(header)), *rows]  # fmt: skip
@@ -456,7 +501,15 @@ def main(argv: list[str] | None = None) -> int:
         "--oracle", action="append", default=[], help="analytic, analytic:POLE, sac, … (repeatable)"
     )
     parser.add_argument("--experiment", default="reacher", choices=EXPERIMENTS, help="clean or noisy frames")
-    parser.add_argument("--steps", type=int, default=1000, help="SRLfD optimisation steps (multiple of 250)")
+    parser.add_argument(
+        "--method",
+        default="srlfd",
+        choices=METHODS,
+        help="the representation to fit (ae / vae: the same study for the autoencoders, on the oracle's frames)",
+    )
+    parser.add_argument(
+        "--steps", type=int, default=1000, help="optimisation steps of the fit (multiple of 250)"
+    )
     parser.add_argument("--state-dim", type=int, default=48, choices=(16, 48), help="state size S")
     parser.add_argument(
         "--recipe",
@@ -497,7 +550,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.sac_timesteps != ZOO_SAC_STEPS and args.sac_seeds <= 0:
         parser.error("--sac-timesteps sets the length of the SAC runs: give --sac-seeds N too")
     for oracle in args.oracle:
-        r = study(oracle, args.steps, args.state_dim, args.out, args.experiment, args.recipe)
+        r = study(oracle, args.steps, args.state_dim, args.out, args.experiment, args.recipe, args.method)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
         if args.sac_seeds > 0:
             folder = transfer(
@@ -510,6 +563,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.recipe,
                 args.jobs,
                 args.sac_timesteps,
+                args.method,
             )
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]

@@ -66,6 +66,67 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
         demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "swa")
 
 
+def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypatch):
+    """``--method ae``: the study fits the autoencoder's zoo config on the oracle's frames, into a registry, result
+    file and SAC folders of its own, so it never collides with SRLfD's study of the same oracle, size and length."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    calls: list[list[str]] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run(cmd, env):
+        calls.append(cmd)
+        if "fit" in cmd:
+            assert env["SRLFD_REGISTRY"].endswith("registry-reacher-noisy-s16-6000-ae")
+            raise Stop
+
+    monkeypatch.setattr(demo_oracles, "_run", fake_run)
+    with pytest.raises(Stop):
+        demo_oracles.study("analytic", 6000, 16, tmp_path / "runs", "reacher-noisy", method="ae")
+    fit = calls[-1]
+    assert fit[fit.index("--config") + 1] == "configs/reacher/ae-reacher-noisy-s16.yaml"
+    assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
+    assert "--trainer.max_epochs=24" in fit
+    assert (ROOT / fit[fit.index("--config") + 1]).is_file()
+    path = demo_oracles.result_path("reacher", "analytic", 16, 6000, method="ae")
+    assert path.name == "reacher-analytic-s16-6000-ae.json"
+    assert path != demo_oracles.result_path("reacher", "analytic", 16, 6000)
+    sac = demo_oracles.sac_results("reacher", "analytic", 16, 6000, timesteps=40_000, method="ae")
+    assert sac.name == "reacher-analytic-s16-6000-ae-sac40k"
+    *_, name = demo_oracles._paths("analytic", 6000, 16, tmp_path, "reacher", method="vae")
+    assert name == "vae-reacher-s16"
+    with pytest.raises(SystemExit, match="unknown method 'pca': a study fits one of srlfd, ae, vae"):
+        demo_oracles.study("analytic", 6000, 16, tmp_path / "runs", "reacher", method="pca")
+
+
+def test_a_method_study_is_reported_beside_the_shipped_encoder_of_its_method(tmp_path, monkeypatch):
+    """The report names an AE study's row by its method and adds the shipped AE of that size to the rows the study
+    is set against (results written before ``--method`` are SRLfD's)."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path)
+    q = {"knn_mse": 1.0, "knn_mse_per_target": {t: 1 / 6 for t in ("cos_theta1", "sin_theta1", "cos_theta2",
+         "sin_theta2", "dtheta1", "dtheta2")}, "knn_probe_r2_per_target": {"dtheta1": 0.5, "dtheta2": 0.4}}  # fmt: skip
+    for method in ("ae", None):
+        r = {"experiment": "reacher", "oracle": "analytic", "state_dim": 16, "steps": 6000, "fit_wall_s": 1.0,
+             "val_loss": 0.1, "common_quality": q, "own_dataset_quality": q, "pca_own_dataset_quality": q}  # fmt: skip
+        if method:
+            r["method"] = method
+        demo_oracles.result_path("reacher", "analytic", 16, 6000, method=method or "srlfd").write_text(
+            json.dumps(r)
+        )
+    lines = demo_oracles.report().splitlines()
+    rows = [
+        line.split(" | ")[0].lstrip("| ") for line in lines if "| analytic |" in line or "(shipped)" in line
+    ]
+    assert rows[:5] == [
+        "srlfd-reacher-s16",
+        "ae-reacher-s16",
+        "srlfd-reacher-s16 (shipped)",
+        "pca-reacher-s16 (shipped)",
+        "ae-reacher-s16 (shipped)",
+    ]
+
+
 def test_a_result_written_before_the_spread_gets_it_while_its_encoder_is_there(tmp_path, monkeypatch):
     """A committed result is never refitted; a missing near-twin spread is measured on the encoder if its registry
     is still there, and stays missing (— in the report) if it is not."""
