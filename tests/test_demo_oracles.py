@@ -38,25 +38,31 @@ def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     assert r["command"].startswith("python -m benchmarks.demo_oracles --oracle ")
 
 
-def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkeypatch):
-    """``--recipe ema``: the fit gets the recipe's ``srlfd fit`` overrides and writes to its own registry and
-    result file, so it never collides with the zoo recipe's study of the same oracle and size."""
+def _fit_call(monkeypatch, tmp_path, *args, **kwargs) -> tuple[list[str], dict[str, str]]:
+    """The ``srlfd fit`` command and environment ``demo_oracles.study(*args, **kwargs)`` runs (stopped there)."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
-    calls: list[list[str]] = []
+    calls: list[tuple[list[str], dict[str, str]]] = []
 
     class Stop(Exception):
         pass
 
     def fake_run(cmd, env):
-        calls.append(cmd)
+        calls.append((cmd, env))
         if "fit" in cmd:
-            assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s48-1000-ema")
             raise Stop
 
     monkeypatch.setattr(demo_oracles, "_run", fake_run)
     with pytest.raises(Stop):
-        demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "ema")
-    assert calls[-1][-2:] == list(demo_oracles.RECIPES["ema"][1])
+        demo_oracles.study(*args, **kwargs)
+    return calls[-1]
+
+
+def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkeypatch):
+    """``--recipe ema``: the fit gets the recipe's ``srlfd fit`` overrides and writes to its own registry and
+    result file, so it never collides with the zoo recipe's study of the same oracle and size."""
+    fit, env = _fit_call(monkeypatch, tmp_path, "analytic", 1000, 48, tmp_path / "runs", "reacher", "ema")
+    assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s48-1000-ema")
+    assert fit[-2:] == list(demo_oracles.RECIPES["ema"][1])
     assert (
         demo_oracles.result_path("reacher", "analytic", 48, 1000, "ema").name
         == "reacher-analytic-s48-1000-ema.json"
@@ -69,22 +75,10 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
 def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypatch):
     """``--method ae``: the study fits the autoencoder's zoo config on the oracle's frames, into a registry, result
     file and SAC folders of its own, so it never collides with SRLfD's study of the same oracle, size and length."""
-    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
-    calls: list[list[str]] = []
-
-    class Stop(Exception):
-        pass
-
-    def fake_run(cmd, env):
-        calls.append(cmd)
-        if "fit" in cmd:
-            assert env["SRLFD_REGISTRY"].endswith("registry-reacher-noisy-s16-6000-ae")
-            raise Stop
-
-    monkeypatch.setattr(demo_oracles, "_run", fake_run)
-    with pytest.raises(Stop):
-        demo_oracles.study("analytic", 6000, 16, tmp_path / "runs", "reacher-noisy", method="ae")
-    fit = calls[-1]
+    fit, env = _fit_call(
+        monkeypatch, tmp_path, "analytic", 6000, 16, tmp_path / "runs", "reacher-noisy", method="ae"
+    )
+    assert env["SRLFD_REGISTRY"].endswith("registry-reacher-noisy-s16-6000-ae")
     assert fit[fit.index("--config") + 1] == "configs/reacher/ae-reacher-noisy-s16.yaml"
     assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
     assert "--trainer.max_epochs=24" in fit
