@@ -139,6 +139,21 @@ def read_scalars(run_path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def scalar_wall_times(run_path: Path, tag: str) -> dict[int, float]:
+    """Seconds from a run folder's first event to each write of ``tag``, by step (the latest write wins; ``{}``
+    without it): the wall time of runs that did not log one (a resumed run's includes the time it was stopped)."""
+    from tensorboard.backend.event_processing import event_accumulator as ea
+
+    acc = ea.EventAccumulator(str(run_path), size_guidance={ea.SCALARS: 0})
+    acc.Reload()
+    if tag not in acc.Tags().get(ea.SCALARS, []):
+        return {}
+    t0 = acc.FirstEventTimestamp()
+    return {
+        int(ev.step): float(ev.wall_time - t0) for ev in sorted(acc.Scalars(tag), key=lambda e: e.wall_time)
+    }
+
+
 def find_run_dirs(rundir: Path) -> list[Path]:
     """Folders under (or equal to) ``rundir`` that directly contain TensorBoard event files, sorted."""
     dirs = {p.parent for p in rundir.rglob(EVENT_GLOB) if p.is_file()}

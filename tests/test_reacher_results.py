@@ -232,3 +232,53 @@ def test_every_curve_of_the_zoo_figure_has_a_line_of_its_own():
     assert len(keys) > 10 and len(set(styles.values())) == len(keys)
     assert len({styles[k][0] for k in keys if k[0] == "srlfd"}) == 1  # one method, one color
     assert curve_styles([("ae", 48), ("pca", 16)])[("ae", 48)][0] == styles[("ae", 48)][0]  # in every figure
+
+
+def test_fit_curves_of_a_run_without_a_logged_wall_time_get_it_from_the_events(tmp_path):
+    """A fit without the QualityCurve callback (the zoo configs) logs no ``time/wall_s``, and its curve was left
+    out of the pretraining figure, which plots against wall time: the events' own times stand in."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from srlfd.reproduce.reacher import Job, _save_fit_curves
+
+    run = tmp_path / "pretrain" / "reacher" / "srlfd-s16" / "seed0"
+    w = SummaryWriter(str(run))
+    t0 = time.time()
+    for k, (step, loss) in enumerate([(249, 0.3), (499, 0.2)]):
+        w.add_scalar("val/loss", loss, step, walltime=t0 + 60.0 * (k + 1))
+    w.close()
+    out = tmp_path / "results" / "srlfd-reacher-s16.csv"
+    job = Job("fit", "srlfd-reacher-s16", [], tmp_path / "log", experiment="reacher", method="srlfd", size=16,
+              result=out)  # fmt: skip
+    _save_fit_curves(job, tmp_path)
+    rows = out.read_text().splitlines()
+    assert rows[0] == "step,time/wall_s,val/loss"
+    walls = [float(r.split(",")[1]) for r in rows[1:]]
+    assert walls == pytest.approx([60.0, 120.0], abs=5.0)
+
+
+def test_pretraining_figure_draws_each_fit_in_one_colour_and_names_every_fit(tmp_path, monkeypatch):
+    """Each panel restarted matplotlib's colour cycle and only the last panel had a legend, so a fit without
+    read-outs had no name and the read-out panels' colours meant other fits than the loss panel's."""
+    import matplotlib.pyplot as plt
+
+    from srlfd.reproduce.reacher import plot_pretraining
+
+    pre = tmp_path / "pretrain"
+    pre.mkdir()
+    (pre / "ae-reacher-s16.csv").write_text("step,time/wall_s,val/loss\n249,60,12.0\n499,120,11.0\n")
+    q = "quality/knn_probe_r2_cos_theta1,quality/knn_probe_r2_dtheta1,quality/knn_probe_r2_dtheta2"
+    (pre / "vae-reacher-s16.csv").write_text(f"step,{q},time/wall_s,val/loss\n249,0.9,0.5,0.3,60,22.0\n")
+    figs = []
+    monkeypatch.setattr(plt, "close", figs.append)
+    assert plot_pretraining(tmp_path, tmp_path / "p.png") and (tmp_path / "p.png").is_file()
+    (fig,) = figs
+    assert [t.get_text() for t in fig.legends[0].get_texts()] == ["ae-reacher-s16", "vae-reacher-s16"]
+    colours = {}
+    for ax in fig.axes:
+        for line in ax.get_lines():
+            colours.setdefault(line.get_label(), set()).add(line.get_color())
+    assert len(fig.axes[1].get_lines()) == 1  # only the VAE logged read-outs
+    assert (
+        all(len(c) == 1 for c in colours.values()) and colours["ae-reacher-s16"] != colours["vae-reacher-s16"]
+    )

@@ -57,7 +57,7 @@ from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
 from srlfd.budgets import REACHER_PRETRAIN_NAME, steps_tag
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
-from srlfd.compare import read_scalars
+from srlfd.compare import read_scalars, scalar_wall_times
 from srlfd.demos import dataset_id, oracle_slug
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.registry import method_labels
@@ -444,6 +444,9 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
     if not versions or job.result is None:
         return
     scalars = read_scalars(versions[-1])
+    if "time/wall_s" not in scalars and "val/loss" in scalars:  # a fit without the QualityCurve callback
+        wall = scalar_wall_times(versions[-1], "val/loss")
+        scalars["time/wall_s"] = (np.array(list(wall), dtype=np.int64), np.array(list(wall.values())))
     keep = sorted(t for t in scalars if t.startswith(("val/loss", "quality/", "time/")) and "head" not in t)
     if "val/loss" not in keep:
         return
@@ -841,19 +844,22 @@ def plot_pretraining(results: Path, path: Path) -> bool:
         ("quality/knn_probe_r2_dtheta1", "KNN read-out R², θ̇1"),
         ("quality/knn_probe_r2_dtheta2", "KNN read-out R², θ̇2"),
     )
-    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6))
-    for name, rows in curves:
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6 + 0.18 * len(curves)))
+    colours = plt.get_cmap("tab20").colors
+    for i, (name, rows) in enumerate(curves):
+        # One colour per fit in every panel (each axis would restart its own cycle), and one legend for them all:
+        # every fit has a validation loss, only some logged the read-outs.
         for ax, (key, _) in zip(axes, panels, strict=True):
             pts = [(float(r["time/wall_s"]) / 60, float(r[key])) for r in rows if r.get(key)]
             if pts:
-                ax.plot(*zip(*pts, strict=True), marker=".", label=name)
+                ax.plot(*zip(*pts, strict=True), marker=".", color=colours[i % len(colours)], label=name)
     for ax, (_, title) in zip(axes, panels, strict=True):
         ax.set_title(title, fontsize=10)
         ax.set_xlabel("wall time (min, one thread)")
         ax.grid(alpha=0.3)
     axes[0].set_yscale("log")
-    axes[-1].legend(fontsize=7)
-    fig.tight_layout()
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="lower center", ncol=4, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.045 * ((len(curves) + 3) // 4), 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
