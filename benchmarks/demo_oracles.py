@@ -463,6 +463,22 @@ def plot(path: Path) -> list[Path]:
     return written
 
 
+SAME_ENCODER = "= shipped (same encoder)"
+"""Difference cell of a study whose encoder is the shipped one (the zoo shipped it): its runs are not set against
+themselves."""
+
+
+def _diff_cells(cell: Any, base: Any | None) -> list[str]:
+    """(final, mean over the run) differences of ``cell`` to the shipped cell ``base``, 95 % bootstrap intervals:
+    ``—`` without a base or for the base itself, :data:`SAME_ENCODER` when both are runs of one encoder."""
+    if base is None or base is cell:
+        return ["—", "—"]
+    if cell.encoder_sha256 and cell.encoder_sha256 == base.encoder_sha256:
+        return [SAME_ENCODER, SAME_ENCODER]
+    (finals, means), (b_finals, b_means) = _per_seed(cell), _per_seed(base)
+    return [str(bootstrap_diff(finals, b_finals)), str(bootstrap_diff(means, b_means))]
+
+
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
     """SAC on the studies' encoders that have SAC runs, beside the shipped SRLfD and PCA of the same size (their
     runs under :func:`zoo_results`, the summaries their cards' transfer fields come from) at the same SAC length,
@@ -477,10 +493,7 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         finals, means = _per_seed(cell)
         against = cell.method if id(cell) in study_cells else "srlfd"
         base = shipped.get((against, cell.size, cell.timesteps))
-        diffs = ["—", "—"]
-        if base is not None and base[2] is not cell:
-            b_finals, b_means = _per_seed(base[2])
-            diffs = [str(bootstrap_diff(finals, b_finals)), str(bootstrap_diff(means, b_means))]
+        diffs = _diff_cells(cell, None if base is None else base[2])
         rows.append(
             _row([label, steps, str(cell.timesteps), format_cell(finals), format_cell(means), *diffs])
         )

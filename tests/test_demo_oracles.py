@@ -251,3 +251,25 @@ def test_bad_sac_length_is_a_one_line_error(argv, message, capsys):
         demo_oracles.main(argv)
     assert exc.value.code == 2
     assert message in capsys.readouterr().err
+
+
+def test_a_study_of_the_shipped_encoder_is_not_set_against_itself():
+    """Once the zoo ships a study's encoder its SAC runs are the shipped row's: the report said 0.000 [−0.056,
+    0.056] for them (a bootstrap of the runs against themselves); another encoder's runs get the interval."""
+    from types import SimpleNamespace
+
+    def cell(sha, finals):
+        return SimpleNamespace(
+            encoder_sha256={sha},
+            finals=dict(enumerate(finals)),
+            curves={k: ([10, 20], [f / 2, f]) for k, f in enumerate(finals)},
+        )
+
+    shipped = cell("a", [0.9, 0.8, 1.0])
+    assert demo_oracles._diff_cells(cell("a", [0.9, 0.8, 1.0]), shipped) == [demo_oracles.SAME_ENCODER] * 2
+    assert demo_oracles._diff_cells(shipped, shipped) == ["—", "—"]
+    assert demo_oracles._diff_cells(shipped, None) == ["—", "—"]
+    final, mean = demo_oracles._diff_cells(cell("b", [0.5, 0.6, 0.7]), shipped)
+    assert final.startswith("-0.300 [") and mean.startswith(
+        "-0.225 ["
+    )  # each curve averages to 0.75 × its final
