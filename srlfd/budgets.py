@@ -60,11 +60,9 @@ REACHER_PRETRAIN_NAME = "zoo-v2"
 REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     # Issue-#15 measurements: φ at 1e-4 (the paper's rate) reached val/loss 0.315 in 600 steps, 1e-3 reached
     # 0.185, and 3 000 steps at 1e-3 reached 0.084; the cosine decay lands the last steps on that plateau.
-    # S = 48 was still improving at 3 000 steps (val/loss 0.092); 6 000 (the same cosine, stretched) reach the
-    # plateau (0.056) and a better SAC state (docs/notes/reacher-pretraining.md).
-    "srlfd": ReacherPretrain(
-        steps_per_epoch=250, max_epochs=12, lr=1e-3, lr_heads=1e-3, max_epochs_at=((48, 24),)
-    ),
+    # Both state sizes were still improving at 3 000 steps (val/loss 0.101 at S = 16, 0.092 at S = 48); 6 000
+    # (the same cosine, stretched) reach 0.067 / 0.056 and lower KNN-MSE (docs/notes/reacher-pretraining.md).
+    "srlfd": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3, lr_heads=1e-3),
     "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
     "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
 }

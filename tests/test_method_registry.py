@@ -228,7 +228,7 @@ def test_ballistic_random_network_fits_and_exports_with_quality(tmp_path):
 
 
 def test_schedule_can_be_longer_at_one_state_size():
-    """A method's budget may give one state size more validations (srlfd: S = 48); the configs follow it."""
+    """A budget may give one state size more validations than the others; the configs follow the budget."""
     long = ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((48, 24),))
     assert long.at(16) is long and long.at(16).steps == 3_000
     assert long.at(48).steps == 6_000 and long.at(48).max_epochs_at == () and long.at(48).lr == 1e-3

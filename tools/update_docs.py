@@ -41,6 +41,8 @@ TABLE1 = (  # README marker, results folder, SAC steps, curves figure (None: no 
     # other SAC settings never go on the shipped cards
     ("table1:normalised", "reacher-sac-normalised", BUDGETS["zoo"].timesteps, None, False),
 )
+PRETRAINING_FIGURE = "docs/reacher_zoo_pretraining.png"
+"""The zoo report's pretraining curves (``pretraining.png``: the shipped fits' ``results/reacher-zoo/pretrain/``)."""
 CARD_LINES = ("transfer results written", "shipped cards left")
 """Lines :func:`srlfd.reproduce.reacher.report` appends about the cards: not part of the README's block."""
 
@@ -92,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
             notes += [f"{folder}: {line}" for line in text.splitlines() if line.startswith(CARD_LINES)]
             if figure and not args.check:
                 shutil.copyfile(out / "curves.png", ROOT / figure)
+            if folder == "reacher-zoo" and not args.check and (out / "pretraining.png").is_file():
+                shutil.copyfile(out / "pretraining.png", ROOT / PRETRAINING_FIGURE)
     cards, _ = scan_cards(None, registry=shipped_zoo())
     update(README, "zoo:list", markdown_table(cards))
     update(PRETRAINING_NOTES, "state-geometry", state_geometry.report() + "\n")
