@@ -845,7 +845,8 @@ def plot_pretraining(results: Path, path: Path) -> bool:
         ("quality/knn_probe_r2_dtheta2", "KNN read-out R², θ̇2"),
     )
     fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6 + 0.18 * len(curves)))
-    colours = plt.get_cmap("tab20").colors
+    tab20 = plt.get_cmap("tab20")
+    colours = [tab20(i) for i in range(tab20.N)]
     for i, (name, rows) in enumerate(curves):
         # One colour per fit in every panel (each axis would restart its own cycle), and one legend for them all:
         # every fit has a validation loss, only some logged the read-outs.
