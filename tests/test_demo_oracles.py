@@ -30,8 +30,11 @@ def test_notes_table_is_the_reports_output():
 @pytest.mark.parametrize("path", RESULTS, ids=[p.stem for p in RESULTS])
 def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     r = json.loads(path.read_text())
-    recipe = r.get("recipe", "zoo")
-    assert path == demo_oracles.result_path(r["experiment"], r["oracle"], r["state_dim"], r["steps"], recipe)
+    recipe, method = r.get("recipe", "zoo"), r.get("method", "srlfd")  # results before --method are SRLfD's
+    assert path == demo_oracles.result_path(
+        r["experiment"], r["oracle"], r["state_dim"], r["steps"], recipe, method
+    )
+    assert (f" --method {method}" in r["command"]) == (method != "srlfd")
     assert r["common_dataset"] == demo_oracles.common_dataset(r["experiment"])
     for q in (r["common_quality"], r["own_dataset_quality"], r["pca_own_dataset_quality"]):
         assert sum(q["knn_mse_per_target"].values()) == pytest.approx(q["knn_mse"])
