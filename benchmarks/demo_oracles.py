@@ -15,6 +15,9 @@ output exists, so calls accumulate; results go to
 summaries under
 ``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps) and
 ``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
+``--ship`` puts an analytic-oracle study's encoder in the zoo in place of the shipped one of its name (weights,
+card, SAC summaries, curves; the old entry's runs move to ``results/archive/``), once the zoo's budget
+(``srlfd.budgets.REACHER_PRETRAIN``) trains that length and the study has the shipped entry's SAC seeds.
 
 Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations,
 ~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min) and ~12 min per SAC seed.
@@ -288,6 +291,111 @@ def transfer(
     return results
 
 
+def _seeds(folder: Path) -> set[str]:
+    return {f.stem for f in folder.glob("seed*.json")} if folder.is_dir() else set()
+
+
+def _zoo_length(folder: str) -> int | None:
+    """The SAC length of a zoo results folder's name (:func:`zoo_results`' inverse); ``None`` for other names."""
+    tag = folder.removeprefix("reacher-zoo").removeprefix("-")
+    for length in (ZOO_SAC_STEPS, int(tag[:-1]) * 1000 if tag[:-1].isdigit() and tag.endswith("k") else 0):
+        if length and zoo_results(length).name == folder:
+            return length
+    if tag.endswith("steps") and tag.removesuffix("steps").isdigit():
+        return int(tag.removesuffix("steps"))
+    return None
+
+
+def ship(
+    steps: int, state_dim: int, out: Path, experiment: str, method: str = "srlfd", root: Path = ROOT
+) -> Path:
+    """Promote an analytic-oracle study's encoder into the zoo, in place of the shipped entry of its name.
+
+    Copies the study's exported encoder (weights and card) into ``{root}/checkpoints/``, its SAC summaries into
+    the zoo's results folders of the same SAC length (``results/reacher-zoo``, ``…-zoo-40k``) and its fit curves
+    to ``results/reacher-zoo/pretrain/{name}.csv``; the shipped entry's runs in every ``results/*`` folder (and
+    its curves) move to ``results/archive/{name}-{old steps}-steps/`` with a README that says how to get the old
+    weights back from git. Refuses (one line, nothing changed) when the zoo's budget does not train the study's
+    length (``srlfd.budgets.REACHER_PRETRAIN``: set it and regenerate the configs first) or when the study has
+    fewer SAC seeds than the shipped entry at a length the zoo reports. Returns the archive folder; then run
+    ``python tools/update_docs.py`` to rebuild the cards' transfer fields, tables and figures."""
+    import shutil
+
+    from srlfd.reproduce.reacher import write_fit_curves
+
+    schedule = REACHER_PRETRAIN[method].at(state_dim)
+    if schedule.steps != steps:
+        raise SystemExit(
+            f"the zoo trains {method} at S = {state_dim} for {schedule.steps} steps, the study {steps}: set "
+            f"srlfd.budgets.REACHER_PRETRAIN[{method!r}] to {steps} steps at that size and run "
+            "`python -m srlfd.configs.reacher.generate` first"
+        )
+    folder, tag, registry, name = _paths("analytic", steps, state_dim, out, experiment, method=method)
+    card_path = registry / f"{name}.json"
+    if not card_path.is_file():
+        raise SystemExit(f"the study's encoder is not in {registry}: run the study first")
+    checkpoints = root / "checkpoints"
+    old_path = checkpoints / f"{name}.json"
+    old_card = json.loads(old_path.read_text()) if old_path.is_file() else {}
+    old_steps = old_card.get("global_step")
+    if old_steps == steps and old_card.get("sha256") == json.loads(card_path.read_text()).get("sha256"):
+        raise SystemExit(f"{name} is already this study's encoder")
+    results_root = root / "results"
+    moves: list[tuple[Path, Path]] = []  # (shipped study runs, zoo folder)
+    for sac_folder in sorted(results_root.glob("reacher-zoo*")):
+        shipped = sac_folder / experiment / name
+        if not _seeds(shipped):
+            continue
+        length = _zoo_length(sac_folder.name)
+        if length is None:  # not a zoo length's folder (e.g. the zoo on other demonstrations)
+            continue
+        study_runs = sac_results(experiment, "analytic", state_dim, steps, timesteps=length, method=method)
+        if len(_seeds(study_runs / experiment / name)) < len(_seeds(shipped)):
+            raise SystemExit(
+                f"the zoo has {len(_seeds(shipped))} SAC seeds of {name} at {length} steps, the study "
+                f"{len(_seeds(study_runs / experiment / name))}: run `python -m benchmarks.demo_oracles --oracle "
+                f"analytic --experiment {experiment} --steps {steps} --state-dim {state_dim} --method {method} "
+                f"--sac-seeds {len(_seeds(shipped))} --sac-timesteps {length}` first"
+            )
+        moves.append((study_runs / experiment / name, shipped))
+    archive = results_root / "archive" / f"{name}-{old_steps}-steps"
+    for old in sorted(results_root.glob(f"*/{experiment}/{name}")):
+        if old.parts[-3] in ("archive", "demo-oracles"):
+            continue
+        dest = archive / old.relative_to(results_root)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.move(old, dest)
+    curves = results_root / "reacher-zoo" / "pretrain" / f"{name}.csv"
+    if curves.is_file():
+        (archive / "reacher-zoo" / "pretrain").mkdir(parents=True, exist_ok=True)
+        shutil.move(curves, archive / "reacher-zoo" / "pretrain" / curves.name)
+    for study_runs, zoo in moves:
+        shutil.copytree(study_runs, zoo)
+    fit_runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
+    if fit_runs:
+        write_fit_curves(fit_runs[-1], curves)
+    for suffix in (".safetensors", ".json"):
+        shutil.copy2(registry / f"{name}{suffix}", checkpoints / f"{name}{suffix}")
+    commit = subprocess.run(
+        ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
+    ).stdout.strip()
+    archive.mkdir(parents=True, exist_ok=True)
+    (archive / "README.md").write_text(
+        f"# SAC summaries of the previous {name} ({old_steps} pretraining steps)\n\n"
+        f"The zoo shipped `{name}` (sha256 `{str(old_card.get('sha256', '?'))[:8]}…`, val/loss "
+        f"{old_card.get('metrics', {}).get('val/loss', '?')}, KNN-MSE "
+        f"{old_card.get('quality', {}).get('knn_mse', '?')}) until it was replaced by the {steps}-step fit "
+        f"(`python -m benchmarks.demo_oracles --ship --experiment {experiment} --steps {steps} --state-dim "
+        f"{state_dim}"
+        + (f" --method {method}" if method != "srlfd" else "")
+        + "`). Its runs are kept here in "
+        "the folders they had under `results/`, so those folders' reports only hold runs of the shipped "
+        f"encoders. The old weights: `git show {commit or 'HEAD~1'}:checkpoints/{name}.safetensors` (and "
+        "`.json`). Nothing reads this folder.\n"
+    )
+    return archive
+
+
 #: read-outs in the report: (header, quality key, targets summed; None = the key itself)
 COLUMNS = (
     ("KNN-MSE", "knn_mse", None),
@@ -549,6 +657,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, default=1, help="SAC runs at a time (one thread each)")
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     parser.add_argument(
+        "--ship",
+        action="store_true",
+        help="put the analytic study of --experiment/--steps/--state-dim/--method in the zoo in place of the "
+        "shipped entry (its encoder, SAC summaries and curves; the old entry's runs go to results/archive/); "
+        "needs the zoo budget at that length and as many SAC seeds as the shipped entry",
+    )
+    parser.add_argument(
         "--plot",
         type=Path,
         default=None,
@@ -556,8 +671,12 @@ def main(argv: list[str] | None = None) -> int:
         "zoo's goes to PATH's stem plus -sac40k etc.)",
     )
     args = parser.parse_args(argv)
-    if not args.oracle and not args.report and args.plot is None:
-        parser.error("give --oracle NAME (one study), --report and/or --plot PATH")
+    if not args.oracle and not args.report and args.plot is None and not args.ship:
+        parser.error("give --oracle NAME (one study), --ship, --report and/or --plot PATH")
+    if args.ship and (args.oracle not in ([], ["analytic"]) or args.recipe != "zoo"):
+        parser.error(
+            "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
+        )
     if args.sac_timesteps <= 0:
         parser.error(f"--sac-timesteps must be a positive number of SAC steps, not {args.sac_timesteps}")
     if args.sac_timesteps != ZOO_SAC_STEPS and args.sac_seeds <= 0:
@@ -581,6 +700,9 @@ def main(argv: list[str] | None = None) -> int:
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]
                 print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)
+    if args.ship:
+        archive = ship(args.steps, args.state_dim, args.out, args.experiment, args.method)
+        print(f"shipped; the previous entry's runs are in {archive}. Now run: python tools/update_docs.py")
     if args.report:
         print(report(), end="")
     if args.plot is not None:

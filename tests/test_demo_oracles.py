@@ -276,3 +276,92 @@ def test_a_study_of_the_shipped_encoder_is_not_set_against_itself():
     assert final.startswith("-0.300 [") and mean.startswith(
         "-0.225 ["
     )  # each curve averages to 0.75 × its final
+
+
+def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
+    """A zoo with ``srlfd-reacher-s48`` (6 000 steps, 2 SAC seeds at 20k and 40k, one normalised run, curves)
+    and a 12 000-step analytic study of it with its export and SAC runs; returns the study's ``--out``."""
+
+    def put(path: Path, payload: dict) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(payload))
+
+    name = "srlfd-reacher-s48"
+    put(
+        root / "checkpoints" / f"{name}.json",
+        {"sha256": "old", "global_step": 6000, "quality": {"knn_mse": 1}},
+    )
+    (root / "checkpoints" / f"{name}.safetensors").write_bytes(b"old")
+    out = root / "runs"
+    registry = out / "analytic" / "registry-reacher-s48-12000"
+    put(registry / f"{name}.json", {"sha256": "new", "global_step": 12000})
+    (registry / f"{name}.safetensors").write_bytes(b"new")
+    for folder in ("reacher-zoo", "reacher-zoo-40k"):
+        for seed in range(2):
+            put(root / "results" / folder / "reacher" / name / f"seed{seed}.json", {"encoder": "old"})
+        put(root / "results" / folder / "reacher" / "pca-reacher-s48" / "seed0.json", {"encoder": "pca"})
+    put(root / "results" / "reacher-sac-normalised" / "reacher" / name / "seed0.json", {"encoder": "old"})
+    (root / "results" / "reacher-zoo" / "pretrain").mkdir(parents=True)
+    (root / "results" / "reacher-zoo" / "pretrain" / f"{name}.csv").write_text("step,val/loss\n249,0.3\n")
+    study = root / "results" / "demo-oracles" / "sac" / "reacher-analytic-s48-12000"
+    for suffix, seeds in (("", 2), ("-sac40k", study_seeds_40k)):
+        for seed in range(seeds):
+            put(Path(f"{study}{suffix}") / "reacher" / name / f"seed{seed}.json", {"encoder": "new"})
+    return out
+
+
+@pytest.fixture
+def zoo_at_12000(monkeypatch, tmp_path):
+    from dataclasses import replace
+
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results" / "demo-oracles")
+    srlfd_budget = replace(demo_oracles.REACHER_PRETRAIN["srlfd"], max_epochs_at=((48, 48),))
+    monkeypatch.setitem(demo_oracles.REACHER_PRETRAIN, "srlfd", srlfd_budget)
+    return tmp_path
+
+
+def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000, monkeypatch):
+    """The study's encoder, SAC summaries and fit curves replace the shipped entry's; the old runs (every
+    results folder, the normalised ones too) and curves move to the archive; other encoders' runs stay."""
+    root = zoo_at_12000
+    out = _ship_tree(root)
+    fit_run = out / "analytic" / "pretrain-reacher-s48-12000" / "reacher" / "srlfd-s48" / "seed0"
+    fit_run.mkdir(parents=True)
+    curves: list[tuple[Path, Path]] = []
+    monkeypatch.setattr(reacher, "write_fit_curves", lambda run, dest: curves.append((run, dest)) or True)
+    archive = demo_oracles.ship(12000, 48, out, "reacher", root=root)
+    name = "srlfd-reacher-s48"
+    assert archive == root / "results" / "archive" / f"{name}-6000-steps"
+    assert json.loads((root / "checkpoints" / f"{name}.json").read_text())["sha256"] == "new"
+    assert (root / "checkpoints" / f"{name}.safetensors").read_bytes() == b"new"
+    for folder in ("reacher-zoo", "reacher-zoo-40k"):
+        runs = sorted((root / "results" / folder / "reacher" / name).glob("seed*.json"))
+        assert [json.loads(p.read_text())["encoder"] for p in runs] == ["new", "new"]
+        assert len(list((archive / folder / "reacher" / name).glob("seed*.json"))) == 2
+        assert (root / "results" / folder / "reacher" / "pca-reacher-s48" / "seed0.json").is_file()
+    assert not (root / "results" / "reacher-sac-normalised" / "reacher" / name).exists()
+    assert (archive / "reacher-sac-normalised" / "reacher" / name / "seed0.json").is_file()
+    assert (archive / "reacher-zoo" / "pretrain" / f"{name}.csv").is_file()
+    assert "git show" in (archive / "README.md").read_text()
+    assert curves == [(fit_run, root / "results" / "reacher-zoo" / "pretrain" / f"{name}.csv")]
+
+
+@pytest.mark.parametrize(
+    ("steps", "seeds_40k", "message"),
+    [
+        (6000, 2, "set srlfd.budgets.REACHER_PRETRAIN['srlfd'] to 6000 steps"),
+        (12000, 1, "--sac-seeds 2 --sac-timesteps 40000"),
+    ],
+)
+def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
+    zoo_at_12000, steps, seeds_40k, message
+):
+    """A study the zoo's budget does not train, or one with fewer SAC seeds than the shipped entry at a length
+    the zoo reports, is refused with the step to take; no file moves."""
+    root = zoo_at_12000
+    out = _ship_tree(root, study_seeds_40k=seeds_40k)
+    before = sorted(p.relative_to(root) for p in root.rglob("*"))
+    with pytest.raises(SystemExit, match=message.replace("[", r"\[").replace("]", r"\]")):
+        demo_oracles.ship(steps, 48, out, "reacher", root=root)
+    assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
+    assert json.loads((root / "checkpoints" / "srlfd-reacher-s48.json").read_text())["sha256"] == "old"

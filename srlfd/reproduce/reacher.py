@@ -86,6 +86,7 @@ __all__ = [
     "table1",
     "comparisons",
     "report",
+    "write_fit_curves",
 ]
 
 #: Table 1 (mean, std): (method, state size) -> {experiment: (mean, std)}
@@ -441,23 +442,30 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
     )
     # srlfd fit now logs to seed{N} (the run layout); version_* is the older layout
     versions += sorted((p for p in group.glob("seed*") if p.is_dir()), key=lambda p: p.stat().st_mtime)
-    if not versions or job.result is None:
-        return
-    scalars = read_scalars(versions[-1])
+    if versions and job.result is not None:
+        write_fit_curves(versions[-1], job.result)
+
+
+def write_fit_curves(run_dir: Path, dest: Path) -> bool:
+    """The TensorBoard scalars of the fit logged in ``run_dir`` (validation loss, quality, wall time per
+    epoch; not the per-head losses) as a small CSV at ``dest``, one row per logged step. ``False`` (and nothing
+    written) when the run logged no ``val/loss``."""
+    scalars = read_scalars(run_dir)
     if "time/wall_s" not in scalars and "val/loss" in scalars:  # a fit without the QualityCurve callback
-        wall = scalar_wall_times(versions[-1], "val/loss")
+        wall = scalar_wall_times(run_dir, "val/loss")
         scalars["time/wall_s"] = (np.array(list(wall), dtype=np.int64), np.array(list(wall.values())))
     keep = sorted(t for t in scalars if t.startswith(("val/loss", "quality/", "time/")) and "head" not in t)
     if "val/loss" not in keep:
-        return
+        return False
     steps = sorted({int(s) for t in keep for s in scalars[t][0]})
     table = {t: dict(zip((int(s) for s in scalars[t][0]), scalars[t][1], strict=True)) for t in keep}
-    job.result.parent.mkdir(parents=True, exist_ok=True)
-    with job.result.open("w", newline="") as f:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with dest.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["step", *keep])
         for s in steps:
             w.writerow([s, *(f"{table[t][s]:.6g}" if s in table[t] else "" for t in keep)])
+    return True
 
 
 def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
