@@ -597,18 +597,27 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         return []
     rows = []
     study_cells = {id(c) for _, _, c in studies}
+    other_methods = any(_method(r) != "srlfd" for r in rs)
     for label, steps, cell in _by_length(studies, shipped):
         finals, means = _per_seed(cell)
         against = cell.method if id(cell) in study_cells else "srlfd"
         base = shipped.get((against, cell.size, cell.timesteps))
         diffs = _diff_cells(cell, None if base is None else base[2])
+        if other_methods:  # how the shipped SRLfD fares against this AE / VAE (Table 1's question)
+            srlfd = shipped.get(("srlfd", cell.size, cell.timesteps))
+            diffs.append(
+                "—"
+                if srlfd is None or cell.method == "srlfd"
+                else str(bootstrap_diff(_per_seed(srlfd[2])[0], finals))
+            )
         rows.append(
             _row([label, steps, str(cell.timesteps), format_cell(finals), format_cell(means), *diffs])
         )
     header = ["encoder", "fit steps", "SAC steps", "final success rate", "mean over the run",
               "final − shipped SRLfD", "mean over the run − shipped SRLfD"]  # fmt: skip
-    if any(_method(r) != "srlfd" for r in rs):
+    if other_methods:
         header[-2:] = [f"{h} (a study of AE / VAE: − its own shipped encoder)" for h in header[-2:]]
+        header.append("shipped SRLfD − this, final")
     return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC; mean over the run = mean success "
             "rate of every evaluation, the area under the learning curve):", "",
             _row(header), _row(["---"] * len(header)), *rows]  # fmt: skip

@@ -365,3 +365,38 @@ def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
         demo_oracles.ship(steps, 48, out, "reacher", root=root)
     assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
     assert json.loads((root / "checkpoints" / "srlfd-reacher-s48.json").read_text())["sha256"] == "old"
+
+
+def test_an_ae_study_row_says_how_the_shipped_srlfd_fares_against_it(monkeypatch):
+    """A report with an AE study adds the column Table 1 asks for, shipped SRLfD − this row (final success rate,
+    bootstrap interval), beside the difference to the AE's own shipped encoder; SRLfD rows get —."""
+    from types import SimpleNamespace
+
+    def cell(method, sha, finals):
+        return SimpleNamespace(
+            method=method,
+            size=16,
+            timesteps=20000,
+            encoder_sha256={sha},
+            finals=dict(enumerate(finals)),
+            curves={k: ([10, 20], [f / 2, f]) for k, f in enumerate(finals)},
+        )
+
+    study = cell("ae", "new", [1.0, 1.0, 1.0])
+    shipped = {
+        ("srlfd", 16, 20000): ("srlfd-reacher-s16 (shipped)", "6000", cell("srlfd", "s", [0.8, 0.8, 0.8])),
+        ("ae", 16, 20000): ("ae-reacher-s16 (shipped)", "3000", cell("ae", "old", [0.5, 0.5, 0.5])),
+    }
+    monkeypatch.setattr(
+        demo_oracles, "_transfer_cells", lambda experiment, rs: ([("ae study", "6000", study)], shipped)
+    )
+    lines = demo_oracles._transfer_rows("reacher", [{"method": "ae"}])
+    assert lines[3].endswith("| shipped SRLfD − this, final |")
+    rows = {line.split(" | ")[0].lstrip("| "): line.rstrip(" |").split(" | ") for line in lines[5:]}
+    assert rows["ae study"][-3:] == [
+        "0.500 [0.500, 0.500]",
+        "0.375 [0.375, 0.375]",
+        "-0.200 [-0.200, -0.200]",
+    ]
+    assert rows["ae-reacher-s16 (shipped)"][-1] == "0.300 [0.300, 0.300]"
+    assert rows["srlfd-reacher-s16 (shipped)"][-1] == "—"
