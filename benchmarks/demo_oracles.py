@@ -28,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import replace
@@ -317,10 +318,9 @@ def ship(
     its curves) move to ``results/archive/{name}-{old steps}-steps/`` with a README that says how to get the old
     weights back from git. Refuses (one line, nothing changed) when the zoo's budget does not train the study's
     length (``srlfd.budgets.REACHER_PRETRAIN``: set it and regenerate the configs first) or when the study has
-    fewer SAC seeds than the shipped entry at a length the zoo reports. Returns the archive folder; then run
-    ``python tools/update_docs.py`` to rebuild the cards' transfer fields, tables and figures."""
-    import shutil
-
+    fewer SAC seeds than the shipped entry at a length the zoo reports, or when that archive folder exists.
+    Returns the archive folder; then run ``python tools/update_docs.py`` to rebuild the cards' transfer fields,
+    tables and figures."""
     from srlfd.reproduce.reacher import write_fit_curves
 
     schedule = REACHER_PRETRAIN[method].at(state_dim)
@@ -359,6 +359,8 @@ def ship(
             )
         moves.append((study_runs / experiment / name, shipped))
     archive = results_root / "archive" / f"{name}-{old_steps}-steps"
+    if archive.exists():
+        raise SystemExit(f"{archive} exists (an earlier ship?): move it away first, nothing was changed")
     for old in sorted(results_root.glob(f"*/{experiment}/{name}")):
         if old.parts[-3] in ("archive", "demo-oracles"):
             continue

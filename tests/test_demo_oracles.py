@@ -351,6 +351,7 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
     [
         (6000, 2, "set srlfd.budgets.REACHER_PRETRAIN['srlfd'] to 6000 steps"),
         (12000, 1, "--sac-seeds 2 --sac-timesteps 40000"),
+        (12000, 2, "exists"),
     ],
 )
 def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
@@ -360,6 +361,8 @@ def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
     the zoo reports, is refused with the step to take; no file moves."""
     root = zoo_at_12000
     out = _ship_tree(root, study_seeds_40k=seeds_40k)
+    if message == "exists":  # an earlier ship of the same steps left its archive
+        (root / "results" / "archive" / "srlfd-reacher-s48-6000-steps").mkdir(parents=True)
     before = sorted(p.relative_to(root) for p in root.rglob("*"))
     with pytest.raises(SystemExit, match=message.replace("[", r"\[").replace("]", r"\]")):
         demo_oracles.ship(steps, 48, out, "reacher", root=root)
