@@ -39,7 +39,14 @@ import numpy as np
 
 from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
 from srlfd.demos import dataset_id
-from srlfd.reproduce.reacher import execute_jobs, format_cell, load_results, plot_curves, sac_job
+from srlfd.reproduce.reacher import (
+    MIN_SEEDS_FOR_INTERVALS,
+    execute_jobs,
+    format_cell,
+    load_results,
+    plot_curves,
+    sac_job,
+)
 from srlfd.reproduce.reacher_cli import folder_tag
 from srlfd.stats import bootstrap_diff
 
@@ -586,7 +593,15 @@ def _diff_cells(cell: Any, base: Any | None) -> list[str]:
     if cell.encoder_sha256 and cell.encoder_sha256 == base.encoder_sha256:
         return [SAME_ENCODER, SAME_ENCODER]
     (finals, means), (b_finals, b_means) = _per_seed(cell), _per_seed(base)
-    return [str(bootstrap_diff(finals, b_finals)), str(bootstrap_diff(means, b_means))]
+    return [_diff(finals, b_finals), _diff(means, b_means)]
+
+
+def _diff(a: list[float], b: list[float]) -> str:
+    """``mean(a) − mean(b)`` with its 95 % bootstrap interval; ``—`` while either side has fewer seeds than an
+    interval needs (:data:`MIN_SEEDS_FOR_INTERVALS`, as Table 1's cells)."""
+    if min(len(a), len(b)) < MIN_SEEDS_FOR_INTERVALS:
+        return f"— (n < {MIN_SEEDS_FOR_INTERVALS})"
+    return str(bootstrap_diff(a, b))
 
 
 def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
@@ -608,9 +623,7 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         if other_methods:  # how the shipped SRLfD fares against this AE / VAE (Table 1's question)
             srlfd = shipped.get(("srlfd", cell.size, cell.timesteps))
             diffs.append(
-                "—"
-                if srlfd is None or cell.method == "srlfd"
-                else str(bootstrap_diff(_per_seed(srlfd[2])[0], finals))
+                "—" if srlfd is None or cell.method == "srlfd" else _diff(_per_seed(srlfd[2])[0], finals)
             )
         rows.append(
             _row([label, steps, str(cell.timesteps), format_cell(finals), format_cell(means), *diffs])

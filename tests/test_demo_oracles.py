@@ -403,3 +403,10 @@ def test_an_ae_study_row_says_how_the_shipped_srlfd_fares_against_it(monkeypatch
     ]
     assert rows["ae-reacher-s16 (shipped)"][-1] == "0.300 [0.300, 0.300]"
     assert rows["srlfd-reacher-s16 (shipped)"][-1] == "—"
+
+
+def test_a_difference_needs_as_many_seeds_as_an_interval():
+    """Two seeds get no bootstrap interval in a Table 1 cell, so none in a difference either (the report printed
+    −0.066 [−0.140, −0.008] for a 2-seed study)."""
+    assert demo_oracles._diff([1.0, 0.9], [0.8, 0.8, 0.8]) == "— (n < 3)"
+    assert demo_oracles._diff([1.0, 0.9, 0.8], [0.8, 0.8, 0.8]).startswith("0.100 [")
