@@ -67,6 +67,11 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
             "--trainer.callbacks.decay=0.99",
         ),
     ),
+    "shift3": (
+        "the zoo config plus random-shift augmentation of the training frames (each transition moved by up to "
+        "±3 px in y and x, edges repeated, both frames of a pair alike; DrQ's ±4 px of 84 scaled to 64)",
+        ("--data.init_args.shift=3",),
+    ),
 }
 """``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
 

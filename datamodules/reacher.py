@@ -13,6 +13,10 @@ Validation runs on the validation split in a fixed order (pairs: task by task, `
 shape ``(1, n, …)`` and ``task`` ``(1,)``, so the same model code handles both; images: ``(n, H, W, 3)``).
 Images stay uint8 HWC: normalisation happens inside the encoder (:class:`srlfd.nn.ConvEncoder`).
 
+Training frames can be randomly shifted (``shift``: each transition moved by up to ± that many pixels, edges
+replicated; both frames of a pair by the same offset, so the motion between them is kept): the standard
+regulariser of pixel RL encoders (DrQ), off by default (the paper has none). Validation frames are never shifted.
+
 Batches are built by indexing whole in-memory tensors (one gather per step), not per-sample ``__getitem__`` plus
 collate. Sampling uses a generator seeded with ``seed + global_rank`` (and the worker id), so DDP ranks draw
 different batches.
@@ -145,11 +149,48 @@ def _worker_share(steps: int) -> int:
     return steps // info.num_workers + (1 if info.id < steps % info.num_workers else 0)
 
 
-class _SeededBatches(IterableDataset):
-    """``steps`` training batches per pass over ``split``; pass N draws from the generator keyed (seed, rank, N)."""
+def _pad_edge(x: Tensor, pad: int) -> Tensor:
+    """``(n, H, W, C)`` → ``(n, H + 2 pad, W + 2 pad, C)``, the border rows and columns repeated."""
+    x = torch.cat([x[:, :1].expand(-1, pad, -1, -1), x, x[:, -1:].expand(-1, pad, -1, -1)], 1)
+    return torch.cat([x[:, :, :1].expand(-1, -1, pad, -1), x, x[:, :, -1:].expand(-1, -1, pad, -1)], 2)
 
-    def __init__(self, split: _Split, size: int, steps: int, seed: int, rank: int) -> None:
+
+def random_shift(frames: Sequence[Tensor], shift: int, gen: torch.Generator) -> list[Tensor]:
+    """Move every sample of ``frames`` (tensors of one shape ``(*batch, H, W, C)``) by a random offset of up to
+    ``±shift`` pixels in each of y and x, the same offset for a sample in every tensor; pixels shifted in from
+    outside repeat the edge. ``shift=0`` returns the tensors unchanged.
+
+    Samples are grouped by offset and each group is one slice copy of the edge-padded batch: fancy indexing
+    per pixel, or ``index_select`` along the inner dims, is several times slower on uint8 HWC here.
+    """
+    if shift <= 0:
+        return list(frames)
+    *batch, h, w, _ = frames[0].shape
+    n = int(np.prod(batch))
+    side = 2 * shift + 1
+    code = torch.randint(0, side * side, (n,), generator=gen)  # offset (dy, dx) = divmod(code, side) - shift
+    groups = [(divmod(c, side), (code == c).nonzero().squeeze(1)) for c in range(side * side)]
+    out = []
+    for f in frames:
+        x = f.reshape(n, h, w, -1)
+        padded = _pad_edge(x, shift)
+        y = torch.empty_like(x)
+        for (dy, dx), sel in groups:
+            if sel.numel():
+                y[sel] = padded[sel][:, dy : dy + h, dx : dx + w]
+        out.append(y.reshape(f.shape))
+    return out
+
+
+class _SeededBatches(IterableDataset):
+    """``steps`` training batches per pass over ``split``; pass N draws from the generator keyed (seed, rank, N).
+
+    ``shift``: random-shift augmentation of the frames in pixels (:func:`random_shift`; 0 = none).
+    """
+
+    def __init__(self, split: _Split, size: int, steps: int, seed: int, rank: int, shift: int = 0) -> None:
         self.split, self.size, self.steps, self.seed, self.rank = split, size, steps, seed, rank
+        self.shift = shift
         self._n_iter = 0
 
     def __len__(self) -> int:
@@ -173,9 +214,10 @@ class _PairBatches(_SeededBatches):
             u = torch.rand(k, self.size, generator=gen)
             pos = s.task_start[:, None] + (u * s.task_count[:, None]).long()
             idx = s.pair_idx[pos]  # (K, B) indices into the split
+            prev, obs = random_shift((s.pixels[s.prev[idx]], s.pixels[idx]), self.shift, gen)
             yield {
-                "prev": s.pixels[s.prev[idx]],
-                "obs": s.pixels[idx],
+                "prev": prev,
+                "obs": obs,
                 "action": s.actions[idx],
                 "task": tasks,
             }
@@ -192,7 +234,8 @@ class _ImageBatches(_SeededBatches):
         for _ in range(_worker_share(self.steps)):
             if pos + self.size > n:  # a new permutation when one pass is used up (steps_per_epoch > 1 pass)
                 perm, pos = torch.randperm(n, generator=gen), 0
-            yield {"obs": self.split.pixels[perm[pos : pos + self.size]]}
+            (obs,) = random_shift((self.split.pixels[perm[pos : pos + self.size]],), self.shift, gen)
+            yield {"obs": obs}
             pos += self.size
 
 
@@ -257,6 +300,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
         val_batch_size: samples per validation batch.
         image_shape: ``(H, W, 3)`` the config expects; a dataset of another shape is refused before training.
         seed: base seed of the batch sampler (each DDP rank adds its ``global_rank``).
+        shift: random-shift augmentation of the training frames, in pixels (each transition moved by up to
+            ±``shift`` in y and x, edges repeated, both frames of a pair alike); 0 (default, the paper) = none.
         num_workers: DataLoader workers (0 is usually best: batches are plain tensor gathers in memory).
     """
 
@@ -272,6 +317,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
         val_batch_size: int = 512,
         image_shape: Sequence[int] = (64, 64, 3),
         seed: int = 0,
+        shift: int = 0,
         num_workers: int = 0,
     ) -> None:
         super().__init__()
@@ -285,6 +331,10 @@ class ReacherDemoDataModule(L.LightningDataModule):
         ):
             if v <= 0:
                 raise SrlfdError(f"{label} must be positive, got {v}")
+        if not 0 <= shift < min(image_shape[:2]) // 2:
+            raise SrlfdError(
+                f"shift must be between 0 and {min(image_shape[:2]) // 2 - 1} pixels (a few px, e.g. 3), got {shift}"
+            )
         self.save_hyperparameters()
         self.dataset_id = dataset
         self.val_dataset_id = val_dataset or val_dataset_id(dataset)
@@ -296,6 +346,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
         self.val_batch_size = val_batch_size
         self.image_shape = tuple(int(s) for s in image_shape)
         self.seed = seed
+        self.shift = shift
         self.num_workers = num_workers
         self._arrays: dict[str, Any] = {}
         self.train_split: _Split | None = None
@@ -390,11 +441,11 @@ class ReacherDemoDataModule(L.LightningDataModule):
         seed = self.seed + self._rank
         if self.mode == "pairs":
             ds: IterableDataset = _PairBatches(
-                self.train_split, self.batch_per_task, self.train_steps(), seed, self._rank
+                self.train_split, self.batch_per_task, self.train_steps(), seed, self._rank, self.shift
             )
         else:
             batch = min(self.image_batch_size, self.train_split.pixels.shape[0])
-            ds = _ImageBatches(self.train_split, batch, self.train_steps(), seed, self._rank)
+            ds = _ImageBatches(self.train_split, batch, self.train_steps(), seed, self._rank, self.shift)
         return self._loader(ds)
 
     def val_dataloader(self) -> DataLoader:

@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 import torch
 
-from srlfd.datamodules.reacher import ReacherDemoDataModule, demos_command, synthetic_demos, val_dataset_id
+from srlfd.datamodules.reacher import (
+    ReacherDemoDataModule,
+    demos_command,
+    random_shift,
+    synthetic_demos,
+    val_dataset_id,
+)
 from srlfd.errors import SrlfdError
 
 K = 3
@@ -245,3 +251,43 @@ def test_synthetic_demos_are_demo_arrays():
     demos = synthetic_demos(tasks=2, paths_per_task=1, steps=3, size=16)
     assert type(demos) is DemoArrays
     assert (len(demos), demos.n_paths) == (6, 2) and demos.nbytes > 6 * 16 * 16 * 3
+
+
+def _reference_shift(img: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
+    """One HWC image moved by (dy, dx) px, edges repeated: out[i, j] = img[clamp(i + dy), clamp(j + dx)]."""
+    h, w = img.shape[:2]
+    return img[(torch.arange(h) + dy).clamp(0, h - 1)][:, (torch.arange(w) + dx).clamp(0, w - 1)]
+
+
+def test_random_shift_moves_each_sample_by_one_offset_in_every_tensor():
+    gen = torch.Generator().manual_seed(0)
+    a = torch.randint(0, 256, (4, 5, 9, 9, 3), dtype=torch.uint8)
+    b = torch.randint(0, 256, (4, 5, 9, 9, 3), dtype=torch.uint8)
+    sa, sb = random_shift((a, b), 2, gen)
+    assert sa.shape == a.shape and sa.dtype == torch.uint8
+    offsets = [(dy, dx) for dy in range(-2, 3) for dx in range(-2, 3)]
+    seen = set()
+    for i in range(4):
+        for j in range(5):
+            match = [o for o in offsets if torch.equal(sa[i, j], _reference_shift(a[i, j], *o))]
+            assert match, "every sample is its frame moved by an offset of at most ±shift px"
+            assert any(torch.equal(sb[i, j], _reference_shift(b[i, j], *o)) for o in match), (
+                "both frames of a sample get the same offset"
+            )
+            seen.add(match[0])
+    assert len(seen) > 3, "offsets are drawn per sample"
+    assert random_shift((a,), 0, gen)[0] is a
+
+
+def test_shift_augments_training_pairs_but_never_validation(demos):
+    plain, shifted = _dm(demos, seed=3), _dm(demos, seed=3, shift=2)
+    b0, b1 = next(iter(plain.train_dataloader())), next(iter(shifted.train_dataloader()))
+    assert not torch.equal(b0["obs"], b1["obs"])
+    torch.testing.assert_close(b0["action"], b1["action"])  # same transitions, only the pixels move
+    for v0, v1 in zip(plain.val_dataloader(), shifted.val_dataloader(), strict=True):
+        assert torch.equal(v0["obs"], v1["obs"])
+    im0 = next(iter(_dm(demos, mode="images", seed=3).train_dataloader()))["obs"]
+    im1 = next(iter(_dm(demos, mode="images", seed=3, shift=2).train_dataloader()))["obs"]
+    assert im0.shape == im1.shape and not torch.equal(im0, im1)
+    with pytest.raises(SrlfdError, match="shift must be between 0 and 15"):
+        _dm(demos, shift=16)
