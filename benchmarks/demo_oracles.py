@@ -72,6 +72,11 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
         "±3 px in y and x, edges repeated, both frames of a pair alike; DrQ's ±4 px of 84 scaled to 64)",
         ("--data.init_args.shift=3",),
     ),
+    "shift3-seed1": (
+        "shift3 from seed 1 (the clean images' seed-0 fit of shift3 died in its first 250 steps: every ReLU of φ "
+        "off, a constant state, val/loss stuck at the mean action's 0.824)",
+        ("--data.init_args.shift=3", "--seed_everything=1"),
+    ),
 }
 """``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
 

@@ -1,4 +1,5 @@
-"""Lightning callbacks: export the trained encoder to the registry at the end of ``fit``."""
+"""Lightning callbacks: export the trained encoder to the registry at the end of ``fit``; stop a fit whose encoder
+has died; log representation quality during a fit."""
 
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from srlfd.models.base import RepresentationModule
 from srlfd.registry import check_name, default_write_path, is_shipped_zoo, shipped_zoo
 from srlfd.runs import invocation
 
-__all__ = ["ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
+__all__ = ["DeadEncoderStop", "ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
 
 #: how ``srlfd fit`` users set the export options (``SrlfdCLI`` adds these flags); named in error messages
 CLI_FLAGS = {
@@ -269,3 +270,52 @@ class QualityCurve(L.Callback):
         metrics["time/wall_s"] = time.perf_counter() - self._t0
         for logger in trainer.loggers:
             logger.log_metrics(metrics, step=trainer.global_step)
+
+
+class DeadEncoderStop(L.Callback):
+    """Stop a fit whose image encoder has died instead of training on (and exporting) a useless φ.
+
+    After every validation epoch (not the sanity check), φ encodes the first ``frames`` frames of the first
+    validation batch. If every sample gets the same state, every ReLU of φ is off for every input (a too-large
+    early step does this; no gradient reaches φ again, so the fit cannot recover); if a state is not finite, the
+    fit diverged. Either way it raises :class:`~srlfd.errors.SrlfdError` with the fix. ``srlfd fit`` adds it to
+    every fit; it only looks at batches with uint8 image frames under ``"obs"`` (shape ``(..., H, W, 3)``).
+
+    Args:
+        frames: validation frames encoded per check (one forward pass of φ in eval mode).
+    """
+
+    def __init__(self, frames: int = 256) -> None:
+        self.frames = frames
+
+    def on_validation_batch_end(
+        self,
+        trainer: L.Trainer,
+        pl_module: L.LightningModule,
+        outputs: Any,
+        batch: Any,
+        batch_idx: int,
+        dataloader_idx: int = 0,
+    ) -> None:
+        obs = batch.get("obs") if isinstance(batch, dict) else None
+        if trainer.sanity_checking or batch_idx != 0 or not isinstance(obs, torch.Tensor):
+            return
+        if obs.dtype != torch.uint8 or obs.ndim < 4 or not isinstance(pl_module, RepresentationModule):
+            return
+        frames = obs.reshape(-1, *obs.shape[-3:])[: self.frames]
+        if frames.shape[0] < 2:
+            return
+        with torch.no_grad():
+            state = pl_module.encoder()(frames).float()
+        where = f"after {trainer.global_step} steps"
+        if not torch.isfinite(state).all():
+            raise SrlfdError(
+                f"the encoder's states are not finite {where}: the fit diverged; lower the learning rate "
+                "(--model.init_args.lr…) or use --trainer.precision=32-true"
+            )
+        if bool((state == state[0]).all()):
+            raise SrlfdError(
+                f"the encoder died {where}: it gives {frames.shape[0]} different validation frames the same state "
+                "(every ReLU off; it cannot recover). Start again with another --seed_everything or a lower "
+                "learning rate"
+            )

@@ -32,7 +32,7 @@ import torch
 from lightning.pytorch.callbacks import Callback
 from lightning.pytorch.cli import LightningArgumentParser, LightningCLI
 
-from srlfd.callbacks import ExportEncoder
+from srlfd.callbacks import DeadEncoderStop, ExportEncoder
 from srlfd.errors import ConfigError
 from srlfd.models.base import RepresentationModule
 from srlfd.optim import auto_precision
@@ -165,6 +165,8 @@ class SrlfdCLI(LightningCLI):
             if not cb.skips(self.trainer):
                 cb.check_target(self.model)  # before the datamodule loads anything, let alone trains
         self._record_hparams()
+        if not any(isinstance(cb, DeadEncoderStop) for cb in self.trainer.callbacks):  # type: ignore[attr-defined]
+            self.trainer.callbacks.append(DeadEncoderStop())  # type: ignore[attr-defined]
 
     def _fit_hparams(self) -> dict[str, Any]:
         """The HParams of this fit: the run layout's fields, the export's budget, the learning rate, precision."""

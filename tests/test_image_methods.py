@@ -249,3 +249,49 @@ def test_streaming_pca_matches_sklearn_incremental_pca():
     np.testing.assert_allclose(
         ours.explained_variance_ratio_.numpy(), ref.explained_variance_ratio_, rtol=1e-8
     )
+
+
+def _dead_after_first_step(model) -> None:
+    """Kill φ the way a too-large early Adam step does: every last-conv ReLU off for every frame."""
+    last = [m for m in model.phi.conv if isinstance(m, torch.nn.Conv2d)][-1]
+    with torch.no_grad():
+        last.bias.fill_(-1e4)
+
+
+@pytest.mark.parametrize("death", ["relu", "nan", None])
+def test_dead_encoder_stops_the_fit_with_the_fix(demos, death):
+    """A φ that gives every frame the same state (or NaN) stops the fit at its first validation, naming the fix."""
+    import lightning as L
+
+    from srlfd.callbacks import DeadEncoderStop
+    from srlfd.errors import SrlfdError
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    torch.set_num_threads(1)
+
+    class Kill(L.Callback):
+        def on_train_batch_end(self, trainer, pl_module, *args) -> None:
+            if death == "relu":
+                _dead_after_first_step(pl_module)
+            elif death == "nan":
+                with torch.no_grad():
+                    pl_module.phi.fc.weight.fill_(float("nan"))
+
+    dm = _datamodule(demos, batch_per_task=4, steps_per_epoch=2, val_batch_size=8)
+    trainer = L.Trainer(
+        max_epochs=2,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+        callbacks=[Kill(), DeadEncoderStop()],
+    )
+    model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
+    if death is None:
+        trainer.fit(model, dm)
+        assert trainer.current_epoch == 2
+        return
+    match = "encoder died after 2 steps.*--seed_everything" if death == "relu" else "not finite.*diverged"
+    with pytest.raises(SrlfdError, match=match):
+        trainer.fit(model, dm)

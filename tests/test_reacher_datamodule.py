@@ -206,8 +206,10 @@ def test_missing_dataset_names_the_demos_command(tmp_path, monkeypatch):
 
 
 def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
-    """A tiny dataset made by `srlfd.demos` (pybullet), then `srlfd fit` on a shipped config, then load by name."""
+    """A tiny dataset made by `srlfd.demos` (pybullet), then `srlfd fit` on a shipped config, then load by name;
+    `srlfd fit` checks at every validation that φ is not dead (:class:`srlfd.callbacks.DeadEncoderStop`)."""
     pytest.importorskip("pybullet")
+    from srlfd.callbacks import DeadEncoderStop
     from srlfd.cli import main
     from srlfd.demos import generate_demos, load_demos
     from srlfd.registry import load_encoder
@@ -215,6 +217,14 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
     torch.set_num_threads(1)
     monkeypatch.setenv("MINARI_DATASETS_PATH", str(tmp_path / "minari"))
     monkeypatch.setenv("SRLFD_REGISTRY", str(tmp_path / "zoo"))
+    checked: list[int] = []
+    check = DeadEncoderStop.on_validation_batch_end
+
+    def spy(self, trainer, *args, **kwargs):
+        checked.append(trainer.global_step)
+        return check(self, trainer, *args, **kwargs)
+
+    monkeypatch.setattr(DeadEncoderStop, "on_validation_batch_end", spy)
     ids = generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
     assert ids == ["srlfd/reacher-k2-p2v1-train-v0", "srlfd/reacher-k2-p2v1-val-v0"]
     config = Path(__file__).resolve().parent.parent / "configs" / "reacher" / "srlfd-reacher-s16.yaml"
@@ -234,6 +244,7 @@ def test_generated_dataset_fits_and_exports_end_to_end(tmp_path, monkeypatch):
         ]
     )
     assert rc == 0
+    assert 2 in checked, "srlfd fit adds the dead-encoder check to every fit"
     enc = load_encoder("srlfd-reacher-s16")
     assert enc.card["dataset_id"] == "srlfd/reacher-k2-p2v1-train-v0"
     assert "MultiHeadSRLfD" in enc.card["config"]
