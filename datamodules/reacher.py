@@ -149,10 +149,17 @@ def _worker_share(steps: int) -> int:
     return steps // info.num_workers + (1 if info.id < steps % info.num_workers else 0)
 
 
-def _pad_edge(x: Tensor, pad: int) -> Tensor:
-    """``(n, H, W, C)`` → ``(n, H + 2 pad, W + 2 pad, C)``, the border rows and columns repeated."""
-    x = torch.cat([x[:, :1].expand(-1, pad, -1, -1), x, x[:, -1:].expand(-1, pad, -1, -1)], 1)
-    return torch.cat([x[:, :, :1].expand(-1, -1, pad, -1), x, x[:, :, -1:].expand(-1, -1, pad, -1)], 2)
+def _shift_along(src: Tensor, d: int, dim: int) -> Tensor:
+    """``src`` moved by ``d`` along ``dim`` (``out[i] = src[clamp(i + d)]``): the edge repeats where it runs out."""
+    if d == 0:
+        return src
+    out = torch.empty_like(src)
+    n, m = src.shape[dim], abs(d)
+    kept, edge = (0, n - m) if d > 0 else (m, 0)  # where the kept part and the repeated edge go in ``out``
+    out.narrow(dim, kept, n - m).copy_(src.narrow(dim, max(d, 0), n - m))
+    fill = out.narrow(dim, edge, m)
+    fill.copy_(src.narrow(dim, n - 1 if d > 0 else 0, 1).expand_as(fill))
+    return out
 
 
 def random_shift(frames: Sequence[Tensor], shift: int, gen: torch.Generator) -> list[Tensor]:
@@ -160,8 +167,8 @@ def random_shift(frames: Sequence[Tensor], shift: int, gen: torch.Generator) -> 
     ``±shift`` pixels in each of y and x, the same offset for a sample in every tensor; pixels shifted in from
     outside repeat the edge. ``shift=0`` returns the tensors unchanged.
 
-    Samples are grouped by offset and each group is one slice copy of the edge-padded batch: fancy indexing
-    per pixel, or ``index_select`` along the inner dims, is several times slower on uint8 HWC here.
+    Samples are grouped by offset and each group is moved with slice copies: per-pixel fancy indexing, or
+    ``index_select`` along the inner dims, is several times slower on uint8 HWC here.
     """
     if shift <= 0:
         return list(frames)
@@ -173,11 +180,11 @@ def random_shift(frames: Sequence[Tensor], shift: int, gen: torch.Generator) -> 
     out = []
     for f in frames:
         x = f.reshape(n, h, w, -1)
-        padded = _pad_edge(x, shift)
         y = torch.empty_like(x)
         for (dy, dx), sel in groups:
             if sel.numel():
-                y[sel] = padded[sel][:, dy : dy + h, dx : dx + w]
+                moved = _shift_along(_shift_along(x.index_select(0, sel), dy - shift, 1), dx - shift, 2)
+                y.index_copy_(0, sel, moved)
         out.append(y.reshape(f.shape))
     return out
 
