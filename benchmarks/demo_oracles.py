@@ -72,6 +72,11 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
         "±3 px in y and x, edges repeated, both frames of a pair alike; DrQ's ±4 px of 84 scaled to 64)",
         ("--data.init_args.shift=3",),
     ),
+    "wd0.5": (
+        "the zoo config with decoupled weight decay 0.5 on φ and the heads (AdamW; over the 6 000-step cosine "
+        "the decay alone would shrink the weights to exp(−1.5) ≈ 0.22 of their size)",
+        ("--model.init_args.weight_decay=0.5",),
+    ),
     "shift3-seed1": (
         "shift3 from seed 1 (the clean images' seed-0 fit of shift3 died in its first 250 steps: every ReLU of φ "
         "off, a constant state, val/loss stuck at the mean action's 0.824)",

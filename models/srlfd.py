@@ -66,6 +66,8 @@ class MultiHeadSRLfD(RepresentationModule):
         lr_encoder: Adam learning rate of φ (paper: 1e-4).
         lr_heads: Adam learning rate of the heads (paper: 1e-3).
         lr_schedule: ``constant`` (the paper) or ``cosine`` (both rates annealed to 0 over the run, per step).
+        weight_decay: decoupled (AdamW) weight decay of φ and the heads, per unit learning rate; 0 (the paper):
+            plain Adam.
         obs_shape: ``(H, W, 3)`` of the uint8 observations.
         init_seed: seed of φ's and the heads' initialisation (``None``: the global RNG, i.e. ``seed_everything``).
     """
@@ -82,6 +84,7 @@ class MultiHeadSRLfD(RepresentationModule):
         lr_encoder: float = 1e-4,
         lr_heads: float = 1e-3,
         lr_schedule: str = "constant",
+        weight_decay: float = 0.0,
         obs_shape: Sequence[int] = (64, 64, 3),
         init_seed: int | None = None,
     ) -> None:
@@ -90,6 +93,8 @@ class MultiHeadSRLfD(RepresentationModule):
             raise ConfigError(
                 f"state_dim is the size of [φ(o_t-1), φ(o_t)] and must be even and positive, got {state_dim}"
             )
+        if weight_decay < 0:
+            raise ConfigError(f"weight_decay must be >= 0 (0: plain Adam), got {weight_decay}")
         self.save_hyperparameters()
         with torch.random.fork_rng(
             enabled=init_seed is not None
@@ -115,9 +120,10 @@ class MultiHeadSRLfD(RepresentationModule):
         return args
 
     def param_groups(self) -> list[dict[str, Any]]:
+        decay = {"weight_decay": self.hparams.weight_decay} if self.hparams.weight_decay > 0 else {}
         return [
-            {"params": list(self.phi.parameters()), "lr": self.hparams.lr_encoder},
-            {"params": list(self.heads.parameters()), "lr": self.hparams.lr_heads},
+            {"params": list(self.phi.parameters()), "lr": self.hparams.lr_encoder, **decay},
+            {"params": list(self.heads.parameters()), "lr": self.hparams.lr_heads, **decay},
         ]
 
     def predict_actions(self, batch: dict[str, Tensor]) -> Tensor:

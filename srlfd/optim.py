@@ -19,10 +19,16 @@ def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> An
     (``trainer.estimated_stepping_batches``, i.e. ``max_epochs x steps_per_epoch`` or ``max_steps``), stepping
     every iteration: the standard fix for a short budget, where a constant large rate leaves the last iterations
     bouncing around the optimum instead of settling into it. Returns what ``configure_optimizers`` returns.
+
+    A group with a positive ``weight_decay`` makes it AdamW (decoupled decay: each step multiplies the weights by
+    ``1 − lr·weight_decay``); with none, plain Adam (AdamW at 0 decay is the same update).
     """
     if schedule not in LR_SCHEDULES:
         raise ValueError(f"lr_schedule must be one of {LR_SCHEDULES}, got {schedule!r}")
-    opt = torch.optim.Adam(params, lr=lr)
+    decayed = isinstance(params, list) and any(
+        isinstance(g, dict) and g.get("weight_decay", 0.0) > 0 for g in params
+    )
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.0) if decayed else torch.optim.Adam(params, lr=lr)
     if schedule == "constant":
         return opt
     total = module.trainer.estimated_stepping_batches

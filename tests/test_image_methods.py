@@ -295,3 +295,21 @@ def test_dead_encoder_stops_the_fit_with_the_fix(demos, death):
     match = "encoder died after 2 steps.*--seed_everything" if death == "relu" else "not finite.*diverged"
     with pytest.raises(SrlfdError, match=match):
         trainer.fit(model, dm)
+
+
+def test_srlfd_weight_decay_makes_it_adamw_on_both_groups():
+    from types import SimpleNamespace
+
+    from srlfd.errors import ConfigError
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    plain = MultiHeadSRLfD(state_dim=16, tasks=TASKS, lr_schedule="constant")
+    assert type(plain.configure_optimizers()) is torch.optim.Adam  # the paper's optimiser, unchanged
+    model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, weight_decay=0.5, lr_schedule="cosine")
+    model.trainer = SimpleNamespace(estimated_stepping_batches=10)  # what the cosine schedule reads
+    opt = model.configure_optimizers()["optimizer"]
+    assert type(opt) is torch.optim.AdamW
+    assert [g["weight_decay"] for g in opt.param_groups] == [0.5, 0.5]
+    assert [g["lr"] for g in opt.param_groups] == [1e-4, 1e-3]
+    with pytest.raises(ConfigError, match="weight_decay must be >= 0"):
+        MultiHeadSRLfD(state_dim=16, tasks=TASKS, weight_decay=-1.0)
