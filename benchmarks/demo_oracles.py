@@ -280,6 +280,30 @@ def study(
     return result
 
 
+def checkpoint_quality(checkpoint: Path, experiment: str) -> dict[str, Any]:
+    """KNN-MSE (total and per target) and near-twin spread of the encoder in a fit's Lightning ``checkpoint``
+    (e.g. the ``best.ckpt`` of a fit still running, or of one stopped early) on the zoo's frames of
+    ``experiment``, the frames a study's ``common_quality`` is measured on; with the checkpoint's step."""
+    import torch
+
+    from srlfd.callbacks import load_checkpoint_module
+    from srlfd.quality import dataset_quality_data, representation_quality
+
+    module = load_checkpoint_module(checkpoint)
+    step = int(torch.load(checkpoint, map_location="cpu", weights_only=True).get("global_step", -1))
+    encoder = module.encoder().eval()
+    common = dataset_quality_data(common_dataset(experiment))
+    q = representation_quality(encoder, *common)
+    return {
+        "checkpoint": str(checkpoint),
+        "step": step,
+        "common_dataset": common_dataset(experiment),
+        "knn_mse": q["knn_mse"],
+        "knn_mse_per_target": q["knn_mse_per_target"],
+        SPREAD: _spread_on(encoder, common[1]),
+    }
+
+
 def transfer(
     oracle: str,
     steps: int,
@@ -694,6 +718,13 @@ def main(argv: list[str] | None = None) -> int:
         "folder and is set against the shipped zoo's runs of that length)",
     )
     parser.add_argument("--jobs", type=int, default=1, help="SAC runs at a time (one thread each)")
+    parser.add_argument(
+        "--checkpoint",
+        type=Path,
+        default=None,
+        help="measure a fit's Lightning checkpoint (e.g. a running fit's best.ckpt) on the zoo's frames of "
+        "--experiment: its step, KNN-MSE per target and near-twin spread, as one JSON line",
+    )
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     parser.add_argument(
         "--ship",
@@ -710,8 +741,18 @@ def main(argv: list[str] | None = None) -> int:
         "zoo's goes to PATH's stem plus -sac40k etc.)",
     )
     args = parser.parse_args(argv)
-    if not args.oracle and not args.report and args.plot is None and not args.ship:
-        parser.error("give --oracle NAME (one study), --ship, --report and/or --plot PATH")
+    if (
+        not args.oracle
+        and not args.report
+        and args.plot is None
+        and not args.ship
+        and args.checkpoint is None
+    ):
+        parser.error("give --oracle NAME (one study), --ship, --checkpoint PATH, --report and/or --plot PATH")
+    if args.checkpoint is not None:
+        if not args.checkpoint.is_file():
+            parser.error(f"--checkpoint {args.checkpoint}: no such file (a fit's checkpoints/best.ckpt)")
+        print(json.dumps(checkpoint_quality(args.checkpoint, args.experiment)), flush=True)
     if args.ship and (args.oracle not in ([], ["analytic"]) or args.recipe != "zoo"):
         parser.error(
             "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"

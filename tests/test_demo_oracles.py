@@ -410,3 +410,38 @@ def test_a_difference_needs_as_many_seeds_as_an_interval():
     −0.066 [−0.140, −0.008] for a 2-seed study)."""
     assert demo_oracles._diff([1.0, 0.9], [0.8, 0.8, 0.8]) == "— (n < 3)"
     assert demo_oracles._diff([1.0, 0.9, 0.8], [0.8, 0.8, 0.8]).startswith("0.100 [")
+
+
+def test_checkpoint_is_measured_on_the_zoo_frames_of_its_experiment(tmp_path, monkeypatch, capsys):
+    """``--checkpoint``: a fit's checkpoint (say mid-run) measured like a study's encoder, with its step."""
+    import lightning as L
+    import torch
+
+    from srlfd.datamodules.reacher import ReacherDemoDataModule, synthetic_demos
+    from srlfd.models.srlfd import MultiHeadSRLfD
+
+    torch.set_num_threads(1)
+    train, val = synthetic_demos(2, 3, 8, seed=0), synthetic_demos(2, 2, 8, seed=1)
+    dm = ReacherDemoDataModule.from_arrays(train, val, tasks=2, batch_per_task=4, steps_per_epoch=3)
+    trainer = L.Trainer(
+        max_epochs=1, logger=False, enable_checkpointing=False, enable_progress_bar=False, accelerator="cpu"
+    )
+    trainer.fit(MultiHeadSRLfD(state_dim=8, tasks=2, init_seed=0), dm)
+    ckpt = tmp_path / "best.ckpt"
+    trainer.save_checkpoint(ckpt)
+    images = ReacherDemoDataModule.from_arrays(train, val, tasks=2, mode="images")
+    images.setup("fit")
+    asked = []
+
+    def frames(dataset):
+        asked.append(dataset)
+        return images.quality_data("train", 40, seed=0), images.quality_data("val", 30, seed=1)
+
+    monkeypatch.setattr("srlfd.quality.dataset_quality_data", frames)
+    assert demo_oracles.main(["--checkpoint", str(ckpt), "--experiment", "reacher-noisy"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert asked == ["srlfd/reacher-noisy-k16-train-v0"] and out["step"] == 3
+    assert out["knn_mse"] == pytest.approx(sum(out["knn_mse_per_target"].values()))
+    assert demo_oracles.SPREAD in out  # NaN here: synthetic frames have no near twins
+    with pytest.raises(SystemExit):
+        demo_oracles.main(["--checkpoint", str(tmp_path / "missing.ckpt")])
