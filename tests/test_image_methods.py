@@ -26,6 +26,20 @@ def _datamodule(demos, **kw) -> ReacherDemoDataModule:
     )
 
 
+def _quiet_trainer(**kw):
+    """A CPU Lightning Trainer that writes and prints nothing."""
+    import lightning as L
+
+    return L.Trainer(
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=False,
+        enable_model_summary=False,
+        accelerator="cpu",
+        **kw,
+    )
+
+
 def test_config_files_match_generator():
     from srlfd.configs.reacher.generate import all_configs
 
@@ -148,7 +162,6 @@ def test_config_fits_and_exports(method, experiment, state_dim, demos, tmp_path,
 
 def test_srlfd_learns_and_validates_per_head(demos):
     """Imitation loss goes down on the demonstrations it fits; validation reports one loss per head and their mean."""
-    import lightning as L
 
     from srlfd.models.srlfd import MultiHeadSRLfD
 
@@ -157,14 +170,7 @@ def test_srlfd_learns_and_validates_per_head(demos):
     model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
     dm.setup("fit")
     before = model.evaluate(dm.val_dataloader())
-    trainer = L.Trainer(
-        max_epochs=1,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-    )
+    trainer = _quiet_trainer(max_epochs=1)
     trainer.fit(model, dm)
     after = model.evaluate(dm.val_dataloader())
     assert set(after) == {"val/loss", *(f"val/loss_head{k}" for k in range(TASKS))}
@@ -278,15 +284,7 @@ def test_dead_encoder_stops_the_fit_with_the_fix(demos, death):
                     pl_module.phi.fc.weight.fill_(float("nan"))
 
     dm = _datamodule(demos, batch_per_task=4, steps_per_epoch=2, val_batch_size=8)
-    trainer = L.Trainer(
-        max_epochs=2,
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=False,
-        enable_model_summary=False,
-        accelerator="cpu",
-        callbacks=[Kill(), DeadEncoderStop()],
-    )
+    trainer = _quiet_trainer(max_epochs=2, callbacks=[Kill(), DeadEncoderStop()])
     model = MultiHeadSRLfD(state_dim=16, tasks=TASKS, init_seed=0)
     if death is None:
         trainer.fit(model, dm)
