@@ -33,12 +33,12 @@ import subprocess
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
-from srlfd.demos import dataset_id
+from srlfd.demos import PAPER_PATHS, dataset_id
 from srlfd.reproduce.reacher import (
     MIN_SEEDS_FOR_INTERVALS,
     execute_jobs,
@@ -57,9 +57,20 @@ ZOO_SAC_STEPS = REACHER_BUDGETS["zoo"].timesteps
 
 EXPERIMENTS = ("reacher", "reacher-noisy")
 STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
-RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
-    "zoo": ("the zoo config", ()),
-    "ema": (
+
+
+class Recipe(NamedTuple):
+    """One ``--recipe``: what it is, the ``srlfd fit`` overrides it adds to the zoo config, and the training
+    demonstrations' paths per task (the paper's 238 unless the recipe changes the data)."""
+
+    about: str
+    overrides: tuple[str, ...]
+    train_paths: int = PAPER_PATHS[0]
+
+
+RECIPES: dict[str, Recipe] = {
+    "zoo": Recipe("the zoo config", ()),
+    "ema": Recipe(
         "the zoo config plus an exponential moving average of the weights (decay 0.99, a ~100-step horizon; "
         "Lightning's EMAWeightAveraging), which is what is validated, checkpointed and exported",
         (
@@ -67,23 +78,29 @@ RECIPES: dict[str, tuple[str, tuple[str, ...]]] = {
             "--trainer.callbacks.decay=0.99",
         ),
     ),
-    "shift3": (
+    "shift3": Recipe(
         "the zoo config plus random-shift augmentation of the training frames (each transition moved by up to "
         "±3 px in y and x, edges repeated, both frames of a pair alike; DrQ's ±4 px of 84 scaled to 64)",
         ("--data.init_args.shift=3",),
     ),
-    "wd0.5": (
+    "wd0.5": Recipe(
         "the zoo config with decoupled weight decay 0.5 on φ and the heads (AdamW; over the 6 000-step cosine "
         "the decay alone would shrink the weights to exp(−1.5) ≈ 0.22 of their size)",
         ("--model.init_args.weight_decay=0.5",),
     ),
-    "shift3-seed1": (
+    "shift3-seed1": Recipe(
         "shift3 from seed 1 (the clean images' seed-0 fit of shift3 died in its first 250 steps: every ReLU of φ "
         "off, a constant state, val/loss stuck at the mean action's 0.824)",
         ("--data.init_args.shift=3", "--seed_everything=1"),
     ),
+    "paths2x": Recipe(
+        "the zoo config on twice the paper's training demonstrations (476 paths per task instead of 238: the "
+        "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",
+        (),
+        train_paths=2 * PAPER_PATHS[0],
+    ),
 }
-"""``--recipe`` name → (what it is, the ``srlfd fit`` overrides it adds to the zoo config)."""
+"""``--recipe`` name → :class:`Recipe`."""
 
 METHODS = tuple(REACHER_PRETRAIN)
 """The methods a study can fit: those the zoo trains by gradient steps (PCA and the random network have none)."""
@@ -110,9 +127,10 @@ def common_dataset(experiment: str) -> str:
     return own_dataset(experiment, "analytic")
 
 
-def own_dataset(experiment: str, oracle: str) -> str:
-    """The training id of ``oracle``'s demonstrations (the common one for the analytic oracle)."""
-    return dataset_id(experiment, 16, "train", oracle=oracle)
+def own_dataset(experiment: str, oracle: str, train_paths: int = PAPER_PATHS[0]) -> str:
+    """The training id of ``oracle``'s demonstrations with ``train_paths`` paths per task (the paper's 238 and
+    the analytic oracle: the common one)."""
+    return dataset_id(experiment, 16, "train", train_paths, PAPER_PATHS[1], oracle)
 
 
 def result_path(
@@ -240,17 +258,18 @@ def study(
             result[SPREAD] = _common_spread(load_encoder(name, registry=registry), experiment)
             path.write_text(json.dumps(result, indent=2) + "\n")
         return result
+    train_paths = RECIPES[recipe].train_paths
+    dataset = own_dataset(experiment, oracle, train_paths)
     _run(
         [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", experiment, "--oracle", oracle,
-         "--no-progress"],
+         "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]), "--no-progress"],
         _env(),
     )  # fmt: skip
     if not (registry / f"{name}.json").is_file():
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
-             f"--data.init_args.dataset={own_dataset(experiment, oracle)}",
-             f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}", *RECIPES[recipe][1]],
+             f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
+             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}", *RECIPES[recipe].overrides],
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
     encoder = load_encoder(name, registry=registry)
@@ -268,7 +287,7 @@ def study(
         "common_dataset": common_dataset(experiment),
         "common_quality": representation_quality(encoder, *common),
         SPREAD: _spread_on(encoder, common[1]),
-        "own_dataset": own_dataset(experiment, oracle),
+        "own_dataset": dataset,
         "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
         f"--steps {steps} --state-dim {state_dim}"
@@ -699,7 +718,7 @@ def main(argv: list[str] | None = None) -> int:
         "--recipe",
         default="zoo",
         choices=list(RECIPES),
-        help="; ".join(f"{k}: {v[0]}" for k, v in RECIPES.items()),
+        help="; ".join(f"{k}: {v.about}" for k, v in RECIPES.items()),
     )
     parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "demo-oracles", help="datasets, fits, logs"

@@ -65,7 +65,7 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
     result file, so it never collides with the zoo recipe's study of the same oracle and size."""
     fit, env = _fit_call(monkeypatch, tmp_path, "analytic", 1000, 48, tmp_path / "runs", "reacher", "ema")
     assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s48-1000-ema")
-    assert fit[-2:] == list(demo_oracles.RECIPES["ema"][1])
+    assert fit[-2:] == list(demo_oracles.RECIPES["ema"].overrides)
     assert (
         demo_oracles.result_path("reacher", "analytic", 48, 1000, "ema").name
         == "reacher-analytic-s48-1000-ema.json"
@@ -73,6 +73,39 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
     assert demo_oracles.result_path("reacher", "analytic", 48, 1000).name == "reacher-analytic-s48-1000.json"
     with pytest.raises(SystemExit, match="unknown recipe 'swa'"):
         demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "swa")
+
+
+def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monkeypatch):
+    """``--recipe paths2x``: the demonstrations are generated with twice the paper's training paths per task and
+    the validation split unchanged, the fit reads that dataset (its validation split is the zoo's), and the zoo
+    recipe keeps the paper's 238 + 60."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    calls: list[list[str]] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run(cmd, env):
+        calls.append(cmd)
+        if "fit" in cmd:
+            raise Stop
+
+    monkeypatch.setattr(demo_oracles, "_run", fake_run)
+    for recipe, paths, dataset in (
+        ("paths2x", 476, "srlfd/reacher-k16-p476v60-train-v0"),
+        ("zoo", 238, "srlfd/reacher-k16-train-v0"),
+    ):
+        calls.clear()
+        with pytest.raises(Stop):
+            demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", recipe)
+        demos, fit = calls
+        assert demos[demos.index("--train-paths") + 1 :][:3] == [str(paths), "--val-paths", "60"]
+        assert f"--data.init_args.dataset={dataset}" in fit
+    assert (
+        demo_oracles.own_dataset("reacher-noisy", "analytic", 476)
+        == "srlfd/reacher-noisy-k16-p476v60-train-v0"
+    )
+    assert demo_oracles.result_path("reacher", "analytic", 48, 6000, "paths2x").name.endswith("-paths2x.json")
 
 
 def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypatch):
