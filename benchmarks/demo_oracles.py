@@ -303,13 +303,10 @@ def checkpoint_quality(checkpoint: Path, experiment: str) -> dict[str, Any]:
     """KNN-MSE (total and per target) and near-twin spread of the encoder in a fit's Lightning ``checkpoint``
     (e.g. the ``best.ckpt`` of a fit still running, or of one stopped early) on the zoo's frames of
     ``experiment``, the frames a study's ``common_quality`` is measured on; with the checkpoint's step."""
-    import torch
-
-    from srlfd.callbacks import load_checkpoint_module
+    from srlfd.callbacks import load_checkpoint_module_and_step
     from srlfd.quality import dataset_quality_data, representation_quality
 
-    module = load_checkpoint_module(checkpoint)
-    step = int(torch.load(checkpoint, map_location="cpu", weights_only=True).get("global_step", -1))
+    module, step = load_checkpoint_module_and_step(checkpoint)
     encoder = module.encoder().eval()
     common = dataset_quality_data(common_dataset(experiment))
     q = representation_quality(encoder, *common)

@@ -15,7 +15,14 @@ from srlfd.models.base import RepresentationModule
 from srlfd.registry import check_name, default_write_path, is_shipped_zoo, shipped_zoo
 from srlfd.runs import invocation
 
-__all__ = ["DeadEncoderStop", "ExportEncoder", "QualityCurve", "export_checkpoint", "load_checkpoint_module"]
+__all__ = [
+    "DeadEncoderStop",
+    "ExportEncoder",
+    "QualityCurve",
+    "export_checkpoint",
+    "load_checkpoint_module",
+    "load_checkpoint_module_and_step",
+]
 
 #: how ``srlfd fit`` users set the export options (``SrlfdCLI`` adds these flags); named in error messages
 CLI_FLAGS = {
@@ -168,7 +175,14 @@ def load_checkpoint_module(path: str | Path, trust_class_path: bool = False) -> 
     the ``srlfd`` packages, and a :class:`RepresentationModule`) and is built from the saved hyperparameters, less
     the bookkeeping keys LightningCLI adds (``_class_path``, ``_instantiator``: every key starting with ``_``).
     """
-    return _module_from_checkpoint(Path(path), _read_checkpoint(path), trust_class_path)
+    return load_checkpoint_module_and_step(path, trust_class_path)[0]
+
+
+def load_checkpoint_module_and_step(path: str | Path, trust_class_path: bool = False) -> tuple[Any, int]:
+    """:func:`load_checkpoint_module` and the checkpoint's ``global_step`` (optimisation steps done; −1 when the
+    checkpoint has none), from one read of the file."""
+    ckpt = _read_checkpoint(path)
+    return _module_from_checkpoint(Path(path), ckpt, trust_class_path), int(ckpt.get("global_step", -1))
 
 
 def _read_checkpoint(path: str | Path) -> dict[str, Any]:
