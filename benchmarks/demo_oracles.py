@@ -172,14 +172,17 @@ def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
     return f"{method}-{experiment}-s{state_dim}"
 
 
-def _pca_on_own_frames(experiment: str, oracle: str, state_dim: int) -> dict[str, Any]:
-    """The shipped PCA of the same size (fitted on the zoo's frames) measured on this oracle's frames, so the
-    oracle's own-frame read-outs have a reference too."""
+def _pca_on_own_frames(
+    experiment: str, oracle: str, state_dim: int, dataset: str | None = None
+) -> dict[str, Any]:
+    """The shipped PCA of the same size (fitted on the zoo's frames) measured on the study's own frames
+    (``dataset``, default this oracle's demonstrations of the paper's size), so the own-frame read-outs have a
+    reference too."""
     from srlfd.quality import quality_on_dataset
     from srlfd.registry import load_encoder
 
     pca = load_encoder(_zoo_name("pca", experiment, state_dim))
-    return quality_on_dataset(pca, own_dataset(experiment, oracle))
+    return quality_on_dataset(pca, dataset or own_dataset(experiment, oracle))
 
 
 def _paths(
@@ -288,7 +291,7 @@ def study(
         "common_quality": representation_quality(encoder, *common),
         SPREAD: _spread_on(encoder, common[1]),
         "own_dataset": dataset,
-        "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim),
+        "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim, dataset),
         "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
         f"--steps {steps} --state-dim {state_dim}"
         + (f" --method {method}" if method != "srlfd" else "")
