@@ -282,3 +282,34 @@ def test_pretraining_figure_draws_each_fit_in_one_colour_and_names_every_fit(tmp
     assert (
         all(len(c) == 1 for c in colours.values()) and colours["ae-reacher-s16"] != colours["vae-reacher-s16"]
     )
+
+
+def test_report_only_without_a_budget_reports_the_committed_results_on_a_fresh_clone(
+    tmp_path, monkeypatch, capsys
+):
+    """Issue #15's promise, typed as written: `srlfd reproduce reacher --report-only` on a fresh clone (no quick
+    results, the zoo's committed) reports the zoo's Table 1 instead of failing on the missing quick folder; once the
+    user has quick results, or names a budget, that is what it reports."""
+    import srlfd.reproduce.reacher as reacher
+    from srlfd.cli import main
+
+    seen: list[tuple[str, Path]] = []
+    monkeypatch.setattr(
+        reacher, "reproduce", lambda budget, name, **kw: seen.append((name, kw["results"])) or 0
+    )
+    monkeypatch.chdir(tmp_path)
+    zoo = tmp_path / "results" / "reacher-zoo" / "reacher" / "srlfd-reacher-s16"
+    zoo.mkdir(parents=True)
+    (zoo / "seed0.json").write_text("{}")
+    assert main(["reproduce", "reacher", "--report-only"]) == 0
+    assert seen[-1] == ("zoo", Path("results/reacher-zoo"))
+    assert "reporting the committed zoo results in results/reacher-zoo" in capsys.readouterr().err
+    assert main(["reproduce", "reacher", "--budget", "quick", "--report-only"]) == 0
+    assert seen[-1] == ("quick", Path("results/reacher-quick"))
+    assert main(["reproduce", "reacher", "--dry-run"]) == 0  # a run (not a report) keeps the quick default
+    assert seen[-1][0] == "quick"
+    quick = tmp_path / "results" / "reacher-quick" / "reacher" / "srlfd-reacher-s16"
+    quick.mkdir(parents=True)
+    (quick / "seed0.json").write_text("{}")
+    assert main(["reproduce", "reacher", "--report-only"]) == 0
+    assert seen[-1] == ("quick", Path("results/reacher-quick"))

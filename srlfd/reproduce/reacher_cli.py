@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,17 +14,24 @@ from srlfd.budgets import REACHER_BUDGETS, SAC_ONLY_STATES, ReacherBudget, steps
 from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
-__all__ = ["add_arguments", "folder_tag", "run", "resolve_budget"]
+__all__ = ["add_arguments", "default_budget", "folder_tag", "run", "resolve_budget"]
+
+DEFAULT_BUDGET = "quick"
+"""The budget a run without ``--budget`` gets."""
+REPORT_FALLBACK = "zoo"
+"""The budget ``--report-only`` without ``--budget`` reports when the default budget has no results yet: the one
+whose results are committed (the README's Table 1 and the cards)."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--budget",
         choices=tuple(REACHER_BUDGETS),
-        default="quick",
+        default=None,
         help="quick: clean, S=16, SRLfD/PCA/random/ground truth, 2 seeds, 20k SAC steps; zoo: what "
         "the shipped cards carry (both experiments, 5 seeds; many hours on 2 cores, resumable); "
-        "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing",
+        "paper: everything, 8 seeds, 100k steps (days); smoke: tiny, tests the plumbing (default: quick; with "
+        f"--report-only and no quick results yet, {REPORT_FALLBACK}: the committed Table 1)",
     )
     parser.add_argument(
         "--seeds", type=int, default=None, help="SAC seeds per configuration (default: the budget's)"
@@ -194,7 +202,35 @@ def folder_tag(budget: str, timesteps: int, oracle: str = "analytic") -> str:
     return tag + (f"-{oracle_slug(oracle)}" if oracle_slug(oracle) else "")
 
 
+def _has_results(folder: Path) -> bool:
+    return any(folder.glob("*/*/seed*.json"))
+
+
+def default_budget(args: argparse.Namespace) -> str:
+    """``--budget``, or the default when it is not given: :data:`DEFAULT_BUDGET`, except that ``--report-only``
+    (with no ``--results``) on a checkout holding no results of it reports :data:`REPORT_FALLBACK`'s committed
+    results instead, saying so on stderr, rather than failing on a fresh clone."""
+    if args.budget is not None:
+        return args.budget
+    if args.report_only and not args.results:
+        default = Path(
+            f"results/reacher-{folder_tag(DEFAULT_BUDGET, args.timesteps or REACHER_BUDGETS[DEFAULT_BUDGET].timesteps, args.oracle)}"
+        )
+        fallback = Path(
+            f"results/reacher-{folder_tag(REPORT_FALLBACK, args.timesteps or REACHER_BUDGETS[REPORT_FALLBACK].timesteps, args.oracle)}"
+        )
+        if not _has_results(default) and _has_results(fallback):
+            print(
+                f"no {DEFAULT_BUDGET} results in {default} yet: reporting the committed {REPORT_FALLBACK} results "
+                f"in {fallback} (pass --budget to choose)",
+                file=sys.stderr,
+            )
+            return REPORT_FALLBACK
+    return DEFAULT_BUDGET
+
+
 def run(args: argparse.Namespace) -> int:
+    args.budget = default_budget(args)
     budget = resolve_budget(
         args.budget,
         args.methods,
