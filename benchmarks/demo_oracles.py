@@ -638,6 +638,71 @@ def plot(path: Path) -> list[Path]:
     return written
 
 
+STOPPED = RESULTS / "stopped"
+"""Fits stopped mid-run, measured at their best checkpoint (``--checkpoint``): one JSON each, with
+``stopped_at_step`` and the common-frame ``knn_mse``."""
+
+
+def _knn_rows(experiment: str, state_dim: int) -> list[tuple[str, float, str]]:
+    """``(label, KNN-MSE on the zoo's frames, kind)`` of every SRLfD fit of ``experiment`` at ``state_dim``: the
+    committed studies (kind ``analytic`` for the analytic oracle's demonstrations at any gain, else ``other``: the
+    SAC oracle's) and the fits
+    stopped mid-run (kind ``stopped``)."""
+    rows = []
+    for r in results():
+        if r["experiment"] != experiment or r["state_dim"] != state_dim or _method(r) != "srlfd":
+            continue
+        kind = "analytic" if r["oracle"].startswith("analytic") else "other"
+        rows.append((f"{_demos(r)}, {r['steps']} steps", r["common_quality"]["knn_mse"], kind))
+    for path in sorted(STOPPED.glob(f"{experiment}-*-s{state_dim}-*.json")):
+        r = json.loads(path.read_text())
+        if r["experiment"] == experiment:
+            label = f"{_demos(r)}, stopped at {r['stopped_at_step']} of {r['planned_steps']}"
+            rows.append((label, r["knn_mse"], "stopped"))
+    return rows
+
+
+def plot_knn(path: Path, state_dim: int = 48) -> Path:
+    """KNN-MSE on the zoo's frames of every SRLfD fit at ``state_dim`` (the levers measured: demonstrations,
+    length, recipes, fits stopped mid-run), one panel per experiment, lowest first, with the shipped SRLfD and
+    PCA of that size as vertical lines (their cards' KNN-MSE). Writes and returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from srlfd.registry import find_entry, read_card
+
+    panels = [(e, sorted(_knn_rows(e, state_dim), key=lambda row: -row[1])) for e in EXPERIMENTS]
+    height = max(len(rows) for _, rows in panels)
+    fig, axes = plt.subplots(1, len(panels), figsize=(13, 0.42 * height + 1.6), squeeze=False)
+    colours = {"analytic": "tab:blue", "other": "tab:orange", "stopped": "tab:gray"}
+    for ax, (experiment, rows) in zip(axes[0], panels, strict=True):
+        y = np.arange(len(rows))
+        ax.barh(y, [v for _, v, _ in rows], color=[colours[k] for *_, k in rows])
+        ax.set_yticks(y, [label for label, _, _ in rows], fontsize=8)
+        for v, yy in zip([v for _, v, _ in rows], y, strict=True):
+            ax.text(v, yy, f" {v:.3f}", va="center", fontsize=7)
+        for method, style in (("srlfd", "-"), ("pca", "--")):
+            card = read_card(find_entry(_zoo_name(method, experiment, state_dim)))
+            knn = card.get("quality", {}).get("knn_mse")
+            if knn is not None:
+                ax.axvline(knn, color="k", ls=style, lw=1, label=f"{card['name']} (shipped): {knn:.3f}")
+        ax.set_xlim(0.8, max(v for _, v, _ in rows) * 1.08)
+        ax.set_ylim(-0.6, len(rows) + 0.6)  # a free row on top for the legend of the two lines
+        ax.set_title(f"{experiment}: SRLfD-{state_dim} fits", fontsize=10)
+        ax.set_xlabel("KNN-MSE on the zoo's frames (lower is better)")
+        ax.legend(fontsize=7, loc="upper right")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours.values()]
+    fig.legend(handles, ["the analytic oracle's demonstrations", "the SAC oracle's", "stopped mid-run (best checkpoint)"],
+               loc="lower center", ncol=3, fontsize=8)  # fmt: skip
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 SAME_ENCODER = "= shipped (same encoder)"
 """Difference cell of a study whose encoder is the shipped one (the zoo shipped it): its runs are not set against
 themselves."""
@@ -759,15 +824,25 @@ def main(argv: list[str] | None = None) -> int:
         help="write the SAC learning curves of the studies with SAC runs (PNG; another SAC length than the "
         "zoo's goes to PATH's stem plus -sac40k etc.)",
     )
+    parser.add_argument(
+        "--plot-knn",
+        type=Path,
+        default=None,
+        help="write the KNN-MSE on the zoo's frames of every SRLfD fit at --state-dim (studies and fits stopped "
+        "mid-run) beside the shipped SRLfD and PCA of that size, one panel per experiment (PNG)",
+    )
     args = parser.parse_args(argv)
     if (
         not args.oracle
         and not args.report
         and args.plot is None
+        and args.plot_knn is None
         and not args.ship
         and args.checkpoint is None
     ):
-        parser.error("give --oracle NAME (one study), --ship, --checkpoint PATH, --report and/or --plot PATH")
+        parser.error(
+            "give --oracle NAME (one study), --ship, --checkpoint PATH, --report, --plot PATH and/or --plot-knn PATH"
+        )
     if args.checkpoint is not None:
         if not args.checkpoint.is_file():
             parser.error(f"--checkpoint {args.checkpoint}: no such file (a fit's checkpoints/best.ckpt)")
@@ -807,6 +882,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.plot is not None:
         written = plot(args.plot)
         print(", ".join(f"wrote {p}" for p in written) or "no study has SAC runs yet: nothing to plot")
+    if args.plot_knn is not None:
+        print(f"wrote {plot_knn(args.plot_knn, args.state_dim)}")
     return 0
 
 

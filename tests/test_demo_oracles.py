@@ -478,3 +478,44 @@ def test_checkpoint_is_measured_on_the_zoo_frames_of_its_experiment(tmp_path, mo
     assert demo_oracles.SPREAD in out  # NaN here: synthetic frames have no near twins
     with pytest.raises(SystemExit):
         demo_oracles.main(["--checkpoint", str(tmp_path / "missing.ckpt")])
+
+
+def test_knn_plot_has_one_bar_per_srlfd_fit_of_the_size_with_stopped_fits_marked(tmp_path, monkeypatch):
+    """``--plot-knn``: every committed SRLfD study of the size (not other sizes, not AE / VAE studies) and every
+    fit stopped mid-run become a bar of their experiment's panel, labelled by demonstrations, recipe and steps."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path)
+    monkeypatch.setattr(demo_oracles, "STOPPED", tmp_path / "stopped")
+    (tmp_path / "stopped").mkdir()
+    base = {"oracle": "analytic", "steps": 6000, "common_quality": {"knn_mse": 1.0}}
+    studies = {
+        "reacher-analytic-s48-6000.json": {"experiment": "reacher", "state_dim": 48},
+        "reacher-sac-s48-3000.json": {
+            "experiment": "reacher",
+            "state_dim": 48,
+            "oracle": "sac",
+            "steps": 3000,
+        },
+        "reacher-analytic-s48-6000-paths2x.json": {
+            "experiment": "reacher",
+            "state_dim": 48,
+            "recipe": "paths2x",
+        },
+        "reacher-analytic-s16-6000.json": {"experiment": "reacher", "state_dim": 16},
+        "reacher-analytic-s48-6000-ae.json": {"experiment": "reacher", "state_dim": 48, "method": "ae"},
+        "reacher-noisy-analytic-s48-6000.json": {"experiment": "reacher-noisy", "state_dim": 48},
+    }
+    for name, r in studies.items():
+        (tmp_path / name).write_text(json.dumps({**base, **r}))
+    (tmp_path / "stopped" / "reacher-analytic-s48-6000-shift3.json").write_text(json.dumps({
+        "experiment": "reacher", "oracle": "analytic", "state_dim": 48, "recipe": "shift3", "planned_steps": 6000,
+        "stopped_at_step": 3000, "knn_mse": 1.2}))  # fmt: skip
+    rows = demo_oracles._knn_rows("reacher", 48)
+    assert sorted((label, kind) for label, _, kind in rows) == [
+        ("analytic, 6000 steps", "analytic"),
+        ("analytic, paths2x recipe, 6000 steps", "analytic"),
+        ("analytic, shift3 recipe, stopped at 3000 of 6000", "stopped"),
+        ("sac, 3000 steps", "other"),
+    ]
+    assert [label for label, _, _ in demo_oracles._knn_rows("reacher-noisy", 48)] == ["analytic, 6000 steps"]
+    out = demo_oracles.plot_knn(tmp_path / "fig" / "knn.png", 48)
+    assert out.is_file() and out.stat().st_size > 10_000
