@@ -13,8 +13,9 @@ fitted on the oracle's frames alone), so its length can be set against SRLfD's. 
 output exists, so calls accumulate; results go to
 ``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}.json`` (``…-{steps}-ae.json`` for ``--method ae``; SAC
 summaries under
-``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps) and
-``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
+``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps; the fitted
+encoder itself, ~0.3 MB, and its fit's curves under ``results/demo-oracles/encoders/{result stem}/``, so the SAC
+runs and ``--ship`` do not depend on ``runs/`` surviving) and ``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
 ``--ship`` puts an analytic-oracle study's encoder in the zoo in place of the shipped one of its name (weights,
 card, SAC summaries, curves; the old entry's runs move to ``results/archive/``), once the zoo's budget
 (``srlfd.budgets.REACHER_PRETRAIN``) trains that length and the study has the shipped entry's SAC seeds.
@@ -46,6 +47,7 @@ from srlfd.reproduce.reacher import (
     load_results,
     plot_curves,
     sac_job,
+    write_fit_curves,
 )
 from srlfd.reproduce.reacher_cli import folder_tag
 from srlfd.stats import bootstrap_diff
@@ -195,10 +197,54 @@ def _paths(
     method: str = "srlfd",
 ) -> tuple[Path, str, Path, str]:
     """(oracle folder, run tag, registry, encoder name) of one study: fits log to ``{folder}/pretrain-{tag}``,
-    export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``."""
+    export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``. The registry is the
+    committed copy (:func:`kept_encoder`) when ``runs/`` lost the fit's export (a fresh clone, another machine)."""
     folder = out / slug(oracle)
     tag = f"{experiment}-s{state_dim}-{steps}{_suffix(recipe, method)}"
-    return folder, tag, folder / f"registry-{tag}", _zoo_name(method, experiment, state_dim)
+    name = _zoo_name(method, experiment, state_dim)
+    registry = folder / f"registry-{tag}"
+    kept = kept_encoder(experiment, oracle, state_dim, steps, recipe, method)
+    if not (registry / f"{name}.json").is_file() and (kept / f"{name}.json").is_file():
+        registry = kept
+    return folder, tag, registry, name
+
+
+def kept_encoder(
+    experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo", method: str = "srlfd"
+) -> Path:
+    """The committed copy of a study's encoder: ``results/demo-oracles/encoders/{result stem}/`` holds its
+    weights and card (a registry folder, ~0.3 MB) and its fit's curves (``pretrain.csv``). The study's SAC
+    summaries are runs of this very encoder (by sha256) and ``--ship`` puts it in the zoo, so neither needs the
+    ``runs/`` folder the fit wrote to."""
+    result = result_path(experiment, oracle, state_dim, steps, recipe, method)
+    return result.parent / "encoders" / result.stem
+
+
+def keep_encoder(
+    oracle: str,
+    steps: int,
+    state_dim: int,
+    out: Path,
+    experiment: str,
+    recipe: str = "zoo",
+    method: str = "srlfd",
+) -> Path | None:
+    """Copy the study's exported encoder and its fit's curves from ``out`` to :func:`kept_encoder` (once; an
+    existing copy is kept). Returns the copy, or ``None`` when neither exists."""
+    kept = kept_encoder(experiment, oracle, state_dim, steps, recipe, method)
+    name = _zoo_name(method, experiment, state_dim)
+    if (kept / f"{name}.json").is_file():
+        return kept
+    folder, tag, registry, _ = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
+    if not all((registry / f"{name}{suffix}").is_file() for suffix in (".safetensors", ".json")):
+        return None
+    kept.mkdir(parents=True, exist_ok=True)
+    for suffix in (".safetensors", ".json"):
+        shutil.copy2(registry / f"{name}{suffix}", kept / f"{name}{suffix}")
+    fit_runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
+    if fit_runs:
+        write_fit_curves(fit_runs[-1], kept / "pretrain.csv")
+    return kept
 
 
 SPREAD = "common_near_twin_spread"
@@ -260,6 +306,9 @@ def study(
         if SPREAD not in result and (registry / f"{name}.json").is_file():
             result[SPREAD] = _common_spread(load_encoder(name, registry=registry), experiment)
             path.write_text(json.dumps(result, indent=2) + "\n")
+        keep_encoder(
+            oracle, steps, state_dim, out, experiment, recipe, method
+        )  # results from before the copy
         return result
     train_paths = RECIPES[recipe].train_paths
     dataset = own_dataset(experiment, oracle, train_paths)
@@ -299,6 +348,7 @@ def study(
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=2) + "\n")
+    keep_encoder(oracle, steps, state_dim, out, experiment, recipe, method)
     return result
 
 
@@ -386,8 +436,6 @@ def ship(
     fewer SAC seeds than the shipped entry at a length the zoo reports, or when that archive folder exists.
     Returns the archive folder; then run ``python tools/update_docs.py`` to rebuild the cards' transfer fields,
     tables and figures."""
-    from srlfd.reproduce.reacher import write_fit_curves
-
     schedule = REACHER_PRETRAIN[method].at(state_dim)
     if schedule.steps != steps:
         raise SystemExit(
@@ -439,8 +487,11 @@ def ship(
     for study_runs, zoo in moves:
         shutil.copytree(study_runs, zoo)
     fit_runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
+    kept_curves = kept_encoder(experiment, "analytic", state_dim, steps, method=method) / "pretrain.csv"
     if fit_runs:
         write_fit_curves(fit_runs[-1], curves)
+    elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
+        shutil.copy2(kept_curves, curves)
     for suffix in (".safetensors", ".json"):
         shutil.copy2(registry / f"{name}{suffix}", checkpoints / f"{name}{suffix}")
     commit = subprocess.run(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -361,7 +362,9 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
     fit_run = out / "analytic" / "pretrain-reacher-s48-12000" / "reacher" / "srlfd-s48" / "seed0"
     fit_run.mkdir(parents=True)
     curves: list[tuple[Path, Path]] = []
-    monkeypatch.setattr(reacher, "write_fit_curves", lambda run, dest: curves.append((run, dest)) or True)
+    monkeypatch.setattr(
+        demo_oracles, "write_fit_curves", lambda run, dest: curves.append((run, dest)) or True
+    )
     archive = demo_oracles.ship(12000, 48, out, "reacher", root=root)
     name = "srlfd-reacher-s48"
     assert archive == root / "results" / "archive" / f"{name}-6000-steps"
@@ -519,3 +522,34 @@ def test_knn_plot_has_one_bar_per_srlfd_fit_of_the_size_with_stopped_fits_marked
     assert [label for label, _, _ in demo_oracles._knn_rows("reacher-noisy", 48)] == ["analytic, 6000 steps"]
     out = demo_oracles.plot_knn(tmp_path / "fig" / "knn.png", 48)
     assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_path, monkeypatch):
+    """A study's exported encoder (weights and card) and its fit's curves are copied under
+    ``results/demo-oracles/encoders/{result stem}/``; once ``runs/`` has lost the export (a fresh clone), the study's
+    registry is that copy, so its SAC runs and ``--ship`` still find the encoder the committed summaries used."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    out = tmp_path / "runs"
+    folder, tag, registry, name = demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")
+    assert demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae") is None  # nothing yet
+    registry.mkdir(parents=True)
+    for suffix, text in ((".safetensors", "weights"), (".json", '{"sha256": "abc"}')):
+        (registry / f"{name}{suffix}").write_text(text)
+    fit_run = folder / f"pretrain-{tag}" / "reacher" / "ae-s16" / "seed0"
+    fit_run.mkdir(parents=True)
+    monkeypatch.setattr(
+        demo_oracles, "write_fit_curves", lambda run, dest: dest.write_text(f"from {run.name}")
+    )
+    kept = demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae")
+    assert kept == tmp_path / "results" / "encoders" / "reacher-analytic-s16-6000-ae"
+    assert (kept / f"{name}.safetensors").read_text() == "weights"
+    assert json.loads((kept / f"{name}.json").read_text()) == {"sha256": "abc"}
+    assert (kept / "pretrain.csv").read_text() == "from seed0"
+    assert (
+        demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")[2] == registry
+    )  # runs/ first
+    shutil.rmtree(out)
+    assert demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")[2] == kept
+    (kept / f"{name}.safetensors").write_text("kept")  # an existing copy is never overwritten
+    assert demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae") == kept
+    assert (kept / f"{name}.safetensors").read_text() == "kept"
