@@ -239,12 +239,23 @@ def keep_encoder(
     if not all((registry / f"{name}{suffix}").is_file() for suffix in (".safetensors", ".json")):
         return None
     kept.mkdir(parents=True, exist_ok=True)
-    for suffix in (".safetensors", ".json"):
-        shutil.copy2(registry / f"{name}{suffix}", kept / f"{name}{suffix}")
-    fit_runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
-    if fit_runs:
-        write_fit_curves(fit_runs[-1], kept / "pretrain.csv")
+    _copy_encoder(registry, kept, name)
+    fit_run = _fit_run(folder, tag, experiment, method, state_dim)
+    if fit_run is not None:
+        write_fit_curves(fit_run, kept / "pretrain.csv")
     return kept
+
+
+def _copy_encoder(src: Path, dest: Path, name: str) -> None:
+    """Copy encoder ``name``'s weights and card from registry folder ``src`` to ``dest``."""
+    for suffix in (".safetensors", ".json"):
+        shutil.copy2(src / f"{name}{suffix}", dest / f"{name}{suffix}")
+
+
+def _fit_run(folder: Path, tag: str, experiment: str, method: str, state_dim: int) -> Path | None:
+    """The TensorBoard run folder of the study's fit (its last version), ``None`` when ``runs/`` has none."""
+    runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
+    return runs[-1] if runs else None
 
 
 SPREAD = "common_near_twin_spread"
@@ -486,14 +497,13 @@ def ship(
         shutil.move(curves, archive / "reacher-zoo" / "pretrain" / curves.name)
     for study_runs, zoo in moves:
         shutil.copytree(study_runs, zoo)
-    fit_runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
+    fit_run = _fit_run(folder, tag, experiment, method, state_dim)
     kept_curves = kept_encoder(experiment, "analytic", state_dim, steps, method=method) / "pretrain.csv"
-    if fit_runs:
-        write_fit_curves(fit_runs[-1], curves)
+    if fit_run is not None:
+        write_fit_curves(fit_run, curves)
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
         shutil.copy2(kept_curves, curves)
-    for suffix in (".safetensors", ".json"):
-        shutil.copy2(registry / f"{name}{suffix}", checkpoints / f"{name}{suffix}")
+    _copy_encoder(registry, checkpoints, name)
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
     ).stdout.strip()
