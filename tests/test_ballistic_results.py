@@ -75,3 +75,33 @@ def test_readme_table2_is_the_report_of_the_committed_runs(tmp_path: Path) -> No
         "README's Table 2 is stale: paste `srlfd reproduce ballistic --budget quick --out results/ballistic-quick "
         "--report-only`"
     )
+
+
+def test_report_only_on_a_folder_without_runs_is_one_line_not_a_traceback(
+    tmp_path, monkeypatch, capsys
+) -> None:
+    """`srlfd reproduce ballistic --report-only` where no job of the plan finished used to die in a
+    FileNotFoundError traceback (copying the main runs into the sweep folders); now it is a one-line error naming
+    the fix. Without --out on a checkout that has the committed quick run, it reports that run instead."""
+    from srlfd.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "ballistic", "--out", "empty", "--report-only"]) != 0
+    err = capsys.readouterr().err
+    assert "no finished job of `srlfd reproduce ballistic --budget quick" in err and "under empty/jobs" in err
+    assert rb.COMMITTED_REPORT in err and "Traceback" not in err
+    seen: list[str] = []
+    monkeypatch.setattr(
+        rb, "reproduce", lambda budget, seeds, sweep, out, *a, **kw: seen.append(str(out)) or {}
+    )
+    assert main(["reproduce", "ballistic", "--report-only"]) == 0  # nothing committed here: runs
+    jobs = tmp_path / rb.COMMITTED_OUT / "jobs"
+    jobs.mkdir(parents=True)
+    (jobs / "job0.json").write_text("{}")
+    assert main(["reproduce", "ballistic", "--report-only"]) == 0
+    assert (
+        main(["reproduce", "ballistic", "--budget", "smoke", "--report-only"]) == 0
+    )  # not the committed budget
+    assert main(["reproduce", "ballistic", "--out", "mine", "--report-only"]) == 0
+    assert seen == ["runs", rb.COMMITTED_OUT, "runs", "mine"]
+    assert f"reporting the committed quick run in {rb.COMMITTED_OUT}" in capsys.readouterr().err

@@ -513,9 +513,12 @@ def _execute(
 
 
 def _copy_main_point(out: Path, sweep_seeds: int) -> None:
-    """Put the main (K = 6, S_d = 4) runs into both sweep folders, so each sweep table has all its rows."""
+    """Put the main (K = 6, S_d = 4) runs into both sweep folders, so each sweep table has all its rows (the
+    seeds that have one: a report of an unfinished run lacks some)."""
     for seed in range(sweep_seeds):
         src = out / "transfer" / "ballistic" / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
+        if not src.is_dir():
+            continue
         for exp in ("ballistic-sweep-k", "ballistic-sweep-sd"):
             dst = out / "transfer" / exp / f"srlfd-s{MAIN_SD}-k{MAIN_K}" / f"seed{seed}"
             if dst.exists():
@@ -799,6 +802,10 @@ def _record_transfer(name: str, tracker: dict[str, Any], registry: Path, command
 
 
 JOB_SUMMARY = "jobs/job{i}.json"
+COMMITTED_OUT = "results/ballistic-quick"
+"""The ``--out`` of the committed quick run (the README's Table 2)."""
+COMMITTED_REPORT = f"srlfd reproduce ballistic --budget quick --out {COMMITTED_OUT} --report-only"
+"""The command that reports the committed quick run."""
 """Where ``--job I`` writes the summaries of its runs, under ``--out``."""
 
 
@@ -942,6 +949,11 @@ def reproduce(
     t0 = time.perf_counter()
     if report_only:
         results = _gather_job_summaries(out, jobs, command)
+        if not results:
+            raise SrlfdError(
+                f"no finished job of `{command}` under {out}/jobs: run it first (without --report-only), "
+                f"or give the --out of an earlier run; the committed quick run: `{COMMITTED_REPORT}`"
+            )
     elif launcher:
         folder = Path(launch_folder) if launch_folder else out / "launch" / "ballistic"
         results = []

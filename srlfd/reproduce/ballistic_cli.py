@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+from pathlib import Path
 
 from srlfd.ballistic_budgets import (
     DEFAULT_SEEDS,
@@ -43,7 +45,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "paper); 0 skips it",
     )
     parser.add_argument(
-        "--out", default="runs", help="runs folder (pretrain/, transfer/, registry/ go under it)"
+        "--out",
+        default=None,
+        help="runs folder (pretrain/, transfer/, registry/ go under it) (default: runs; with --report-only, "
+        "--budget quick and no finished job in runs yet: results/ballistic-quick, the committed run)",
     )
     parser.add_argument("--report", default="report/ballistic", help="tables and box plots go here")
     parser.add_argument(
@@ -132,13 +137,28 @@ def run(args: argparse.Namespace) -> int:
         if not eq or not key:
             raise SrlfdError(f"--slurm takes KEY=VALUE (e.g. partition=cpu), got {item!r}")
         slurm[key.removeprefix("slurm_")] = value
-    from srlfd.reproduce.ballistic import reproduce
+    from srlfd.reproduce.ballistic import COMMITTED_OUT, reproduce
 
+    out = args.out
+    if out is None:
+        out = "runs"
+        if (
+            args.report_only
+            and args.budget == "quick"
+            and not any(Path(out).glob("jobs/job*.json"))
+            and any(Path(COMMITTED_OUT).glob("jobs/job*.json"))
+        ):
+            print(
+                f"no finished job in {out}/jobs yet: reporting the committed quick run in {COMMITTED_OUT} "
+                "(pass --out to choose)",
+                file=sys.stderr,
+            )
+            out = COMMITTED_OUT
     reproduce(
         args.budget,
         seeds,
         sweep_seeds,
-        args.out,
+        out,
         args.report,
         args.jobs,
         args.kalman_position_var,
