@@ -206,6 +206,12 @@ def _has_results(folder: Path) -> bool:
     return any(folder.glob("*/*/seed*.json"))
 
 
+def _default_results(budget: str, args: argparse.Namespace) -> Path:
+    """The default ``--results`` folder of ``budget`` at ``args``' SAC length and oracle."""
+    timesteps = args.timesteps or REACHER_BUDGETS[budget].timesteps
+    return Path(f"results/reacher-{folder_tag(budget, timesteps, args.oracle)}")
+
+
 def default_budget(args: argparse.Namespace) -> str:
     """``--budget``, or the default when it is not given: :data:`DEFAULT_BUDGET`, except that ``--report-only``
     (with no ``--results``) on a checkout holding no results of it reports :data:`REPORT_FALLBACK`'s committed
@@ -213,12 +219,7 @@ def default_budget(args: argparse.Namespace) -> str:
     if args.budget is not None:
         return args.budget
     if args.report_only and not args.results:
-        default = Path(
-            f"results/reacher-{folder_tag(DEFAULT_BUDGET, args.timesteps or REACHER_BUDGETS[DEFAULT_BUDGET].timesteps, args.oracle)}"
-        )
-        fallback = Path(
-            f"results/reacher-{folder_tag(REPORT_FALLBACK, args.timesteps or REACHER_BUDGETS[REPORT_FALLBACK].timesteps, args.oracle)}"
-        )
+        default, fallback = (_default_results(b, args) for b in (DEFAULT_BUDGET, REPORT_FALLBACK))
         if not _has_results(default) and _has_results(fallback):
             print(
                 f"no {DEFAULT_BUDGET} results in {default} yet: reporting the committed {REPORT_FALLBACK} results "
