@@ -114,14 +114,113 @@ def zoo_results(timesteps: int = ZOO_SAC_STEPS) -> Path:
     return ROOT / "results" / f"reacher-{folder_tag('zoo', timesteps)}"
 
 
-def _suffix(recipe: str, method: str = "srlfd") -> str:
-    """The file-name tail of a study that is not SRLfD's (``-ae``) or not the zoo recipe's (``-ema``)."""
-    return ("" if method == "srlfd" else f"-{method}") + ("" if recipe == "zoo" else f"-{recipe}")
-
-
 def slug(oracle: str) -> str:
     """``analytic:0.8`` → ``analytic-0.8`` (a folder name)."""
     return oracle.replace(":", "-").replace("/", "-")
+
+
+def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
+    return f"{method}-{experiment}-s{state_dim}"
+
+
+def _sac_suffix(timesteps: int) -> str:
+    return "" if timesteps == ZOO_SAC_STEPS else f"-sac{steps_tag(timesteps)}"
+
+
+def _recipe(r: dict[str, Any]) -> str:
+    return r.get("recipe", "zoo")
+
+
+def _method(r: dict[str, Any]) -> str:
+    return r.get("method", "srlfd")  # results written before --method are SRLfD's
+
+
+class Study(NamedTuple):
+    """One study: ``method`` fitted at state size ``state_dim`` for ``steps`` optimisation steps with ``recipe``
+    on ``oracle``'s demonstrations of ``experiment``. Every file of the study is named from these six fields, so
+    studies that differ in any of them never share one."""
+
+    experiment: str
+    oracle: str
+    state_dim: int
+    steps: int
+    recipe: str = "zoo"
+    method: str = "srlfd"
+
+    @classmethod
+    def of(cls, r: dict[str, Any]) -> Study:
+        """The study that wrote result ``r`` (results from before ``--recipe`` / ``--method``: the zoo's SRLfD)."""
+        return cls(r["experiment"], r["oracle"], r["state_dim"], r["steps"], _recipe(r), _method(r))
+
+    @property
+    def suffix(self) -> str:
+        """The file-name tail of a study that is not SRLfD's (``-ae``) or not the zoo recipe's (``-ema``)."""
+        return ("" if self.method == "srlfd" else f"-{self.method}") + (
+            "" if self.recipe == "zoo" else f"-{self.recipe}"
+        )
+
+    @property
+    def name(self) -> str:
+        """The zoo name of the encoder it fits (``srlfd-reacher-s48``)."""
+        return _zoo_name(self.method, self.experiment, self.state_dim)
+
+    @property
+    def tag(self) -> str:
+        """Its runs' tag below ``{out}/{oracle}/``: the fit logs to ``pretrain-{tag}``, exports to
+        ``registry-{tag}``, SAC runs go to ``transfer-{tag}``."""
+        return f"{self.experiment}-s{self.state_dim}-{self.steps}{self.suffix}"
+
+    @property
+    def result(self) -> Path:
+        """Its committed result file, ``results/demo-oracles/{experiment}-{oracle}-s{S}-{steps}{suffix}.json``."""
+        return (
+            RESULTS
+            / f"{self.experiment}-{slug(self.oracle)}-s{self.state_dim}-{self.steps}{self.suffix}.json"
+        )
+
+    @property
+    def kept(self) -> Path:
+        """The committed copy of its encoder: ``results/demo-oracles/encoders/{result stem}/`` holds the weights
+        and card (a registry folder, ~0.3 MB) and the fit's curves (``pretrain.csv``). The study's SAC summaries
+        are runs of this very encoder (by sha256) and ``--ship`` puts it in the zoo, so neither needs the
+        ``runs/`` folder the fit wrote to."""
+        return RESULTS / "encoders" / self.result.stem
+
+    def sac_results(self, timesteps: int = ZOO_SAC_STEPS) -> Path:
+        """Where its SAC summaries of ``timesteps`` SAC steps go (a folder of its own per length, ``-sac40k``
+        beyond the zoo's): ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
+        :func:`srlfd.reproduce.reacher.load_results` reads."""
+        return RESULTS / "sac" / f"{self.result.stem}{_sac_suffix(timesteps)}"
+
+    def folder(self, out: Path) -> Path:
+        """Its oracle's folder below ``out`` (the runs of every study of that oracle)."""
+        return out / slug(self.oracle)
+
+    def registry(self, out: Path) -> Path:
+        """The registry folder its fit exports to, or the committed copy (:attr:`kept`) when ``runs/`` lost the
+        export (a fresh clone, another machine)."""
+        registry = self.folder(out) / f"registry-{self.tag}"
+        if not (registry / f"{self.name}.json").is_file() and (self.kept / f"{self.name}.json").is_file():
+            return self.kept
+        return registry
+
+    def fit_run(self, out: Path) -> Path | None:
+        """The TensorBoard run folder of its fit (the last version), ``None`` when ``runs/`` has none."""
+        logs = (
+            self.folder(out) / f"pretrain-{self.tag}" / self.experiment / f"{self.method}-s{self.state_dim}"
+        )
+        runs = sorted(logs.glob("seed*"))
+        return runs[-1] if runs else None
+
+    @property
+    def command(self) -> str:
+        """The command that runs it."""
+        return (
+            f"python -m benchmarks.demo_oracles --oracle {self.oracle} --experiment {self.experiment} "
+            f"--steps {self.steps} --state-dim {self.state_dim}"
+            + (f" --method {self.method}" if self.method != "srlfd" else "")
+            + (f" --recipe {self.recipe}" if self.recipe != "zoo" else "")
+        )
 
 
 def common_dataset(experiment: str) -> str:
@@ -135,32 +234,6 @@ def own_dataset(experiment: str, oracle: str, train_paths: int = PAPER_PATHS[0])
     return dataset_id(experiment, 16, "train", train_paths, PAPER_PATHS[1], oracle)
 
 
-def result_path(
-    experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo", method: str = "srlfd"
-) -> Path:
-    return RESULTS / f"{experiment}-{slug(oracle)}-s{state_dim}-{steps}{_suffix(recipe, method)}.json"
-
-
-def _sac_suffix(timesteps: int) -> str:
-    return "" if timesteps == ZOO_SAC_STEPS else f"-sac{steps_tag(timesteps)}"
-
-
-def sac_results(
-    experiment: str,
-    oracle: str,
-    state_dim: int,
-    steps: int,
-    recipe: str = "zoo",
-    timesteps: int = ZOO_SAC_STEPS,
-    method: str = "srlfd",
-) -> Path:
-    """Where the study's SAC summaries of ``timesteps`` SAC steps go (a folder of its own per length, ``-sac40k``
-    beyond the zoo's): ``{experiment}/{encoder}/seed{N}.json`` below it, the layout
-    :func:`srlfd.reproduce.reacher.load_results` reads."""
-    stem = result_path(experiment, oracle, state_dim, steps, recipe, method).stem
-    return RESULTS / "sac" / f"{stem}{_sac_suffix(timesteps)}"
-
-
 def _env(**extra: str) -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), **extra}
 
@@ -168,10 +241,6 @@ def _env(**extra: str) -> dict[str, str]:
 def _run(cmd: list[str], env: dict[str, str]) -> None:
     print("+", " ".join(cmd), flush=True)
     subprocess.run(cmd, env=env, cwd=ROOT, check=True)
-
-
-def _zoo_name(method: str, experiment: str, state_dim: int) -> str:
-    return f"{method}-{experiment}-s{state_dim}"
 
 
 def _pca_on_own_frames(
@@ -187,75 +256,26 @@ def _pca_on_own_frames(
     return quality_on_dataset(pca, dataset or own_dataset(experiment, oracle))
 
 
-def _paths(
-    oracle: str,
-    steps: int,
-    state_dim: int,
-    out: Path,
-    experiment: str,
-    recipe: str = "zoo",
-    method: str = "srlfd",
-) -> tuple[Path, str, Path, str]:
-    """(oracle folder, run tag, registry, encoder name) of one study: fits log to ``{folder}/pretrain-{tag}``,
-    export to ``{folder}/registry-{tag}``, SAC runs go to ``{folder}/transfer-{tag}``. The registry is the
-    committed copy (:func:`kept_encoder`) when ``runs/`` lost the fit's export (a fresh clone, another machine)."""
-    folder = out / slug(oracle)
-    tag = f"{experiment}-s{state_dim}-{steps}{_suffix(recipe, method)}"
-    name = _zoo_name(method, experiment, state_dim)
-    registry = folder / f"registry-{tag}"
-    kept = kept_encoder(experiment, oracle, state_dim, steps, recipe, method)
-    if not (registry / f"{name}.json").is_file() and (kept / f"{name}.json").is_file():
-        registry = kept
-    return folder, tag, registry, name
-
-
-def kept_encoder(
-    experiment: str, oracle: str, state_dim: int, steps: int, recipe: str = "zoo", method: str = "srlfd"
-) -> Path:
-    """The committed copy of a study's encoder: ``results/demo-oracles/encoders/{result stem}/`` holds its
-    weights and card (a registry folder, ~0.3 MB) and its fit's curves (``pretrain.csv``). The study's SAC
-    summaries are runs of this very encoder (by sha256) and ``--ship`` puts it in the zoo, so neither needs the
-    ``runs/`` folder the fit wrote to."""
-    result = result_path(experiment, oracle, state_dim, steps, recipe, method)
-    return result.parent / "encoders" / result.stem
-
-
-def keep_encoder(
-    oracle: str,
-    steps: int,
-    state_dim: int,
-    out: Path,
-    experiment: str,
-    recipe: str = "zoo",
-    method: str = "srlfd",
-) -> Path | None:
-    """Copy the study's exported encoder and its fit's curves from ``out`` to :func:`kept_encoder` (once; an
+def keep_encoder(s: Study, out: Path) -> Path | None:
+    """Copy study ``s``'s exported encoder and its fit's curves from ``out`` to :attr:`Study.kept` (once; an
     existing copy is kept). Returns the copy, or ``None`` when neither exists."""
-    kept = kept_encoder(experiment, oracle, state_dim, steps, recipe, method)
-    name = _zoo_name(method, experiment, state_dim)
-    if (kept / f"{name}.json").is_file():
-        return kept
-    folder, tag, registry, _ = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
-    if not all((registry / f"{name}{suffix}").is_file() for suffix in (".safetensors", ".json")):
+    if (s.kept / f"{s.name}.json").is_file():
+        return s.kept
+    registry = s.registry(out)
+    if not all((registry / f"{s.name}{suffix}").is_file() for suffix in (".safetensors", ".json")):
         return None
-    kept.mkdir(parents=True, exist_ok=True)
-    _copy_encoder(registry, kept, name)
-    fit_run = _fit_run(folder, tag, experiment, method, state_dim)
+    s.kept.mkdir(parents=True, exist_ok=True)
+    _copy_encoder(registry, s.kept, s.name)
+    fit_run = s.fit_run(out)
     if fit_run is not None:
-        write_fit_curves(fit_run, kept / "pretrain.csv")
-    return kept
+        write_fit_curves(fit_run, s.kept / "pretrain.csv")
+    return s.kept
 
 
 def _copy_encoder(src: Path, dest: Path, name: str) -> None:
     """Copy encoder ``name``'s weights and card from registry folder ``src`` to ``dest``."""
     for suffix in (".safetensors", ".json"):
         shutil.copy2(src / f"{name}{suffix}", dest / f"{name}{suffix}")
-
-
-def _fit_run(folder: Path, tag: str, experiment: str, method: str, state_dim: int) -> Path | None:
-    """The TensorBoard run folder of the study's fit (its last version), ``None`` when ``runs/`` has none."""
-    runs = sorted((folder / f"pretrain-{tag}" / experiment / f"{method}-s{state_dim}").glob("seed*"))
-    return runs[-1] if runs else None
 
 
 SPREAD = "common_near_twin_spread"
@@ -290,76 +310,63 @@ def _shipped_spread(name: str, experiment: str) -> float | None:
     return next((r.get("near_twin_spread") for r in rows if r["encoder"] == name), None)
 
 
-def study(
-    oracle: str,
-    steps: int,
-    state_dim: int,
-    out: Path,
-    experiment: str = "reacher",
-    recipe: str = "zoo",
-    method: str = "srlfd",
-) -> dict[str, Any]:
-    """Demonstrations → fit of ``method`` (its zoo config plus :data:`RECIPES` ``[recipe]``) → read-outs for one
-    oracle; returns (and writes) its result file."""
+def study(s: Study, out: Path) -> dict[str, Any]:
+    """Demonstrations → fit of ``s.method`` (its zoo config plus :data:`RECIPES` ``[s.recipe]``) → read-outs, for
+    one study whose runs go below ``out``; returns (and writes) its result file."""
     from srlfd.quality import dataset_quality_data, representation_quality
     from srlfd.registry import load_encoder
 
-    if steps % STEPS_PER_EPOCH:
+    if s.steps % STEPS_PER_EPOCH:
         raise SystemExit(f"--steps must be a multiple of {STEPS_PER_EPOCH} (one validation per epoch)")
-    if recipe not in RECIPES:
-        raise SystemExit(f"unknown recipe {recipe!r}: use one of {', '.join(RECIPES)}")
-    if method not in METHODS:
-        raise SystemExit(f"unknown method {method!r}: a study fits one of {', '.join(METHODS)}")
-    path = result_path(experiment, oracle, state_dim, steps, recipe, method)
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
-    if path.is_file():  # committed: nothing to do but fill in a spread measured after it was written
-        result = json.loads(path.read_text())
-        if SPREAD not in result and (registry / f"{name}.json").is_file():
-            result[SPREAD] = _common_spread(load_encoder(name, registry=registry), experiment)
-            path.write_text(json.dumps(result, indent=2) + "\n")
-        keep_encoder(
-            oracle, steps, state_dim, out, experiment, recipe, method
-        )  # results from before the copy
+    if s.recipe not in RECIPES:
+        raise SystemExit(f"unknown recipe {s.recipe!r}: use one of {', '.join(RECIPES)}")
+    if s.method not in METHODS:
+        raise SystemExit(f"unknown method {s.method!r}: a study fits one of {', '.join(METHODS)}")
+    registry = s.registry(out)
+    if s.result.is_file():  # committed: nothing to do but fill in a spread measured after it was written
+        result = json.loads(s.result.read_text())
+        if SPREAD not in result and (registry / f"{s.name}.json").is_file():
+            result[SPREAD] = _common_spread(load_encoder(s.name, registry=registry), s.experiment)
+            s.result.write_text(json.dumps(result, indent=2) + "\n")
+        keep_encoder(s, out)  # results from before the copy
         return result
-    train_paths = RECIPES[recipe].train_paths
-    dataset = own_dataset(experiment, oracle, train_paths)
+    train_paths = RECIPES[s.recipe].train_paths
+    dataset = own_dataset(s.experiment, s.oracle, train_paths)
     _run(
-        [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", experiment, "--oracle", oracle,
+        [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", s.experiment, "--oracle", s.oracle,
          "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]), "--no-progress"],
         _env(),
     )  # fmt: skip
-    if not (registry / f"{name}.json").is_file():
+    if not (registry / f"{s.name}.json").is_file():
         _run(
-            [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{name}.yaml",
-             f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={folder / f'pretrain-{tag}'}", *RECIPES[recipe].overrides],
+            [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
+             f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
+             f"--trainer.logger.init_args.save_dir={s.folder(out) / f'pretrain-{s.tag}'}",
+             *RECIPES[s.recipe].overrides],
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
-    encoder = load_encoder(name, registry=registry)
-    common = dataset_quality_data(common_dataset(experiment), encoder.obs_shape)  # loaded once for both
+    encoder = load_encoder(s.name, registry=registry)
+    common = dataset_quality_data(common_dataset(s.experiment), encoder.obs_shape)  # loaded once for both
     result = {
-        "experiment": experiment,
-        "method": method,
-        "oracle": oracle,
-        "state_dim": state_dim,
-        "steps": steps,
-        "recipe": recipe,
+        "experiment": s.experiment,
+        "method": s.method,
+        "oracle": s.oracle,
+        "state_dim": s.state_dim,
+        "steps": s.steps,
+        "recipe": s.recipe,
         "fit_wall_s": encoder.card.get("fit_wall_s"),
         "val_loss": encoder.card.get("metrics", {}).get("val/loss"),
         "own_dataset_quality": encoder.card.get("quality", {}),
-        "common_dataset": common_dataset(experiment),
+        "common_dataset": common_dataset(s.experiment),
         "common_quality": representation_quality(encoder, *common),
         SPREAD: _spread_on(encoder, common[1]),
         "own_dataset": dataset,
-        "pca_own_dataset_quality": _pca_on_own_frames(experiment, oracle, state_dim, dataset),
-        "command": f"python -m benchmarks.demo_oracles --oracle {oracle} --experiment {experiment} "
-        f"--steps {steps} --state-dim {state_dim}"
-        + (f" --method {method}" if method != "srlfd" else "")
-        + (f" --recipe {recipe}" if recipe != "zoo" else ""),
+        "pca_own_dataset_quality": _pca_on_own_frames(s.experiment, s.oracle, s.state_dim, dataset),
+        "command": s.command,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(result, indent=2) + "\n")
-    keep_encoder(oracle, steps, state_dim, out, experiment, recipe, method)
+    s.result.write_text(json.dumps(result, indent=2) + "\n")
+    keep_encoder(s, out)
     return result
 
 
@@ -384,33 +391,22 @@ def checkpoint_quality(checkpoint: Path, experiment: str) -> dict[str, Any]:
     }
 
 
-def transfer(
-    oracle: str,
-    steps: int,
-    state_dim: int,
-    out: Path,
-    experiment: str,
-    seeds: int,
-    recipe: str = "zoo",
-    jobs: int = 1,
-    timesteps: int = ZOO_SAC_STEPS,
-    method: str = "srlfd",
-) -> Path:
-    """SAC on the study's encoder at the zoo budget's settings but ``timesteps`` steps, seeds ``0 … seeds−1``,
+def transfer(s: Study, out: Path, seeds: int, jobs: int = 1, timesteps: int = ZOO_SAC_STEPS) -> Path:
+    """SAC on study ``s``'s encoder at the zoo budget's settings but ``timesteps`` steps, seeds ``0 … seeds−1``,
     ``jobs`` at a time (one thread each); a seed whose summary is committed is skipped (the reproduction's own
     jobs: :func:`srlfd.reproduce.reacher.sac_job`). Returns the results folder."""
-    folder, tag, registry, name = _paths(oracle, steps, state_dim, out, experiment, recipe, method)
-    results = sac_results(experiment, oracle, state_dim, steps, recipe, timesteps, method)
-    runs = folder / f"transfer-{tag}{_sac_suffix(timesteps)}"
+    registry = s.registry(out)
+    results = s.sac_results(timesteps)
+    runs = s.folder(out) / f"transfer-{s.tag}{_sac_suffix(timesteps)}"
     budget = replace(REACHER_BUDGETS["zoo"], timesteps=timesteps)
     sac_jobs = [
-        sac_job(budget, runs, results, experiment, method, state_dim, seed, None, registry)
+        sac_job(budget, runs, results, s.experiment, s.method, s.state_dim, seed, None, registry)
         for seed in range(seeds)
     ]
-    if any(not j.skip for j in sac_jobs) and not (registry / f"{name}.json").is_file():
+    if any(not j.skip for j in sac_jobs) and not (registry / f"{s.name}.json").is_file():
         raise SystemExit(
-            f"the encoder of this study is not in {registry} (its fit is not committed): delete "
-            f"{result_path(experiment, oracle, state_dim, steps, recipe, method)} and rerun to fit it again"
+            f"the encoder of this study is not in {registry} (its fit is not committed): delete {s.result} "
+            "and rerun to fit it again"
         )
     errors = execute_jobs(sac_jobs, jobs, registry, runs)
     if errors:
@@ -433,10 +429,9 @@ def _zoo_length(folder: str) -> int | None:
     return None
 
 
-def ship(
-    steps: int, state_dim: int, out: Path, experiment: str, method: str = "srlfd", root: Path = ROOT
-) -> Path:
-    """Promote an analytic-oracle study's encoder into the zoo, in place of the shipped entry of its name.
+def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
+    """Promote study ``s`` (the analytic oracle's demonstrations, the zoo recipe) into the zoo, in place of the
+    shipped entry of its name.
 
     Copies the study's exported encoder (weights and card) into ``{root}/checkpoints/``, its SAC summaries into
     the zoo's results folders of the same SAC length (``results/reacher-zoo``, ``…-zoo-40k``) and its fit curves
@@ -447,6 +442,11 @@ def ship(
     fewer SAC seeds than the shipped entry at a length the zoo reports, or when that archive folder exists.
     Returns the archive folder; then run ``python tools/update_docs.py`` to rebuild the cards' transfer fields,
     tables and figures."""
+    if (s.oracle, s.recipe) != ("analytic", "zoo"):
+        raise SystemExit(
+            "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
+        )
+    experiment, state_dim, steps, method, name = s.experiment, s.state_dim, s.steps, s.method, s.name
     schedule = REACHER_PRETRAIN[method].at(state_dim)
     if schedule.steps != steps:
         raise SystemExit(
@@ -454,7 +454,7 @@ def ship(
             f"srlfd.budgets.REACHER_PRETRAIN[{method!r}] to {steps} steps at that size and run "
             "`python -m srlfd.configs.reacher.generate` first"
         )
-    folder, tag, registry, name = _paths("analytic", steps, state_dim, out, experiment, method=method)
+    registry = s.registry(out)
     card_path = registry / f"{name}.json"
     if not card_path.is_file():
         raise SystemExit(f"the study's encoder is not in {registry}: run the study first")
@@ -473,13 +473,12 @@ def ship(
         length = _zoo_length(sac_folder.name)
         if length is None:  # not a zoo length's folder (e.g. the zoo on other demonstrations)
             continue
-        study_runs = sac_results(experiment, "analytic", state_dim, steps, timesteps=length, method=method)
+        study_runs = s.sac_results(length)
         if len(_seeds(study_runs / experiment / name)) < len(_seeds(shipped)):
             raise SystemExit(
                 f"the zoo has {len(_seeds(shipped))} SAC seeds of {name} at {length} steps, the study "
-                f"{len(_seeds(study_runs / experiment / name))}: run `python -m benchmarks.demo_oracles --oracle "
-                f"analytic --experiment {experiment} --steps {steps} --state-dim {state_dim} --method {method} "
-                f"--sac-seeds {len(_seeds(shipped))} --sac-timesteps {length}` first"
+                f"{len(_seeds(study_runs / experiment / name))}: run `{s.command} --sac-seeds "
+                f"{len(_seeds(shipped))} --sac-timesteps {length}` first"
             )
         moves.append((study_runs / experiment / name, shipped))
     archive = results_root / "archive" / f"{name}-{old_steps}-steps"
@@ -497,8 +496,8 @@ def ship(
         shutil.move(curves, archive / "reacher-zoo" / "pretrain" / curves.name)
     for study_runs, zoo in moves:
         shutil.copytree(study_runs, zoo)
-    fit_run = _fit_run(folder, tag, experiment, method, state_dim)
-    kept_curves = kept_encoder(experiment, "analytic", state_dim, steps, method=method) / "pretrain.csv"
+    fit_run = s.fit_run(out)
+    kept_curves = s.kept / "pretrain.csv"
     if fit_run is not None:
         write_fit_curves(fit_run, curves)
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
@@ -548,14 +547,6 @@ def _row(cells: list[str]) -> str:
 
 def _num(v: float | None) -> str:
     return f"{v:.3f}" if v is not None else "—"
-
-
-def _recipe(r: dict[str, Any]) -> str:
-    return r.get("recipe", "zoo")
-
-
-def _method(r: dict[str, Any]) -> str:
-    return r.get("method", "srlfd")  # results written before --method are SRLfD's
 
 
 def _shipped_methods(rs: list[dict[str, Any]], size: int) -> list[str]:
@@ -648,7 +639,7 @@ def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tup
 
     studies = []
     for r in rs:
-        base = sac_results(experiment, r["oracle"], r["state_dim"], r["steps"], _recipe(r), method=_method(r))
+        base = Study.of(r).sac_results()
         for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
             for cell in load_results(folder) if folder.is_dir() else []:
                 label = f"{_zoo_name(_method(r), experiment, r['state_dim'])} on {_demos(r)} demonstrations"
@@ -917,26 +908,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.sac_timesteps != ZOO_SAC_STEPS and args.sac_seeds <= 0:
         parser.error("--sac-timesteps sets the length of the SAC runs: give --sac-seeds N too")
     for oracle in args.oracle:
-        r = study(oracle, args.steps, args.state_dim, args.out, args.experiment, args.recipe, args.method)
+        s = Study(args.experiment, oracle, args.state_dim, args.steps, args.recipe, args.method)
+        r = study(s, args.out)
         print(f"{oracle}: KNN-MSE {r['common_quality']['knn_mse']:.3f} on {r['common_dataset']}", flush=True)
         if args.sac_seeds > 0:
-            folder = transfer(
-                oracle,
-                args.steps,
-                args.state_dim,
-                args.out,
-                args.experiment,
-                args.sac_seeds,
-                args.recipe,
-                args.jobs,
-                args.sac_timesteps,
-                args.method,
-            )
+            folder = transfer(s, args.out, args.sac_seeds, args.jobs, args.sac_timesteps)
             for cell in load_results(folder):
                 finals = [cell.finals[k] for k in sorted(cell.finals)]
                 print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)
     if args.ship:
-        archive = ship(args.steps, args.state_dim, args.out, args.experiment, args.method)
+        archive = ship(
+            Study(args.experiment, "analytic", args.state_dim, args.steps, method=args.method), args.out
+        )
         print(f"shipped; the previous entry's runs are in {archive}. Now run: python tools/update_docs.py")
     if args.report:
         print(report(), end="")

@@ -15,6 +15,7 @@ sys.path.insert(0, str(ROOT))
 from doc_blocks import doc_block  # noqa: E402
 
 from benchmarks import demo_oracles  # noqa: E402
+from benchmarks.demo_oracles import Study  # noqa: E402
 from srlfd.reproduce import reacher  # noqa: E402
 
 RESULTS = sorted(demo_oracles.RESULTS.glob("*-s*-*.json"))
@@ -32,9 +33,9 @@ def test_notes_table_is_the_reports_output():
 def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     r = json.loads(path.read_text())
     recipe, method = r.get("recipe", "zoo"), r.get("method", "srlfd")  # results before --method are SRLfD's
-    assert path == demo_oracles.result_path(
-        r["experiment"], r["oracle"], r["state_dim"], r["steps"], recipe, method
-    )
+    study = demo_oracles.Study(r["experiment"], r["oracle"], r["state_dim"], r["steps"], recipe, method)
+    assert path == study.result == demo_oracles.Study.of(r).result
+    assert r["command"] == study.command
     assert (f" --method {method}" in r["command"]) == (method != "srlfd")
     assert r["common_dataset"] == demo_oracles.common_dataset(r["experiment"])
     for q in (r["common_quality"], r["own_dataset_quality"], r["pca_own_dataset_quality"]):
@@ -42,8 +43,8 @@ def test_each_result_is_measured_on_the_zoo_frames_and_named_by_its_run(path):
     assert r["command"].startswith("python -m benchmarks.demo_oracles --oracle ")
 
 
-def _fit_call(monkeypatch, tmp_path, *args, **kwargs) -> tuple[list[str], dict[str, str]]:
-    """The ``srlfd fit`` command and environment ``demo_oracles.study(*args, **kwargs)`` runs (stopped there)."""
+def _fit_call(monkeypatch, tmp_path, study) -> tuple[list[str], dict[str, str]]:
+    """The ``srlfd fit`` command and environment ``demo_oracles.study(study, out)`` runs (stopped there)."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     calls: list[tuple[list[str], dict[str, str]]] = []
 
@@ -57,23 +58,20 @@ def _fit_call(monkeypatch, tmp_path, *args, **kwargs) -> tuple[list[str], dict[s
 
     monkeypatch.setattr(demo_oracles, "_run", fake_run)
     with pytest.raises(Stop):
-        demo_oracles.study(*args, **kwargs)
+        demo_oracles.study(study, tmp_path / "runs")
     return calls[-1]
 
 
 def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkeypatch):
     """``--recipe ema``: the fit gets the recipe's ``srlfd fit`` overrides and writes to its own registry and
     result file, so it never collides with the zoo recipe's study of the same oracle and size."""
-    fit, env = _fit_call(monkeypatch, tmp_path, "analytic", 1000, 48, tmp_path / "runs", "reacher", "ema")
+    fit, env = _fit_call(monkeypatch, tmp_path, Study("reacher", "analytic", 48, 1000, "ema"))
     assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s48-1000-ema")
     assert fit[-2:] == list(demo_oracles.RECIPES["ema"].overrides)
-    assert (
-        demo_oracles.result_path("reacher", "analytic", 48, 1000, "ema").name
-        == "reacher-analytic-s48-1000-ema.json"
-    )
-    assert demo_oracles.result_path("reacher", "analytic", 48, 1000).name == "reacher-analytic-s48-1000.json"
+    assert Study("reacher", "analytic", 48, 1000, "ema").result.name == "reacher-analytic-s48-1000-ema.json"
+    assert Study("reacher", "analytic", 48, 1000).result.name == "reacher-analytic-s48-1000.json"
     with pytest.raises(SystemExit, match="unknown recipe 'swa'"):
-        demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", "swa")
+        demo_oracles.study(Study("reacher", "analytic", 48, 1000, "swa"), tmp_path / "runs")
 
 
 def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monkeypatch):
@@ -98,7 +96,7 @@ def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monke
     ):
         calls.clear()
         with pytest.raises(Stop):
-            demo_oracles.study("analytic", 1000, 48, tmp_path / "runs", "reacher", recipe)
+            demo_oracles.study(Study("reacher", "analytic", 48, 1000, recipe), tmp_path / "runs")
         demos, fit = calls
         assert demos[demos.index("--train-paths") + 1 :][:3] == [str(paths), "--val-paths", "60"]
         assert f"--data.init_args.dataset={dataset}" in fit
@@ -106,29 +104,26 @@ def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monke
         demo_oracles.own_dataset("reacher-noisy", "analytic", 476)
         == "srlfd/reacher-noisy-k16-p476v60-train-v0"
     )
-    assert demo_oracles.result_path("reacher", "analytic", 48, 6000, "paths2x").name.endswith("-paths2x.json")
+    assert Study("reacher", "analytic", 48, 6000, "paths2x").result.name.endswith("-paths2x.json")
 
 
 def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypatch):
     """``--method ae``: the study fits the autoencoder's zoo config on the oracle's frames, into a registry, result
     file and SAC folders of its own, so it never collides with SRLfD's study of the same oracle, size and length."""
-    fit, env = _fit_call(
-        monkeypatch, tmp_path, "analytic", 6000, 16, tmp_path / "runs", "reacher-noisy", method="ae"
-    )
+    fit, env = _fit_call(monkeypatch, tmp_path, Study("reacher-noisy", "analytic", 16, 6000, method="ae"))
     assert env["SRLFD_REGISTRY"].endswith("registry-reacher-noisy-s16-6000-ae")
     assert fit[fit.index("--config") + 1] == "configs/reacher/ae-reacher-noisy-s16.yaml"
     assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
     assert "--trainer.max_epochs=24" in fit
     assert (ROOT / fit[fit.index("--config") + 1]).is_file()
-    path = demo_oracles.result_path("reacher", "analytic", 16, 6000, method="ae")
-    assert path.name == "reacher-analytic-s16-6000-ae.json"
-    assert path != demo_oracles.result_path("reacher", "analytic", 16, 6000)
-    sac = demo_oracles.sac_results("reacher", "analytic", 16, 6000, timesteps=40_000, method="ae")
-    assert sac.name == "reacher-analytic-s16-6000-ae-sac40k"
-    *_, name = demo_oracles._paths("analytic", 6000, 16, tmp_path, "reacher", method="vae")
-    assert name == "vae-reacher-s16"
+    ae = Study("reacher", "analytic", 16, 6000, method="ae")
+    assert ae.result.name == "reacher-analytic-s16-6000-ae.json"
+    assert ae.result != Study("reacher", "analytic", 16, 6000).result
+    assert ae.sac_results(40_000).name == "reacher-analytic-s16-6000-ae-sac40k"
+    assert ae.sac_results().name == "reacher-analytic-s16-6000-ae"
+    assert ae._replace(method="vae").name == "vae-reacher-s16"
     with pytest.raises(SystemExit, match="unknown method 'pca': a study fits one of srlfd, ae, vae"):
-        demo_oracles.study("analytic", 6000, 16, tmp_path / "runs", "reacher", method="pca")
+        demo_oracles.study(ae._replace(method="pca"), tmp_path / "runs")
 
 
 def test_a_method_study_is_reported_beside_the_shipped_encoder_of_its_method(tmp_path, monkeypatch):
@@ -142,9 +137,7 @@ def test_a_method_study_is_reported_beside_the_shipped_encoder_of_its_method(tmp
              "val_loss": 0.1, "common_quality": q, "own_dataset_quality": q, "pca_own_dataset_quality": q}  # fmt: skip
         if method:
             r["method"] = method
-        demo_oracles.result_path("reacher", "analytic", 16, 6000, method=method or "srlfd").write_text(
-            json.dumps(r)
-        )
+        Study("reacher", "analytic", 16, 6000, method=method or "srlfd").result.write_text(json.dumps(r))
     lines = demo_oracles.report().splitlines()
     rows = [
         line.split(" | ")[0].lstrip("| ") for line in lines if "| analytic |" in line or "(shipped)" in line
@@ -162,17 +155,18 @@ def test_a_result_written_before_the_spread_gets_it_while_its_encoder_is_there(t
     """A committed result is never refitted; a missing near-twin spread is measured on the encoder if its registry
     is still there, and stays missing (— in the report) if it is not."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
-    path = demo_oracles.result_path("reacher", "sac", 48, 1000)
+    s = Study("reacher", "sac", 48, 1000)
+    path = s.result
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps({"experiment": "reacher", "oracle": "sac"}))
     monkeypatch.setattr(demo_oracles, "_run", lambda cmd, env: pytest.fail(f"ran {cmd}"))
     monkeypatch.setattr(demo_oracles, "_common_spread", lambda encoder, experiment: 0.25)
     monkeypatch.setattr("srlfd.registry.load_encoder", lambda name, registry: (name, registry))
-    assert demo_oracles.SPREAD not in demo_oracles.study("sac", 1000, 48, tmp_path / "runs")
-    _, _, registry, name = demo_oracles._paths("sac", 1000, 48, tmp_path / "runs", "reacher")
+    assert demo_oracles.SPREAD not in demo_oracles.study(s, tmp_path / "runs")
+    registry = s.registry(tmp_path / "runs")
     registry.mkdir(parents=True)
-    (registry / f"{name}.json").write_text("{}")
-    assert demo_oracles.study("sac", 1000, 48, tmp_path / "runs")[demo_oracles.SPREAD] == 0.25
+    (registry / f"{s.name}.json").write_text("{}")
+    assert demo_oracles.study(s, tmp_path / "runs")[demo_oracles.SPREAD] == 0.25
     assert json.loads(path.read_text())[demo_oracles.SPREAD] == 0.25
 
 
@@ -187,9 +181,10 @@ def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, mo
     ``load_results`` reads), a run that did not finish is an error and is not copied."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     out = tmp_path / "runs"
-    folder, tag, registry, name = demo_oracles._paths("sac", 3000, 48, out, "reacher")
+    s = Study("reacher", "sac", 48, 3000)
+    registry, name = s.registry(out), s.name
     with pytest.raises(SystemExit, match="not in .*registry-reacher-s48-3000"):
-        demo_oracles.transfer("sac", 3000, 48, out, "reacher", 1)
+        demo_oracles.transfer(s, out, 1)
     registry.mkdir(parents=True)
     (registry / f"{name}.json").write_text("{}")
     calls: list[list[str]] = []
@@ -208,13 +203,13 @@ def test_transfer_runs_each_missing_seed_once_and_keeps_its_summary(tmp_path, mo
         return 1.0
 
     monkeypatch.setattr(reacher, "_run", fake_run)
-    results = demo_oracles.transfer("sac", 3000, 48, out, "reacher", 2)
+    results = demo_oracles.transfer(s, out, 2)
     assert sorted(p.name for p in (results / "reacher" / name).iterdir()) == ["seed0.json", "seed1.json"]
     assert [c[c.index("--timesteps") + 1] for c in calls] == ["20000", "20000"]
-    demo_oracles.transfer("sac", 3000, 48, out, "reacher", 2)  # both committed: nothing runs
+    demo_oracles.transfer(s, out, 2)  # both committed: nothing runs
     assert len(calls) == 2
     with pytest.raises(SystemExit, match="seed2: exited, but its summary says interrupted"):
-        demo_oracles.transfer("sac", 3000, 48, out, "reacher", 3)
+        demo_oracles.transfer(s, out, 3)
     assert not (results / "reacher" / name / "seed2.json").exists()
     (cell,) = demo_oracles.load_results(results)
     assert cell.finals == {0: 0.5, 1: 0.6}
@@ -225,10 +220,11 @@ def test_transfer_at_another_sac_length_keeps_its_own_folders(tmp_path, monkeypa
     the zoo-length summaries of the same seeds are neither skipped for them nor overwritten."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     out = tmp_path / "runs"
-    _, _, registry, name = demo_oracles._paths("sac", 3000, 48, out, "reacher")
+    s = Study("reacher", "sac", 48, 3000)
+    registry, name = s.registry(out), s.name
     registry.mkdir(parents=True)
     (registry / f"{name}.json").write_text("{}")
-    short = demo_oracles.sac_results("reacher", "sac", 48, 3000) / "reacher" / name
+    short = s.sac_results() / "reacher" / name
     short.mkdir(parents=True)
     (short / "seed0.json").write_text(json.dumps({"status": "done", "timesteps_done": 20_000}))
     calls: list[list[str]] = []
@@ -244,7 +240,7 @@ def test_transfer_at_another_sac_length_keeps_its_own_folders(tmp_path, monkeypa
         return 1.0
 
     monkeypatch.setattr(reacher, "_run", fake_run)
-    results = demo_oracles.transfer("sac", 3000, 48, out, "reacher", 1, timesteps=40_000)
+    results = demo_oracles.transfer(s, out, 1, timesteps=40_000)
     assert results.name.endswith("-s48-3000-sac40k")
     (argv,) = calls
     assert argv[argv.index("--timesteps") + 1] == "40000"
@@ -365,7 +361,7 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
     monkeypatch.setattr(
         demo_oracles, "write_fit_curves", lambda run, dest: curves.append((run, dest)) or True
     )
-    archive = demo_oracles.ship(12000, 48, out, "reacher", root=root)
+    archive = demo_oracles.ship(Study("reacher", "analytic", 48, 12000), out, root=root)
     name = "srlfd-reacher-s48"
     assert archive == root / "results" / "archive" / f"{name}-6000-steps"
     assert json.loads((root / "checkpoints" / f"{name}.json").read_text())["sha256"] == "new"
@@ -401,7 +397,7 @@ def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
         (root / "results" / "archive" / "srlfd-reacher-s48-6000-steps").mkdir(parents=True)
     before = sorted(p.relative_to(root) for p in root.rglob("*"))
     with pytest.raises(SystemExit, match=message.replace("[", r"\[").replace("]", r"\]")):
-        demo_oracles.ship(steps, 48, out, "reacher", root=root)
+        demo_oracles.ship(Study("reacher", "analytic", 48, steps), out, root=root)
     assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
     assert json.loads((root / "checkpoints" / "srlfd-reacher-s48.json").read_text())["sha256"] == "old"
 
@@ -530,26 +526,26 @@ def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_pa
     registry is that copy, so its SAC runs and ``--ship`` still find the encoder the committed summaries used."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     out = tmp_path / "runs"
-    folder, tag, registry, name = demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")
-    assert demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae") is None  # nothing yet
+    s = Study("reacher", "analytic", 16, 6000, method="ae")
+    registry, name = s.registry(out), s.name
+    assert demo_oracles.keep_encoder(s, out) is None  # nothing yet
     registry.mkdir(parents=True)
     for suffix, text in ((".safetensors", "weights"), (".json", '{"sha256": "abc"}')):
         (registry / f"{name}{suffix}").write_text(text)
-    fit_run = folder / f"pretrain-{tag}" / "reacher" / "ae-s16" / "seed0"
+    fit_run = s.folder(out) / f"pretrain-{s.tag}" / "reacher" / "ae-s16" / "seed0"
     fit_run.mkdir(parents=True)
     monkeypatch.setattr(
         demo_oracles, "write_fit_curves", lambda run, dest: dest.write_text(f"from {run.name}")
     )
-    kept = demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae")
-    assert kept == tmp_path / "results" / "encoders" / "reacher-analytic-s16-6000-ae"
+    kept = demo_oracles.keep_encoder(s, out)
+    assert kept == s.kept == tmp_path / "results" / "encoders" / "reacher-analytic-s16-6000-ae"
     assert (kept / f"{name}.safetensors").read_text() == "weights"
     assert json.loads((kept / f"{name}.json").read_text()) == {"sha256": "abc"}
     assert (kept / "pretrain.csv").read_text() == "from seed0"
-    assert (
-        demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")[2] == registry
-    )  # runs/ first
+    assert s.fit_run(out) == fit_run
+    assert s.registry(out) == registry  # runs/ first
     shutil.rmtree(out)
-    assert demo_oracles._paths("analytic", 6000, 16, out, "reacher", method="ae")[2] == kept
+    assert s.registry(out) == kept and s.fit_run(out) is None
     (kept / f"{name}.safetensors").write_text("kept")  # an existing copy is never overwritten
-    assert demo_oracles.keep_encoder("analytic", 6000, 16, out, "reacher", method="ae") == kept
+    assert demo_oracles.keep_encoder(s, out) == kept
     assert (kept / f"{name}.safetensors").read_text() == "kept"
