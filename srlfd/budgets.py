@@ -63,7 +63,9 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     # Both state sizes were still improving at 3 000 steps (val/loss 0.101 at S = 16, 0.092 at S = 48); 6 000
     # (the same cosine, stretched) reach 0.067 / 0.056 and lower KNN-MSE (docs/notes/reacher-pretraining.md).
     "srlfd": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3, lr_heads=1e-3),
-    "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((48, 24),)),
+    # The AE's reconstruction loss was still falling at 3 000 steps at both sizes (11.7 → 8.5 at S = 16, 9.8 → 7.3
+    # at S = 48, clean); 6 000 steps lower its KNN-MSE and lift its SAC result (docs/notes/reacher-pretraining.md).
+    "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3),
     "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
 }
 
