@@ -40,12 +40,14 @@ import numpy as np
 
 from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
 from srlfd.demos import PAPER_PATHS, dataset_id
+from srlfd.registry import card_text
 from srlfd.reproduce.reacher import (
     MIN_SEEDS_FOR_INTERVALS,
     execute_jobs,
     format_cell,
     load_results,
     plot_curves,
+    portable_command,
     sac_job,
     write_fit_curves,
 )
@@ -238,6 +240,13 @@ def _env(**extra: str) -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), **extra}
 
 
+def _from_root(path: Path) -> Path:
+    """``path`` relative to the checkout when it is inside it: the commands run from the checkout's root, and the
+    fit's card then names no folder of this machine."""
+    path = path.resolve()
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+
+
 def _run(cmd: list[str], env: dict[str, str]) -> None:
     print("+", " ".join(cmd), flush=True)
     subprocess.run(cmd, env=env, cwd=ROOT, check=True)
@@ -341,7 +350,7 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
              f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={s.folder(out) / f'pretrain-{s.tag}'}",
+             f"--trainer.logger.init_args.save_dir={_from_root(s.folder(out) / f'pretrain-{s.tag}')}",
              *RECIPES[s.recipe].overrides],
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
@@ -503,6 +512,10 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
         shutil.copy2(kept_curves, curves)
     _copy_encoder(registry, checkpoints, name)
+    shipped_card = json.loads((checkpoints / f"{name}.json").read_text())
+    if "command" in shipped_card:  # the zoo's cards name no folder of the machine that fitted them
+        shipped_card["command"] = portable_command(shipped_card["command"], root)
+        (checkpoints / f"{name}.json").write_text(card_text(shipped_card))
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
     ).stdout.strip()

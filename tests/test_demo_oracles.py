@@ -115,6 +115,9 @@ def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypat
     assert fit[fit.index("--config") + 1] == "configs/reacher/ae-reacher-noisy-s16.yaml"
     assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
     assert "--trainer.max_epochs=24" in fit
+    # the fit runs from the checkout's root: a log folder inside it goes on the card relative, one outside as is
+    assert demo_oracles._from_root(ROOT / "runs" / "demo-oracles") == Path("runs/demo-oracles")
+    assert f"--trainer.logger.init_args.save_dir={tmp_path.resolve() / 'runs'}" in " ".join(fit)
     assert (ROOT / fit[fit.index("--config") + 1]).is_file()
     ae = Study("reacher", "analytic", 16, 6000, method="ae")
     assert ae.result.name == "reacher-analytic-s16-6000-ae.json"
@@ -324,7 +327,11 @@ def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
     (root / "checkpoints" / f"{name}.safetensors").write_bytes(b"old")
     out = root / "runs"
     registry = out / "analytic" / "registry-reacher-s48-12000"
-    put(registry / f"{name}.json", {"sha256": "new", "global_step": 12000})
+    put(
+        registry / f"{name}.json",
+        {"sha256": "new", "global_step": 12000, "command": f"srlfd fit --config {root}/configs/reacher/"
+         f"{name}.yaml --trainer.logger.init_args.save_dir={root}/runs/analytic/pretrain-reacher-s48-12000"},
+    )  # fmt: skip
     (registry / f"{name}.safetensors").write_bytes(b"new")
     for folder in ("reacher-zoo", "reacher-zoo-40k"):
         for seed in range(2):
@@ -364,7 +371,12 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
     archive = demo_oracles.ship(Study("reacher", "analytic", 48, 12000), out, root=root)
     name = "srlfd-reacher-s48"
     assert archive == root / "results" / "archive" / f"{name}-6000-steps"
-    assert json.loads((root / "checkpoints" / f"{name}.json").read_text())["sha256"] == "new"
+    shipped = json.loads((root / "checkpoints" / f"{name}.json").read_text())
+    assert shipped["sha256"] == "new"
+    assert shipped["command"] == (  # as a clone runs it from its root, not this machine's checkout
+        f"srlfd fit --config configs/reacher/{name}.yaml "
+        "--trainer.logger.init_args.save_dir=runs/analytic/pretrain-reacher-s48-12000"
+    )
     assert (root / "checkpoints" / f"{name}.safetensors").read_bytes() == b"new"
     for folder in ("reacher-zoo", "reacher-zoo-40k"):
         runs = sorted((root / "results" / folder / "reacher" / name).glob("seed*.json"))

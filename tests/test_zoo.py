@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import re
+import shlex
 from pathlib import Path
 
 import pytest
@@ -75,6 +76,10 @@ def test_shipped_entry(card_path: Path) -> None:
     assert str(card["command"]).startswith("srlfd "), (
         f"{card_path.name}: command must be an srlfd command line"
     )
+    # A clone runs the command from its root: no path of the machine that exported it (cards shipped by
+    # `benchmarks.demo_oracles --ship` named /work/main/runs/… as their log folder).
+    absolute = [t for t in shlex.split(card["command"]) if t.split("=", 1)[-1].startswith(("/", "~"))]
+    assert not absolute, f"{card_path.name}: command names machine paths {absolute}"
 
     phi = load_encoder(card["name"], registry=ZOO)  # verifies the sha256 and the tensor shapes
     assert not any(p.requires_grad for p in phi.parameters()) and not phi.training

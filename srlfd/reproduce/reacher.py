@@ -1017,6 +1017,15 @@ def report(
     return text
 
 
+def portable_command(command: str, checkout: Path | None = None) -> str:
+    """``command`` as a clone runs it from its root: every path under ``checkout`` (the run's repository) made
+    relative to it (``/home/me/srlfd/runs/x`` → ``runs/x``) and any config path cut to its repo-relative
+    ``configs/reacher/…``, so a card names no folder of the machine that exported it."""
+    if checkout is not None:
+        command = command.replace(str(checkout.resolve()).rstrip("/") + "/", "")
+    return re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", command)
+
+
 def ship_to_zoo(registry: Path) -> list[str]:
     """Copy every Reacher entry of ``registry`` into the shipped zoo (``srlfd.checkpoints``), weights first and the
     card last, each by an atomic rename; returns the names. Entries are checked (sha256) before they are copied."""
@@ -1034,7 +1043,7 @@ def ship_to_zoo(registry: Path) -> list[str]:
         cls = load_encoder(name, registry=registry).__class__
         card["class_path"] = f"{cls.__module__}.{cls.__qualname__}"
         # The command on the card names its config by the repo-relative path a clone has, not the run's checkout.
-        card["command"] = re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", str(card.get("command", "")))
+        card["command"] = portable_command(str(card.get("command", "")))
         for src, suffix in ((weights, ".safetensors"), (None, ".json")):
             tmp = zoo / f".{name}{suffix}.tmp"
             if src is None:
