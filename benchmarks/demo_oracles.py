@@ -47,7 +47,7 @@ from srlfd.reproduce.reacher import (
     format_cell,
     load_results,
     plot_curves,
-    portable_command,
+    portable_card,
     sac_job,
     write_fit_curves,
 )
@@ -512,10 +512,8 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
         shutil.copy2(kept_curves, curves)
     _copy_encoder(registry, checkpoints, name)
-    shipped_card = json.loads((checkpoints / f"{name}.json").read_text())
-    if "command" in shipped_card:  # the zoo's cards name no folder of the machine that fitted them
-        shipped_card["command"] = portable_command(shipped_card["command"], root)
-        (checkpoints / f"{name}.json").write_text(card_text(shipped_card))
+    shipped_card = json.loads((checkpoints / f"{name}.json").read_text())  # names no folder of this machine:
+    (checkpoints / f"{name}.json").write_text(card_text(portable_card(shipped_card, root)))
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
     ).stdout.strip()

@@ -330,7 +330,8 @@ def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
     put(
         registry / f"{name}.json",
         {"sha256": "new", "global_step": 12000, "command": f"srlfd fit --config {root}/configs/reacher/"
-         f"{name}.yaml --trainer.logger.init_args.save_dir={root}/runs/analytic/pretrain-reacher-s48-12000"},
+         f"{name}.yaml --trainer.logger.init_args.save_dir={root}/runs/analytic/pretrain-reacher-s48-12000",
+         "checkpoint": f"{root}/runs/analytic/pretrain-reacher-s48-12000/best.ckpt"},
     )  # fmt: skip
     (registry / f"{name}.safetensors").write_bytes(b"new")
     for folder in ("reacher-zoo", "reacher-zoo-40k"):
@@ -377,6 +378,7 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
         f"srlfd fit --config configs/reacher/{name}.yaml "
         "--trainer.logger.init_args.save_dir=runs/analytic/pretrain-reacher-s48-12000"
     )
+    assert shipped["checkpoint"] == "runs/analytic/pretrain-reacher-s48-12000/best.ckpt"
     assert (root / "checkpoints" / f"{name}.safetensors").read_bytes() == b"new"
     for folder in ("reacher-zoo", "reacher-zoo-40k"):
         runs = sorted((root / "results" / folder / "reacher" / name).glob("seed*.json"))

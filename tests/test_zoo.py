@@ -79,7 +79,9 @@ def test_shipped_entry(card_path: Path) -> None:
     # A clone runs the command from its root: no path of the machine that exported it (cards shipped by
     # `benchmarks.demo_oracles --ship` named /work/main/runs/… as their log folder).
     absolute = [t for t in shlex.split(card["command"]) if t.split("=", 1)[-1].startswith(("/", "~"))]
-    assert not absolute, f"{card_path.name}: command names machine paths {absolute}"
+    absolute += re.findall(r"^\s*[\w_]+: (/\S*)$", str(card.get("config") or ""), flags=re.M)
+    absolute += [str(card["checkpoint"])] if str(card.get("checkpoint") or "x").startswith("/") else []
+    assert not absolute, f"{card_path.name}: command, config or checkpoint names machine paths {absolute}"
 
     phi = load_encoder(card["name"], registry=ZOO)  # verifies the sha256 and the tensor shapes
     assert not any(p.requires_grad for p in phi.parameters()) and not phi.training

@@ -1017,13 +1017,21 @@ def report(
     return text
 
 
-def portable_command(command: str, checkout: Path | None = None) -> str:
-    """``command`` as a clone runs it from its root: every path under ``checkout`` (the run's repository) made
-    relative to it (``/home/me/srlfd/runs/x`` → ``runs/x``) and any config path cut to its repo-relative
-    ``configs/reacher/…``, so a card names no folder of the machine that exported it."""
-    if checkout is not None:
-        command = command.replace(str(checkout.resolve()).rstrip("/") + "/", "")
-    return re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", command)
+CARD_PATH_FIELDS = ("command", "config", "checkpoint")
+"""Card fields that name files of the run: its command line, its resolved config, its best checkpoint."""
+
+
+def portable_card(card: dict[str, Any], checkout: Path | None = None) -> dict[str, Any]:
+    """``card`` as a clone reads it from its root: in :data:`CARD_PATH_FIELDS`, every path under ``checkout`` (the
+    run's repository) made relative to it (``/home/me/srlfd/runs/x`` → ``runs/x``) and any config path cut to its
+    repo-relative ``configs/reacher/…``, so a shipped card names no folder of the machine that exported it."""
+    card = dict(card)
+    prefix = None if checkout is None else str(checkout.resolve()).rstrip("/") + "/"
+    for key in CARD_PATH_FIELDS:
+        if isinstance(card.get(key), str):
+            text = card[key] if prefix is None else card[key].replace(prefix, "")
+            card[key] = re.sub(r"\S*/(configs/reacher/[\w.-]+\.yaml)", r"\1", text)
+    return card
 
 
 def ship_to_zoo(registry: Path) -> list[str]:
@@ -1043,7 +1051,7 @@ def ship_to_zoo(registry: Path) -> list[str]:
         cls = load_encoder(name, registry=registry).__class__
         card["class_path"] = f"{cls.__module__}.{cls.__qualname__}"
         # The command on the card names its config by the repo-relative path a clone has, not the run's checkout.
-        card["command"] = portable_command(str(card.get("command", "")))
+        card = portable_card(card)
         for src, suffix in ((weights, ".safetensors"), (None, ".json")):
             tmp = zoo / f".{name}{suffix}.tmp"
             if src is None:
