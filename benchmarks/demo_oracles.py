@@ -20,8 +20,10 @@ runs and ``--ship`` do not depend on ``runs/`` surviving) and ``--report`` print
 card, SAC summaries, curves; the old entry's runs move to ``results/archive/``), once the zoo's budget
 (``srlfd.budgets.REACHER_PRETRAIN``) trains that length and the study has the shipped entry's SAC seeds.
 
-Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations,
-~1 s per SRLfD-48 step in fp32 on one core of a 2-core AMD EPYC (1 000 steps ≈ 17 min) and ~12 min per SAC seed.
+Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations; on one
+thread of an Intel Xeon with AMX-BF16 (bf16 autocast), two processes side by side, an SRLfD-48 fit takes ~0.3–0.5 s
+per step (6 000 steps ≈ 33–52 min; ~1 s per step in fp32 on a 2-core AMD EPYC) and a SAC seed 5–8 min at the
+zoo's 20 000 steps, 12–20 min at 40 000.
 """
 
 from __future__ import annotations
