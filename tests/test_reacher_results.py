@@ -313,3 +313,22 @@ def test_report_only_without_a_budget_reports_the_committed_results_on_a_fresh_c
     (quick / "seed0.json").write_text("{}")
     assert main(["reproduce", "reacher", "--report-only"]) == 0
     assert seen[-1] == ("quick", Path("results/reacher-quick"))
+
+
+def test_a_shipped_encoder_fitted_shorter_than_the_budget_is_refitted(monkeypatch, tmp_path):
+    """The reproduction skips the fit of an encoder the zoo ships at this pretraining budget, but only at the length
+    the budget trains now: after the budget is lengthened for a method, its shorter shipped fits are refitted
+    (the skip compared the budget's name only, so a 3 000-step card passed for a 6 000-step budget)."""
+    from dataclasses import replace
+
+    from srlfd.budgets import REACHER_PRETRAIN
+    from srlfd.registry import find_entry, read_card, shipped_zoo
+    from srlfd.reproduce.reacher import _fit_skip
+
+    card = read_card(find_entry("vae-reacher-s16", registry=shipped_zoo()))
+    assert card["global_step"] == REACHER_PRETRAIN["vae"].at(16).steps
+    assert str(_fit_skip("vae-reacher-s16", tmp_path)).startswith("shipped in the zoo")
+    longer = replace(REACHER_PRETRAIN["vae"], max_epochs_at=((16, 2 * REACHER_PRETRAIN["vae"].max_epochs),))
+    monkeypatch.setitem(REACHER_PRETRAIN, "vae", longer)
+    assert _fit_skip("vae-reacher-s16", tmp_path) is None
+    assert str(_fit_skip("pca-reacher-s16", tmp_path)).startswith("shipped in the zoo")  # no gradient steps

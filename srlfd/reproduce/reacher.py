@@ -54,7 +54,7 @@ import numpy as np
 import srlfd.configs
 from srlfd.budgets import REACHER_BUDGETS as BUDGETS
 from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
-from srlfd.budgets import REACHER_PRETRAIN_NAME, steps_tag
+from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, steps_tag
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
 from srlfd.compare import read_scalars, scalar_wall_times
@@ -218,9 +218,12 @@ def _fit_skip(name: str, registry: Path, own_demos: bool = False) -> str | None:
         card = read_card(find_entry(name, registry=shipped_zoo()))
     except RegistryError:
         return None
-    if card.get("budget") == REACHER_PRETRAIN_NAME:
-        return f"shipped in the zoo at the {REACHER_PRETRAIN_NAME} pretraining budget"
-    return None
+    if card.get("budget") != REACHER_PRETRAIN_NAME:
+        return None
+    schedule = REACHER_PRETRAIN.get(str(card.get("method")))
+    if schedule is not None and card.get("global_step") != schedule.at(int(card["state_dim"])).steps:
+        return None  # shipped at another length than the budget trains now (the budget was lengthened since)
+    return f"shipped in the zoo at the {REACHER_PRETRAIN_NAME} pretraining budget"
 
 
 def plan(
