@@ -66,7 +66,10 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     # The AE's reconstruction loss was still falling at 3 000 steps at both sizes (11.7 → 8.5 at S = 16, 9.8 → 7.3
     # at S = 48, clean); 6 000 steps lower its KNN-MSE and lift its SAC result (docs/notes/reacher-pretraining.md).
     "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3),
-    "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3),
+    # Every gradient-trained method gets SRLfD's 6 000 steps (the same compute each): the clean VAE-16 sat on a
+    # plateau of its loss at 22.4 for ~1 750 steps, then fell to 17.3. S = 48 stays at 3 000 until its 6 000-step
+    # fits have their 40 000-step SAC runs (then max_epochs=24 for the whole method).
+    "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((16, 24),)),
 }
 
 

@@ -234,7 +234,7 @@ def test_schedule_can_be_longer_at_one_state_size():
     assert long.at(48).steps == 6_000 and long.at(48).max_epochs_at == () and long.at(48).lr == 1e-3
     from srlfd.budgets import REACHER_PRETRAIN
 
-    for name in ("srlfd", "ae"):
+    for name in ("srlfd", "ae", "vae"):
         spec = get_method(name, "reacher")
         for state_dim in PAPER_STATE_DIMS["reacher"]:
             want = REACHER_PRETRAIN[name].at(state_dim).max_epochs
@@ -243,4 +243,5 @@ def test_schedule_can_be_longer_at_one_state_size():
     assert get_method("srlfd", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
     assert get_method("ae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
     assert get_method("ae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
-    assert get_method("vae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 12
+    assert get_method("vae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
+    assert get_method("vae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 12

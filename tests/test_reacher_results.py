@@ -328,7 +328,9 @@ def test_a_shipped_encoder_fitted_shorter_than_the_budget_is_refitted(monkeypatc
     card = read_card(find_entry("vae-reacher-s16", registry=shipped_zoo()))
     assert card["global_step"] == REACHER_PRETRAIN["vae"].at(16).steps
     assert str(_fit_skip("vae-reacher-s16", tmp_path)).startswith("shipped in the zoo")
-    longer = replace(REACHER_PRETRAIN["vae"], max_epochs_at=((16, 2 * REACHER_PRETRAIN["vae"].max_epochs),))
+    longer = replace(
+        REACHER_PRETRAIN["vae"], max_epochs_at=((16, 2 * REACHER_PRETRAIN["vae"].at(16).max_epochs),)
+    )
     monkeypatch.setitem(REACHER_PRETRAIN, "vae", longer)
     assert _fit_skip("vae-reacher-s16", tmp_path) is None
     assert str(_fit_skip("pca-reacher-s16", tmp_path)).startswith("shipped in the zoo")  # no gradient steps
