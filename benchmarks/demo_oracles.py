@@ -164,6 +164,11 @@ class Study(NamedTuple):
         )
 
     @property
+    def shippable(self) -> bool:
+        """Whether :func:`ship` may promote it: the zoo's own demonstrations (the analytic oracle) and recipe."""
+        return (self.oracle, self.recipe) == ("analytic", "zoo")
+
+    @property
     def name(self) -> str:
         """The zoo name of the encoder it fits (``srlfd-reacher-s48``)."""
         return _zoo_name(self.method, self.experiment, self.state_dim)
@@ -242,13 +247,6 @@ def _env(**extra: str) -> dict[str, str]:
     return {**os.environ, "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"), **extra}
 
 
-def _from_root(path: Path) -> Path:
-    """``path`` relative to the checkout when it is inside it: the commands run from the checkout's root, and the
-    fit's card then names no folder of this machine."""
-    path = path.resolve()
-    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
-
-
 def _run(cmd: list[str], env: dict[str, str]) -> None:
     print("+", " ".join(cmd), flush=True)
     subprocess.run(cmd, env=env, cwd=ROOT, check=True)
@@ -283,10 +281,13 @@ def keep_encoder(s: Study, out: Path) -> Path | None:
     return s.kept
 
 
-def _copy_encoder(src: Path, dest: Path, name: str) -> None:
-    """Copy encoder ``name``'s weights and card from registry folder ``src`` to ``dest``."""
-    for suffix in (".safetensors", ".json"):
-        shutil.copy2(src / f"{name}{suffix}", dest / f"{name}{suffix}")
+def _copy_encoder(src: Path, dest: Path, name: str, root: Path = ROOT) -> None:
+    """Copy encoder ``name``'s weights and card from registry folder ``src`` to ``dest``; the copied card's paths
+    are made relative to checkout ``root`` (:func:`portable_card`), so a committed card names no folder of this
+    machine."""
+    shutil.copy2(src / f"{name}.safetensors", dest / f"{name}.safetensors")
+    card = json.loads((src / f"{name}.json").read_text())
+    (dest / f"{name}.json").write_text(card_text(portable_card(card, root)))
 
 
 SPREAD = "common_near_twin_spread"
@@ -352,7 +353,7 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         _run(
             [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
              f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={_from_root(s.folder(out) / f'pretrain-{s.tag}')}",
+             f"--trainer.logger.init_args.save_dir={(s.folder(out) / f'pretrain-{s.tag}').resolve()}",
              *RECIPES[s.recipe].overrides],
             _env(SRLFD_REGISTRY=str(registry)),
         )  # fmt: skip
@@ -440,6 +441,12 @@ def _zoo_length(folder: str) -> int | None:
     return None
 
 
+NOT_SHIPPABLE = (
+    "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
+)
+"""Why a study is refused by :func:`ship` (see :attr:`Study.shippable`)."""
+
+
 def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
     """Promote study ``s`` (the analytic oracle's demonstrations, the zoo recipe) into the zoo, in place of the
     shipped entry of its name.
@@ -453,10 +460,8 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
     fewer SAC seeds than the shipped entry at a length the zoo reports, or when that archive folder exists.
     Returns the archive folder; then run ``python tools/update_docs.py`` to rebuild the cards' transfer fields,
     tables and figures."""
-    if (s.oracle, s.recipe) != ("analytic", "zoo"):
-        raise SystemExit(
-            "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
-        )
+    if not s.shippable:
+        raise SystemExit(NOT_SHIPPABLE)
     experiment, state_dim, steps, method, name = s.experiment, s.state_dim, s.steps, s.method, s.name
     schedule = REACHER_PRETRAIN[method].at(state_dim)
     if schedule.steps != steps:
@@ -513,9 +518,7 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
         write_fit_curves(fit_run, curves)
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
         shutil.copy2(kept_curves, curves)
-    _copy_encoder(registry, checkpoints, name)
-    shipped_card = json.loads((checkpoints / f"{name}.json").read_text())  # names no folder of this machine:
-    (checkpoints / f"{name}.json").write_text(card_text(portable_card(shipped_card, root)))
+    _copy_encoder(registry, checkpoints, name, root)
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
     ).stdout.strip()
@@ -912,10 +915,11 @@ def main(argv: list[str] | None = None) -> int:
         if not args.checkpoint.is_file():
             parser.error(f"--checkpoint {args.checkpoint}: no such file (a fit's checkpoints/best.ckpt)")
         print(json.dumps(checkpoint_quality(args.checkpoint, args.experiment)), flush=True)
-    if args.ship and (args.oracle not in ([], ["analytic"]) or args.recipe != "zoo"):
-        parser.error(
-            "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
-        )
+    if args.ship and not all(
+        Study(args.experiment, oracle, args.state_dim, args.steps, args.recipe).shippable
+        for oracle in args.oracle or ["analytic"]
+    ):
+        parser.error(NOT_SHIPPABLE)
     if args.sac_timesteps <= 0:
         parser.error(f"--sac-timesteps must be a positive number of SAC steps, not {args.sac_timesteps}")
     if args.sac_timesteps != ZOO_SAC_STEPS and args.sac_seeds <= 0:

@@ -115,8 +115,6 @@ def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypat
     assert fit[fit.index("--config") + 1] == "configs/reacher/ae-reacher-noisy-s16.yaml"
     assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
     assert "--trainer.max_epochs=24" in fit
-    # the fit runs from the checkout's root: a log folder inside it goes on the card relative, one outside as is
-    assert demo_oracles._from_root(ROOT / "runs" / "demo-oracles") == Path("runs/demo-oracles")
     assert f"--trainer.logger.init_args.save_dir={tmp_path.resolve() / 'runs'}" in " ".join(fit)
     assert (ROOT / fit[fit.index("--config") + 1]).is_file()
     ae = Study("reacher", "analytic", 16, 6000, method="ae")
@@ -544,7 +542,8 @@ def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_pa
     registry, name = s.registry(out), s.name
     assert demo_oracles.keep_encoder(s, out) is None  # nothing yet
     registry.mkdir(parents=True)
-    for suffix, text in ((".safetensors", "weights"), (".json", '{"sha256": "abc"}')):
+    card = {"sha256": "abc", "checkpoint": f"{ROOT}/runs/x/best.ckpt"}
+    for suffix, text in ((".safetensors", "weights"), (".json", json.dumps(card))):
         (registry / f"{name}{suffix}").write_text(text)
     fit_run = s.folder(out) / f"pretrain-{s.tag}" / "reacher" / "ae-s16" / "seed0"
     fit_run.mkdir(parents=True)
@@ -554,7 +553,11 @@ def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_pa
     kept = demo_oracles.keep_encoder(s, out)
     assert kept == s.kept == tmp_path / "results" / "encoders" / "reacher-analytic-s16-6000-ae"
     assert (kept / f"{name}.safetensors").read_text() == "weights"
-    assert json.loads((kept / f"{name}.json").read_text()) == {"sha256": "abc"}
+    # the committed copy names no folder of this machine
+    assert json.loads((kept / f"{name}.json").read_text()) == {
+        "sha256": "abc",
+        "checkpoint": "runs/x/best.ckpt",
+    }
     assert (kept / "pretrain.csv").read_text() == "from seed0"
     assert s.fit_run(out) == fit_run
     assert s.registry(out) == registry  # runs/ first
@@ -563,3 +566,15 @@ def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_pa
     (kept / f"{name}.safetensors").write_text("kept")  # an existing copy is never overwritten
     assert demo_oracles.keep_encoder(s, out) == kept
     assert (kept / f"{name}.safetensors").read_text() == "kept"
+
+
+@pytest.mark.parametrize("extra", [["--oracle", "sac"], ["--recipe", "ema"]])
+def test_ship_of_a_study_the_zoo_does_not_train_is_refused_before_any_work(capsys, monkeypatch, extra):
+    """``--ship`` with another oracle's demonstrations or another recipe stops at the parser, before a study runs."""
+    monkeypatch.setattr(demo_oracles, "study", lambda *a: pytest.fail("a study ran"))
+    with pytest.raises(SystemExit) as stop:
+        demo_oracles.main(["--ship", *extra])
+    assert stop.value.code == 2
+    assert demo_oracles.NOT_SHIPPABLE in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="--oracle analytic, --recipe zoo"):
+        demo_oracles.ship(Study("reacher", "sac", 16, 6000), Path("runs"))
