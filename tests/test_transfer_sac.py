@@ -887,3 +887,63 @@ def test_seeds_that_differ_only_in_where_they_ran_share_a_cell(tmp_path):
         path.write_text(json.dumps(s))
     (cell,) = load_results(res, timesteps=200)
     assert sorted(cell.finals) == [0, 1, 2] and cell.sac_settings == {}
+
+
+def test_two_invocations_on_one_runs_folder_share_its_jobs(tmp_path, monkeypatch):
+    """A job claimed by a live process (another invocation) is skipped, not run twice; a claim left by a dead
+    process (a killed invocation) is taken over; a run another invocation finished after this plan was made is not
+    rerun; the claims this invocation took are released when its jobs end."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from srlfd.reproduce import reacher
+
+    budget = reacher.BUDGETS["smoke"]
+    runs, results = tmp_path / "r", tmp_path / "res"
+    jobs = [reacher.sac_job(budget, runs, results, "reacher", "pca", 16, seed, None) for seed in range(3)]
+    host = socket.gethostname()
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    for job, pid in ((jobs[0], os.getppid()), (jobs[1], dead.pid)):
+        job.log.parent.mkdir(parents=True, exist_ok=True)
+        job.log.with_suffix(".claim").write_text(f"{host} {pid}")
+    ran: list[str] = []
+
+    def fake_run(label, argv, log, registry):
+        ran.append(label)
+        assert log.with_suffix(".claim").read_text() == f"{host} {os.getpid()}"  # held while it runs
+        job = next(j for j in jobs if j.label == label)
+        job.run_dir.mkdir(parents=True)
+        done = _summary(job.seed, [0.5], "pca-reacher-s16", "pca") | {"timesteps_done": budget.timesteps}
+        (job.run_dir / "summary.json").write_text(json.dumps(done))
+        # meanwhile another invocation finishes seed 2
+        jobs[2].result.parent.mkdir(parents=True, exist_ok=True)
+        jobs[2].result.write_text(json.dumps(done | {"seed": 2}))
+        return 1.0
+
+    monkeypatch.setattr(reacher, "_run", fake_run)
+    assert reacher.execute_jobs(jobs, 1, tmp_path / "reg", runs) == []
+    assert ran == ["sac pca-reacher-s16 reacher seed1"]
+    assert jobs[1].result.is_file() and not jobs[1].log.with_suffix(".claim").exists()
+    assert jobs[0].log.with_suffix(".claim").read_text() == f"{host} {os.getppid()}"  # not ours: left alone
+
+
+def test_a_claim_is_exclusive_and_released_only_by_its_holder(tmp_path):
+    """``claims.claim`` succeeds once; a second claim while the first is held names the holder."""
+    import os
+    import socket
+
+    from srlfd import claims
+
+    path = tmp_path / "job.claim"
+    assert claims.claim(path) is None
+    assert claims.claim(path) == f"{socket.gethostname()} {os.getpid()}"
+    assert claims.held_by(path) == f"{socket.gethostname()} {os.getpid()}"
+    claims.release(path)
+    assert not path.exists() and claims.held_by(path) is None
+    path.write_text("elsewhere 1")  # another host's claim is trusted
+    assert claims.claim(path) == "elsewhere 1"
+    claims.release(path)
+    assert path.read_text() == "elsewhere 1"

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 
 import srlfd.configs
+from srlfd import claims
 from srlfd.budgets import REACHER_BUDGETS as BUDGETS
 from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
 from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, steps_tag
@@ -472,7 +473,11 @@ def write_fit_curves(run_dir: Path, dest: Path) -> bool:
 
 
 def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
-    """Run the jobs ``workers`` at a time, each after the fit it needs; returns the failures' messages."""
+    """Run the jobs ``workers`` at a time, each after the fit it needs; returns the failures' messages.
+
+    Each job is claimed (:mod:`srlfd.claims`, a ``.claim`` file beside its log) before it starts, so a second
+    invocation on the same ``runs`` folder (another terminal, another machine on a shared disk) takes the jobs this
+    one has not: a job claimed elsewhere, or finished elsewhere since this plan was made, is skipped."""
     done = {j.label for j in jobs if j.kind == "fit" and j.skip}
     for j in jobs:  # work an earlier invocation finished but did not copy among the results (it was stopped)
         if not j.skip or j.result is None or j.result.is_file():
@@ -482,46 +487,80 @@ def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> l
         elif j.run_dir is not None and (j.run_dir / "summary.json").is_file():
             _copy_summary(j)
     failed: set[str] = set()
+    elsewhere: set[str] = set()
     pending = [j for j in jobs if not j.skip]
     errors: list[str] = []
     running: dict[Future[float], Job] = {}
-    with ThreadPoolExecutor(max_workers=workers) as pool:
-        while pending or running:
-            for j in [j for j in pending if j.needs in failed]:
-                pending.remove(j)
-                errors.append(f"{j.label}: not run, its encoder's fit {j.needs!r} failed")
-            ready = [j for j in pending if j.needs is None or j.needs in done]
-            while ready and len(running) < workers:
-                j = ready.pop(0)
-                pending.remove(j)
-                running[pool.submit(_run, j.label, j.argv, j.log, registry)] = j
-            if not running:
-                if pending:  # nothing can start: a needed fit is not in this plan
-                    errors.extend(
-                        f"{j.label}: its encoder {j.needs!r} is neither trained nor planned" for j in pending
-                    )
-                break
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for fut in finished:
-                j = running.pop(fut)
-                if fut.exception() is not None:
-                    failed.add(j.label)
-                    errors.append(str(fut.exception()))
-                    continue
-                if j.kind == "fit":
-                    _save_fit_curves(j, runs)
-                elif j.run_dir is not None and j.result is not None:
-                    summary = _read_json(j.run_dir / "summary.json") or {}
-                    if not _sac_done(summary, j.timesteps):
-                        failed.add(j.label)
-                        errors.append(
-                            f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} after "
-                            f"{summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
+    try:
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            while pending or running:
+                for j in [j for j in pending if j.needs in failed or j.needs in elsewhere]:
+                    pending.remove(j)
+                    if j.needs in elsewhere:
+                        print(
+                            f"  {j.label}: not run, its encoder's fit runs in another invocation", flush=True
                         )
+                    else:
+                        errors.append(f"{j.label}: not run, its encoder's fit {j.needs!r} failed")
+                ready = [j for j in pending if j.needs is None or j.needs in done]
+                while ready and len(running) < workers:
+                    j = ready.pop(0)
+                    pending.remove(j)
+                    if (
+                        j.result is not None
+                        and j.kind == "sac"
+                        and _sac_done(_read_json(j.result), j.timesteps)
+                    ):
+                        print(f"  {j.label}: finished by another invocation ({j.result})", flush=True)
+                        done.add(j.label)
                         continue
-                    _copy_summary(j)
-                done.add(j.label)
+                    holder = claims.claim(_claim_path(j))
+                    if holder is not None:
+                        print(
+                            f"  {j.label}: running in another invocation ({holder}; delete "
+                            f"{_claim_path(j)} if it is gone)",
+                            flush=True,
+                        )
+                        elsewhere.add(j.label)
+                        continue
+                    running[pool.submit(_run, j.label, j.argv, j.log, registry)] = j
+                if not running:
+                    if pending:  # nothing can start: a needed fit is not in this plan
+                        errors.extend(
+                            f"{j.label}: its encoder {j.needs!r} is neither trained nor planned"
+                            for j in pending
+                        )
+                    break
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    j = running.pop(fut)
+                    claims.release(_claim_path(j))
+                    if fut.exception() is not None:
+                        failed.add(j.label)
+                        errors.append(str(fut.exception()))
+                        continue
+                    if j.kind == "fit":
+                        _save_fit_curves(j, runs)
+                    elif j.run_dir is not None and j.result is not None:
+                        summary = _read_json(j.run_dir / "summary.json") or {}
+                        if not _sac_done(summary, j.timesteps):
+                            failed.add(j.label)
+                            errors.append(
+                                f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} "
+                                f"after {summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
+                            )
+                            continue
+                        _copy_summary(j)
+                    done.add(j.label)
+    finally:  # stopped (Ctrl-C): the jobs still held are free for the next invocation
+        for j in running.values():
+            claims.release(_claim_path(j))
     return errors
+
+
+def _claim_path(job: Job) -> Path:
+    """The claim file of ``job``: beside its log, so every invocation on one runs folder finds it."""
+    return job.log.with_suffix(".claim")
 
 
 def _copy_summary(job: Job) -> None:

@@ -42,7 +42,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=max(1, min(2, os.cpu_count() or 1)),
         help="fits and SAC runs (and demo workers) side by side, one thread each",
     )
-    parser.add_argument("--runs", default=None, help="runs root (default: runs/reproduce-reacher-{budget})")
+    parser.add_argument(
+        "--runs",
+        default=None,
+        help="runs root (default: runs/reproduce-reacher-{budget}); two invocations on one --runs share its jobs "
+        "(each claims a job before it starts; the other skips it)",
+    )
     parser.add_argument(
         "--results",
         default=None,
