@@ -6,6 +6,7 @@ import csv
 import json
 import pickle
 import re
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -412,6 +413,15 @@ def test_reproduce_reacher_plan_skips_what_exists(tmp_path, monkeypatch, capsys)
     # by default a reproduction keeps its own registry under the runs root: the encoder in reg/ is not its own
     assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
     assert "srlfd-reacher-s16: would run" in capsys.readouterr().out
+    # a run another invocation holds: the plan says so instead of "would run"
+    claim = Path("r/logs/sac-reacher-pca-reacher-s16-seed1.claim")
+    claim.parent.mkdir(parents=True, exist_ok=True)
+    claim.write_text("elsewhere 42")
+    assert _reproduce(["--budget", "quick", "--dry-run", "--runs", "r"]) == 0
+    assert (
+        "sac pca-reacher-s16 reacher seed1: running in another invocation (elsewhere 42)"
+        in capsys.readouterr().out
+    )
 
 
 def test_reproduce_reacher_of_another_length_never_writes_among_the_budgets_results(
@@ -898,6 +908,7 @@ def test_two_invocations_on_one_runs_folder_share_its_jobs(tmp_path, monkeypatch
     import subprocess
     import sys
 
+    from srlfd import claims
     from srlfd.reproduce import reacher
 
     budget = reacher.BUDGETS["smoke"]
@@ -928,6 +939,9 @@ def test_two_invocations_on_one_runs_folder_share_its_jobs(tmp_path, monkeypatch
     assert ran == ["sac pca-reacher-s16 reacher seed1"]
     assert jobs[1].result.is_file() and not jobs[1].log.with_suffix(".claim").exists()
     assert jobs[0].log.with_suffix(".claim").read_text() == f"{host} {os.getppid()}"  # not ours: left alone
+    assert (
+        claims.held_by(jobs[0].log.with_suffix(".claim")) == f"{host} {os.getppid()}"
+    )  # what --dry-run says
 
 
 def test_a_claim_is_exclusive_and_released_only_by_its_holder(tmp_path):

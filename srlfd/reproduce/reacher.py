@@ -1153,7 +1153,15 @@ def reproduce(
         )
         if dry_run:
             for j in p.jobs:
-                print(f"  {j.label}: {'skip, ' + j.skip if j.skip else 'would run'}: {shlex.join(j.argv)}")
+                holder = None if j.skip else claims.held_by(_claim_path(j))
+                status = (
+                    f"skip, {j.skip}"
+                    if j.skip
+                    else f"running in another invocation ({holder})"
+                    if holder
+                    else "would run"
+                )
+                print(f"  {j.label}: {status}: {shlex.join(j.argv)}")
             return 0
         for j in p.fits:
             if j.skip:
