@@ -67,9 +67,9 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     # at S = 48, clean); 6 000 steps lower its KNN-MSE and lift its SAC result (docs/notes/reacher-pretraining.md).
     "ae": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3),
     # Every gradient-trained method gets SRLfD's 6 000 steps (the same compute each): the clean VAE-16 sat on a
-    # plateau of its loss at 22.4 for ~1 750 steps, then fell to 17.3. S = 48 stays at 3 000 until its 6 000-step
-    # fits have their 40 000-step SAC runs (then max_epochs=24 for the whole method).
-    "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((16, 24),)),
+    # plateau of its loss at 22.4 for ~1 750 steps, then fell to 17.3. At S = 48 the longer fit is the worse SAC
+    # state (docs/notes/reacher-pretraining.md); it is shipped anyway, so no method is given a length of its own.
+    "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3),
 }
 
 

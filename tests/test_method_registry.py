@@ -244,4 +244,4 @@ def test_schedule_can_be_longer_at_one_state_size():
     assert get_method("ae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
     assert get_method("ae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
     assert get_method("vae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
-    assert get_method("vae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 12
+    assert get_method("vae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24

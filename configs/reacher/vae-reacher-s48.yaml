@@ -21,7 +21,7 @@ data:
     steps_per_epoch: 250
 trainer:
   log_every_n_steps: 50
-  max_epochs: 12
+  max_epochs: 24
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
