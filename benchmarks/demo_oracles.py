@@ -99,6 +99,16 @@ RECIPES: dict[str, Recipe] = {
         "off, a constant state, val/loss stuck at the mean action's 0.824)",
         ("--data.init_args.shift=3", "--seed_everything=1"),
     ),
+    "seed1": Recipe(
+        "the zoo config from seed 1 instead of 0 (φ's and the heads' initialisation and the batches' order; the "
+        "same demonstrations): how far a fit's read-outs move with its seed alone",
+        ("--seed_everything=1", "--data.init_args.seed=1"),
+    ),
+    "lr3e-4": Recipe(
+        "the zoo config with φ's and the heads' peak learning rate 3e-4 instead of 1e-3 (the same cosine decay "
+        "over the fit): between the paper's 1e-4 and the zoo's rate",
+        ("--model.init_args.lr_encoder=0.0003", "--model.init_args.lr_heads=0.0003"),
+    ),
     "paths2x": Recipe(
         "the zoo config on twice the paper's training demonstrations (476 paths per task instead of 238: the "
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",

@@ -476,6 +476,16 @@ def _worker_init() -> None:
     torch.set_num_threads(1)  # one thread per worker process: the workers are the parallelism
 
 
+def _stored_meta(did: str) -> dict[str, Any]:
+    """The ``srlfd`` metadata of stored dataset ``did`` (``{}`` when it is missing or unreadable)."""
+    import minari
+
+    try:
+        return minari.load_dataset(did).storage.metadata.get("srlfd", {})
+    except Exception:  # missing or unreadable: compares as other arguments
+        return {}
+
+
 def _write_split(
     did: str, jobs: list[tuple], meta: dict[str, Any], workers: int, progress: bool, root: Path
 ) -> dict[str, Any]:
@@ -534,6 +544,10 @@ def _write_split(
         try:  # the one atomic step: the finished dataset appears under its final id
             os.replace(staging_root / did, final)
         except OSError as e:
+            # Two `srlfd demos` of one id at once (two studies side by side): the first to finish wins, and
+            # the other keeps its dataset when it was generated from the same arguments.
+            if _generation_args(_stored_meta(did)) == _generation_args(meta):
+                return meta
             raise SrlfdError(
                 f"could not move the finished dataset to {final} ({e}); is another "
                 "`srlfd demos` writing the same id?"
@@ -616,10 +630,7 @@ def generate_demos(
         }
         final = _dataset_dir(did, root)
         if (final / "data").is_dir():
-            try:
-                old = minari.load_dataset(did).storage.metadata.get("srlfd", {})
-            except Exception:  # unreadable: treat as different arguments (needs --overwrite)
-                old = {}
+            old = _stored_meta(did)
             if not overwrite:
                 if _generation_args(old) == _generation_args(meta):
                     ids.append(did)

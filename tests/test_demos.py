@@ -104,6 +104,37 @@ def test_interrupted_run_leaves_nothing_and_rerun_finishes(minari_root, monkeypa
     assert [demos.load_demos(i).n_paths for i in ids] == [4, 2]
 
 
+def test_two_writers_of_one_id_at_once_both_succeed(minari_root, monkeypatch):
+    """Two ``srlfd demos`` of the same id side by side (two studies started together): the one that finishes
+    second finds the first's dataset under the final id and keeps it instead of failing."""
+    real, raced = demos._ensure_namespace, {"done": False}
+
+    def other_writer_finishes_first(root):
+        real(root)
+        if not raced["done"]:  # the other invocation's whole generation lands before this one's move
+            raced["done"] = True
+            demos.generate_demos("reacher", 2, 2, 0, seed=3)
+
+    monkeypatch.setattr(demos, "_ensure_namespace", other_writer_finishes_first)
+    assert demos.generate_demos("reacher", 2, 2, 0, seed=3) == ["srlfd/reacher-k2-p2v0-train-v0"]
+    assert raced["done"]
+    assert demos.load_demos("srlfd/reacher-k2-p2v0-train-v0").n_paths == 4
+    assert not (minari_root / ".srlfd-staging").exists()
+
+    # A dataset of other arguments that lands under the id first is still an error: it is not this one.
+    def other_seed_finishes_first(root):
+        real(root)
+        if not raced["done"]:
+            raced["done"] = True
+            demos.generate_demos("reacher", 2, 1, 0, seed=5)
+
+    monkeypatch.setattr(demos, "_ensure_namespace", other_seed_finishes_first)
+    raced["done"] = False
+    with pytest.raises(SrlfdError, match="is another `srlfd demos` writing the same id"):
+        demos.generate_demos("reacher", 2, 1, 0, seed=6)
+    assert demos.load_demos("srlfd/reacher-k2-p1v0-train-v0").n_paths == 2  # the first writer's, intact
+
+
 def test_missing_dataset_names_the_command(minari_root):
     with pytest.raises(SrlfdError, match=r"srlfd demos reacher --experiment reacher-noisy --tasks 16"):
         demos.load_demos("srlfd/reacher-noisy-k16-train-v0")
