@@ -315,6 +315,19 @@ def test_report_only_without_a_budget_reports_the_committed_results_on_a_fresh_c
     assert seen[-1] == ("quick", Path("results/reacher-quick"))
 
 
+def test_report_only_outside_the_checkout_says_where_it_looked(tmp_path, monkeypatch, capsys):
+    """Run from a folder that is not the checkout (the results are committed there, not installed), the report's
+    one-line error names the folder it resolved and says to run from the checkout."""
+    from srlfd.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["reproduce", "reacher", "--report-only"]) != 0
+    err = capsys.readouterr().err
+    assert "no finished SAC results under results/reacher-quick" in err
+    assert f"{tmp_path / 'results' / 'reacher-quick'} does not exist: run from the checkout" in err
+    assert "Traceback" not in err
+
+
 def test_a_shipped_encoder_fitted_shorter_than_the_budget_is_refitted(monkeypatch, tmp_path):
     """The reproduction skips the fit of an encoder the zoo ships at this pretraining budget, but only at the length
     the budget trains now: after the budget is lengthened for a method, its shorter shipped fits are refitted

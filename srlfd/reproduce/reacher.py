@@ -996,8 +996,9 @@ def report(
     """Table 1, the comparisons and the curves from the committed results; returns the Markdown written."""
     cells = load_results(results, last, timesteps)
     if not cells:
+        where = "" if results.is_dir() else f" ({results.resolve()} does not exist: run from the checkout)"
         raise SrlfdError(
-            f"no finished SAC results under {results}; run `srlfd reproduce reacher --budget "
+            f"no finished SAC results under {results}{where}; run `srlfd reproduce reacher --budget "
             f"{budget}` first (it copies each run's summary there)"
         )
     steps = sorted({c.timesteps for c in cells})
