@@ -7,6 +7,7 @@ import json
 import pickle
 import re
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -917,9 +918,15 @@ def test_two_invocations_on_one_runs_folder_share_its_jobs(tmp_path, monkeypatch
     host = socket.gethostname()
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    for job, pid in ((jobs[0], os.getppid()), (jobs[1], dead.pid)):
-        job.log.parent.mkdir(parents=True, exist_ok=True)
-        job.log.with_suffix(".claim").write_text(f"{host} {pid}")
+    jobs[1].log.parent.mkdir(parents=True, exist_ok=True)
+    jobs[1].log.with_suffix(".claim").write_text(f"{host} {dead.pid}")  # its lock went with its process
+    other = subprocess.Popen(  # another invocation, running seed 0
+        [sys.executable, "-c",
+         "import sys, time; from pathlib import Path; from srlfd import claims; "
+         "print(claims.claim(Path(sys.argv[1])), flush=True); time.sleep(60)", str(jobs[0].log.with_suffix(".claim"))],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert other.stdout.readline().strip() == "None"
     ran: list[str] = []
 
     def fake_run(label, argv, log, registry):
@@ -935,13 +942,58 @@ def test_two_invocations_on_one_runs_folder_share_its_jobs(tmp_path, monkeypatch
         return 1.0
 
     monkeypatch.setattr(reacher, "_run", fake_run)
-    assert reacher.execute_jobs(jobs, 1, tmp_path / "reg", runs) == []
-    assert ran == ["sac pca-reacher-s16 reacher seed1"]
-    assert jobs[1].result.is_file() and not jobs[1].log.with_suffix(".claim").exists()
-    assert jobs[0].log.with_suffix(".claim").read_text() == f"{host} {os.getppid()}"  # not ours: left alone
-    assert (
-        claims.held_by(jobs[0].log.with_suffix(".claim")) == f"{host} {os.getppid()}"
-    )  # what --dry-run says
+    try:
+        assert reacher.execute_jobs(jobs, 1, tmp_path / "reg", runs) == []
+        assert ran == ["sac pca-reacher-s16 reacher seed1"]
+        assert jobs[1].result.is_file() and not jobs[1].log.with_suffix(".claim").exists()
+        held = f"{host} {other.pid}"
+        assert jobs[0].log.with_suffix(".claim").read_text() == held  # not ours: left alone
+        assert claims.held_by(jobs[0].log.with_suffix(".claim")) == held  # what --dry-run says
+    finally:
+        other.kill()
+        other.wait()
+    assert claims.held_by(jobs[0].log.with_suffix(".claim")) is None  # killed: its claim is free at once
+
+
+def test_two_takeovers_of_one_stale_claim_leave_one_holder(tmp_path, monkeypatch):
+    """Two invocations that find the same killed process's claim at the same moment: exactly one takes it over.
+    The interleaving is forced: while this process judges the stale claim, another process claims the same file
+    (it was: both removed the stale file, the second removing the first's fresh claim, and both ran the job)."""
+    import socket
+    import subprocess
+    import sys
+
+    from srlfd import claims
+
+    path = tmp_path / "job.claim"
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    path.write_text(f"{socket.gethostname()} {dead.pid}")
+    other: dict[str, Any] = {}
+    real_hostname = socket.gethostname
+
+    def judged_while_another_claims():  # the stale claim's host is compared with this one's: the moment it is judged
+        if "p" not in other:  # the other invocation claims now, and holds its claim for a while if it got it
+            other["p"] = subprocess.Popen(
+                [sys.executable, "-c",
+                 "import sys, time; from pathlib import Path; from srlfd import claims; "
+                 "h = claims.claim(Path(sys.argv[1])); print('held' if h is None else 'refused', flush=True); "
+                 "time.sleep(5 if h is None else 0)", str(path)],
+                stdout=subprocess.PIPE, text=True,
+            )  # fmt: skip
+            other["said"] = other["p"].stdout.readline().strip()
+        return real_hostname()
+
+    monkeypatch.setattr(socket, "gethostname", judged_while_another_claims)
+    mine = claims.claim(path)
+    try:
+        assert "p" in other, "the stale claim was not judged"
+        holders = [mine is None, other["said"] == "held"]
+        assert holders.count(True) == 1, f"this process: {mine!r}, the other: {other['said']}"
+    finally:
+        other["p"].kill()
+        other["p"].wait()
+        claims.release(path)
 
 
 def test_a_claim_is_exclusive_and_released_only_by_its_holder(tmp_path):

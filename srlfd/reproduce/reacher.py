@@ -534,24 +534,26 @@ def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> l
                 finished, _ = wait(running, return_when=FIRST_COMPLETED)
                 for fut in finished:
                     j = running.pop(fut)
-                    claims.release(_claim_path(j))
-                    if fut.exception() is not None:
-                        failed.add(j.label)
-                        errors.append(str(fut.exception()))
-                        continue
-                    if j.kind == "fit":
-                        _save_fit_curves(j, runs)
-                    elif j.run_dir is not None and j.result is not None:
-                        summary = _read_json(j.run_dir / "summary.json") or {}
-                        if not _sac_done(summary, j.timesteps):
+                    try:
+                        if fut.exception() is not None:
                             failed.add(j.label)
-                            errors.append(
-                                f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} "
-                                f"after {summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
-                            )
+                            errors.append(str(fut.exception()))
                             continue
-                        _copy_summary(j)
-                    done.add(j.label)
+                        if j.kind == "fit":
+                            _save_fit_curves(j, runs)
+                        elif j.run_dir is not None and j.result is not None:
+                            summary = _read_json(j.run_dir / "summary.json") or {}
+                            if not _sac_done(summary, j.timesteps):
+                                failed.add(j.label)
+                                errors.append(
+                                    f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} "
+                                    f"after {summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
+                                )
+                                continue
+                            _copy_summary(j)
+                        done.add(j.label)
+                    finally:  # after the summary's copy: another invocation then sees the job finished
+                        claims.release(_claim_path(j))
     finally:  # stopped (Ctrl-C): the jobs still held are free for the next invocation
         for j in running.values():
             claims.release(_claim_path(j))
