@@ -5,7 +5,8 @@ byte-range lock the server arbitrates between hosts) for as long as the job runs
 in it for the messages. The kernel drops the lock when its process ends, however it ends, so a killed run's claim
 frees itself: no takeover step, and so no race between two invocations that find the same stale claim. A file
 naming another host with no lock held is still trusted (a filesystem without working locks across hosts), and the
-message names the file to delete if that host's run is gone too.
+message names the file to delete if that host's run is gone too; so is one naming a live process of this host
+(a filesystem without locks, where the text is all there is).
 """
 
 from __future__ import annotations
@@ -37,8 +38,10 @@ def _try_lock(fd: int) -> bool:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         else:
             msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
-    except OSError:  # BlockingIOError (flock), PermissionError (msvcrt)
+    except (BlockingIOError, PermissionError):  # held (flock: EWOULDBLOCK; msvcrt: EACCES)
         return False
+    except OSError:  # no locks on this filesystem (ENOLCK): the file's text alone decides, as across hosts
+        return True
     return True
 
 
@@ -47,11 +50,24 @@ def _read(fd: int) -> str:
     return os.read(fd, 4096).decode(errors="replace").strip()
 
 
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        pass
+    return True
+
+
 def _unlocked_holder(text: str) -> str | None:
     """Who an unlocked claim file's ``text`` still counts as holding it: another host's claim (trusted: its lock may
-    not reach this host); ``None`` for this host's (a process that held it would hold its lock) or an empty file."""
-    host = text.partition(" ")[0]
-    return text if text and host != socket.gethostname() else None
+    not reach this host), or a live process of this host (a filesystem without locks); ``None`` for a process of
+    this host that is gone, or an empty file."""
+    host, _, pid = text.partition(" ")
+    if host != socket.gethostname():
+        return text or None
+    return text if pid.isdigit() and _alive(int(pid)) else None
 
 
 def _open_locked(path: Path) -> int | None:

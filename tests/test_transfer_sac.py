@@ -996,6 +996,35 @@ def test_two_takeovers_of_one_stale_claim_leave_one_holder(tmp_path, monkeypatch
         claims.release(path)
 
 
+def test_claims_on_a_filesystem_without_locks_fall_back_to_the_text(tmp_path, monkeypatch):
+    """Where ``flock`` fails with ENOLCK (an NFS mount without a lock daemon), a claim still excludes: the file's
+    ``host pid`` of a live process holds it, a dead process's does not."""
+    import errno
+    import fcntl
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from srlfd import claims
+
+    def no_locks(fd, op):
+        raise OSError(errno.ENOLCK, "No locks available")
+
+    monkeypatch.setattr(fcntl, "flock", no_locks)
+    path = tmp_path / "job.claim"
+    assert claims.claim(path) is None
+    me = f"{socket.gethostname()} {os.getpid()}"
+    assert claims.claim(path) == me and claims.held_by(path) == me
+    claims.release(path)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    path.write_text(f"{socket.gethostname()} {dead.pid}")
+    assert claims.held_by(path) is None and claims.claim(path) is None
+    claims.release(path)
+    assert not path.exists()
+
+
 def test_a_claim_is_exclusive_and_released_only_by_its_holder(tmp_path):
     """``claims.claim`` succeeds once; a second claim while the first is held names the holder."""
     import os
