@@ -13,6 +13,7 @@ import importlib
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from srlfd._subcommands import ArgumentParser, HelpFormatter, own_parser
 from srlfd.errors import SrlfdError
@@ -83,11 +84,37 @@ def command_paths() -> list[tuple[str, ...]]:
     return paths
 
 
+def installed_config_args(args: Sequence[str]) -> list[str]:
+    """``args`` with each ``--config configs/…`` that is not in the current folder pointed at the copy installed
+    with the package (``srlfd.configs``), so the README's commands run from any folder; says so on stderr."""
+    out = list(args)
+    for i, arg in enumerate(out):
+        flag, eq, value = arg.partition("=")
+        if flag not in ("--config", "-c"):
+            continue
+        at = i if eq else i + 1
+        value = value if eq else (out[i + 1] if i + 1 < len(out) else "")
+        rel = Path(value)
+        if rel.is_absolute() or rel.exists() or rel.parts[:1] != ("configs",):
+            continue
+        installed = Path(importlib.import_module("srlfd.configs").__file__ or "").parent.joinpath(*rel.parts[1:])
+        if installed.is_file():
+            print(f"srlfd: {value} is not in this folder: using the installed copy {installed}", file=sys.stderr)
+            out[at] = f"{flag}={installed}" if eq else str(installed)
+    return out
+
+
 def lightning_main(args: Sequence[str]) -> None:
     """LightningCLI in subclass mode; TensorBoard under ``runs/`` is the default logger."""
+    import warnings
+
     from srlfd.lightning_cli import SrlfdCLI
 
-    SrlfdCLI(args=list(args))
+    with warnings.catch_warnings():
+        # `srlfd fit …` hands LightningCLI its own argv (minus nothing) as args=; the warning about args= beside
+        # sys.argv is for scripts that mix the two and printed on every fit from a terminal.
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
+        SrlfdCLI(args=installed_config_args(args))
 
 
 def _cached_lightning_help(command: str) -> str | None:

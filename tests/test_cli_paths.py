@@ -413,3 +413,33 @@ def test_the_recorded_command_is_what_main_received(monkeypatch, tmp_path, capsy
     assert invocation() == "myscript.py --flag 'a b'"  # a script calling the library: its own command line
     assert main(["zoo", "list", "--registry", str(tmp_path / "my zoo")]) == 0
     assert invocation() == f"srlfd zoo list --registry '{tmp_path / 'my zoo'}'"
+
+
+# --- the README's `srlfd fit --config configs/…` from any folder ------------------------------------------------
+
+
+def test_fit_config_of_the_readme_runs_from_another_folder(tmp_path: Path, monkeypatch, capsys) -> None:
+    """`--config configs/…` names the checkout's folder; run elsewhere (a pip install, another cwd), it is the copy
+    installed with the package, said on stderr; a config of this folder, or an absolute path, is used as given, and
+    a name the package lacks is left for LightningCLI's own error. No LightningCLI warning about ``args=``."""
+    import warnings
+
+    from srlfd.cli import installed_config_args
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["srlfd", "fit", "--config", "configs/ballistic/srlfd-quick.yaml"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # any warning fails, the `args=` one among them
+        with pytest.raises(SystemExit) as exit_:
+            main(["fit", "--config", "configs/ballistic/srlfd-quick.yaml", "--print_config"])
+    assert exit_.value.code in (0, None)
+    out, err = capsys.readouterr()
+    assert "seed_everything: 0" in out and "using the installed copy" in err
+    installed = Path(installed_config_args(["fit", "--config=configs/reacher/srlfd-reacher-s16.yaml"])[1][9:])
+    assert installed.is_file() and installed.read_bytes() == (REACHER / "srlfd-reacher-s16.yaml").read_bytes()
+    assert installed_config_args(["fit", "-c", "configs/nope.yaml"]) == ["fit", "-c", "configs/nope.yaml"]
+    own = tmp_path / "configs" / "ballistic" / "srlfd-quick.yaml"
+    own.parent.mkdir(parents=True)
+    own.write_text("seed_everything: 7\n")
+    args = ["fit", "--config", "configs/ballistic/srlfd-quick.yaml"]
+    assert installed_config_args(args) == args
