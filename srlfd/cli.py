@@ -97,9 +97,13 @@ def installed_config_args(args: Sequence[str]) -> list[str]:
         rel = Path(value)
         if rel.is_absolute() or rel.exists() or rel.parts[:1] != ("configs",):
             continue
-        installed = Path(importlib.import_module("srlfd.configs").__file__ or "").parent.joinpath(*rel.parts[1:])
+        installed = Path(importlib.import_module("srlfd.configs").__file__ or "").parent.joinpath(
+            *rel.parts[1:]
+        )
         if installed.is_file():
-            print(f"srlfd: {value} is not in this folder: using the installed copy {installed}", file=sys.stderr)
+            print(
+                f"srlfd: {value} is not in this folder: using the installed copy {installed}", file=sys.stderr
+            )
             out[at] = f"{flag}={installed}" if eq else str(installed)
     return out
 
