@@ -40,6 +40,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from srlfd import claims
 from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
 from srlfd.demos import PAPER_PATHS, dataset_id
 from srlfd.registry import card_text
@@ -360,13 +361,21 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         _env(),
     )  # fmt: skip
     if not (registry / f"{s.name}.json").is_file():
-        _run(
-            [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
-             f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
-             f"--trainer.logger.init_args.save_dir={(s.folder(out) / f'pretrain-{s.tag}').resolve()}",
-             *RECIPES[s.recipe].overrides],
-            _env(SRLFD_REGISTRY=str(registry)),
-        )  # fmt: skip
+        lock = s.folder(out) / f"pretrain-{s.tag}.claim"  # the same study started twice fits once
+        if (holder := claims.claim(lock)) is not None:
+            raise SystemExit(
+                f"this study's fit runs in another invocation ({holder}); rerun when it has ended"
+            )
+        try:
+            _run(
+                [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
+                 f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
+                 f"--trainer.logger.init_args.save_dir={(s.folder(out) / f'pretrain-{s.tag}').resolve()}",
+                 *RECIPES[s.recipe].overrides],
+                _env(SRLFD_REGISTRY=str(registry)),
+            )  # fmt: skip
+        finally:
+            claims.release(lock)
     encoder = load_encoder(s.name, registry=registry)
     common = dataset_quality_data(common_dataset(s.experiment), encoder.obs_shape)  # loaded once for both
     result = {

@@ -74,6 +74,30 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
         demo_oracles.study(Study("reacher", "analytic", 48, 1000, "swa"), tmp_path / "runs")
 
 
+def test_a_study_started_twice_fits_once(tmp_path, monkeypatch):
+    """The same study in two terminals: while the first one's fit runs (its claim held), the second stops with one
+    line instead of fitting into the same folders; the claim is gone once the first fit ends."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    study = Study("reacher", "analytic", 48, 1000, "seed1")
+    second: list[str] = []
+
+    class Stop(Exception):
+        pass
+
+    def fake_run(cmd, env):
+        if "fit" in cmd:
+            with pytest.raises(SystemExit) as e:
+                demo_oracles.study(study, tmp_path / "runs")  # the second invocation, meanwhile
+            second.append(str(e.value))
+            raise Stop
+
+    monkeypatch.setattr(demo_oracles, "_run", fake_run)
+    with pytest.raises(Stop):
+        demo_oracles.study(study, tmp_path / "runs")
+    assert len(second) == 1 and "this study's fit runs in another invocation" in second[0]
+    assert not list((tmp_path / "runs").rglob("*.claim"))
+
+
 def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monkeypatch):
     """``--recipe paths2x``: the demonstrations are generated with twice the paper's training paths per task and
     the validation split unchanged, the fit reads that dataset (its validation split is the zoo's), and the zoo
