@@ -475,9 +475,10 @@ def write_fit_curves(run_dir: Path, dest: Path) -> bool:
 def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> list[str]:
     """Run the jobs ``workers`` at a time, each after the fit it needs; returns the failures' messages.
 
-    Each job is claimed (:mod:`srlfd.claims`, a ``.claim`` file beside its log) before it starts, so a second
-    invocation on the same ``runs`` folder (another terminal, another machine on a shared disk) takes the jobs this
-    one has not: a job claimed elsewhere, or finished elsewhere since this plan was made, is skipped."""
+    Each job is claimed (:mod:`srlfd.claims`: a lock on a ``.claim`` file beside its log, held until its result is
+    copied) before it starts, so a second invocation on the same ``runs`` folder (another terminal, another machine
+    on a shared disk) takes the jobs this one has not: a job claimed elsewhere, or finished elsewhere since this
+    plan was made, is skipped."""
     done = {j.label for j in jobs if j.kind == "fit" and j.skip}
     for j in jobs:  # work an earlier invocation finished but did not copy among the results (it was stopped)
         if not j.skip or j.result is None or j.result.is_file():
