@@ -115,8 +115,8 @@ def lightning_main(args: Sequence[str]) -> None:
     from srlfd.lightning_cli import SrlfdCLI
 
     with warnings.catch_warnings():
-        # `srlfd fit …` hands LightningCLI its own argv (minus nothing) as args=; the warning about args= beside
-        # sys.argv is for scripts that mix the two and printed on every fit from a terminal.
+        # `srlfd fit …` passes LightningCLI the command line itself as args=; the warning about args= beside
+        # sys.argv is meant for scripts that mix the two, and printed on every fit from a terminal.
         warnings.filterwarnings("ignore", message="LightningCLI's args parameter is intended")
         SrlfdCLI(args=installed_config_args(args))
 

@@ -536,29 +536,36 @@ def execute_jobs(jobs: list[Job], workers: int, registry: Path, runs: Path) -> l
                 for fut in finished:
                     j = running.pop(fut)
                     try:
-                        if fut.exception() is not None:
-                            failed.add(j.label)
-                            errors.append(str(fut.exception()))
-                            continue
-                        if j.kind == "fit":
-                            _save_fit_curves(j, runs)
-                        elif j.run_dir is not None and j.result is not None:
-                            summary = _read_json(j.run_dir / "summary.json") or {}
-                            if not _sac_done(summary, j.timesteps):
-                                failed.add(j.label)
-                                errors.append(
-                                    f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} "
-                                    f"after {summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
-                                )
-                                continue
-                            _copy_summary(j)
-                        done.add(j.label)
+                        error = _finish(j, fut, runs)
                     finally:  # after the summary's copy: another invocation then sees the job finished
                         claims.release(_claim_path(j))
+                    if error is None:
+                        done.add(j.label)
+                    else:
+                        failed.add(j.label)
+                        errors.append(error)
     finally:  # stopped (Ctrl-C): the jobs still held are free for the next invocation
         for j in running.values():
             claims.release(_claim_path(j))
     return errors
+
+
+def _finish(j: Job, fut: Future[float], runs: Path) -> str | None:
+    """Record finished job ``j`` (its fit's curves, or its SAC summary copied among the results); returns why it
+    failed, or ``None``."""
+    if fut.exception() is not None:
+        return str(fut.exception())
+    if j.kind == "fit":
+        _save_fit_curves(j, runs)
+    elif j.run_dir is not None and j.result is not None:
+        summary = _read_json(j.run_dir / "summary.json") or {}
+        if not _sac_done(summary, j.timesteps):
+            return (
+                f"{j.label}: exited, but its summary says {summary.get('status', 'nothing')} "
+                f"after {summary.get('timesteps_done', 0)} of {j.timesteps} steps (log {j.log})"
+            )
+        _copy_summary(j)
+    return None
 
 
 def _claim_path(job: Job) -> Path:
