@@ -110,6 +110,11 @@ RECIPES: dict[str, Recipe] = {
         "over the fit): between the paper's 1e-4 and the zoo's rate",
         ("--model.init_args.lr_encoder=0.0003", "--model.init_args.lr_heads=0.0003"),
     ),
+    "lr2e-3": Recipe(
+        "the zoo config with φ's and the heads' peak learning rate 2e-3 instead of 1e-3 (the same cosine decay "
+        "over the fit): the other side of the zoo's rate, since 3e-4 slowed the imitation and the velocities alike",
+        ("--model.init_args.lr_encoder=0.002", "--model.init_args.lr_heads=0.002"),
+    ),
     "paths2x": Recipe(
         "the zoo config on twice the paper's training demonstrations (476 paths per task instead of 238: the "
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",

@@ -199,6 +199,16 @@ def test_sizes_flag_narrows_the_plan_to_one_state_size(capsys):
     assert "--sizes: 32 not among the state sizes" in capsys.readouterr().err
 
 
+def test_sizes_flag_narrows_raw_pixels_too():
+    """Raw pixels run at S = 16 and 48 (φ's latent 8 and 24): `--methods raw-pixels --sizes 16` was refused with
+    an empty "choose from", and without --methods their S = 48 run stayed in a `--sizes 16` plan."""
+    from srlfd.reproduce.reacher_cli import resolve_budget
+
+    assert resolve_budget("zoo", ["raw-pixels"], None, sizes=[16]).sac == (("raw-pixels", 16),)
+    narrowed = resolve_budget("zoo", None, None, sizes=[16]).sac
+    assert ("raw-pixels", 16) in narrowed and all(size == 16 for _, size in narrowed)
+
+
 def test_experiments_flag_narrows_the_plan_to_one_experiment(capsys):
     """`--experiments reacher` plans the clean images' runs only (ground truth with them), and an experiment the
     budget lacks is a one-line error."""

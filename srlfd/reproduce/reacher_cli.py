@@ -10,7 +10,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from srlfd.budgets import REACHER_BUDGETS, SAC_ONLY_STATES, ReacherBudget, steps_tag
+from srlfd.budgets import REACHER_BUDGETS, ReacherBudget, steps_tag
 from srlfd.demos import oracle_slug
 from srlfd.errors import SrlfdError
 
@@ -95,8 +95,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="S",
-        help="run only these state sizes of the budget, e.g. `--methods ae --sizes 48`; ground truth and raw "
-        "pixels have no size and are not narrowed (default: every size of the budget)",
+        help="run only these state sizes of the budget, e.g. `--methods ae --sizes 48` or `--methods raw-pixels "
+        "--sizes 16` (raw pixels: φ's latent is half the size); ground truth has no size and is not narrowed "
+        "(default: every size of the budget)",
     )
     parser.add_argument(
         "--experiments",
@@ -164,7 +165,8 @@ def resolve_budget(
             fit_only=tuple(c for c in budget.fit_only if c[0] in methods),
         )
     if sizes:
-        known_sizes = sorted({c[1] for c in (*budget.sac, *budget.fit_only) if c[0] not in SAC_ONLY_STATES})
+        # Raw pixels have a size (φ's latent is S/2 per frame); ground truth is not in ``sac``.
+        known_sizes = sorted({c[1] for c in (*budget.sac, *budget.fit_only)})
         unknown_sizes = sorted(set(sizes) - set(known_sizes))
         if unknown_sizes:
             raise SrlfdError(
@@ -173,7 +175,7 @@ def resolve_budget(
             )
         budget = replace(
             budget,
-            sac=tuple(c for c in budget.sac if c[0] in SAC_ONLY_STATES or c[1] in sizes),
+            sac=tuple(c for c in budget.sac if c[1] in sizes),
             fit_only=tuple(c for c in budget.fit_only if c[1] in sizes),
         )
     if experiments:
