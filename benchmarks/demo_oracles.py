@@ -264,8 +264,11 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _run(cmd: list[str], env: dict[str, str]) -> None:
+    """Run one step of a study; a failed step stops the study with one line (the step printed its own error)."""
     print("+", " ".join(cmd), flush=True)
-    subprocess.run(cmd, env=env, cwd=ROOT, check=True)
+    rc = subprocess.run(cmd, env=env, cwd=ROOT).returncode
+    if rc:
+        raise SystemExit(f"demo_oracles: the step above exited {rc}; its error is printed above")
 
 
 def _pca_on_own_frames(

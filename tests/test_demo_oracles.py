@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import sys
 from pathlib import Path
@@ -602,3 +603,10 @@ def test_ship_of_a_study_the_zoo_does_not_train_is_refused_before_any_work(capsy
     assert demo_oracles.NOT_SHIPPABLE in capsys.readouterr().err
     with pytest.raises(SystemExit, match="--oracle analytic, --recipe zoo"):
         demo_oracles.ship(Study("reacher", "sac", 16, 6000), Path("runs"))
+
+
+def test_a_failed_step_stops_the_study_with_one_line():
+    """A fit that stops itself (a dead encoder at peak rate 2e-3) printed its error and then a traceback of the
+    benchmark's own subprocess call; the study now ends on one line naming the exit status."""
+    with pytest.raises(SystemExit, match="the step above exited 3"):
+        demo_oracles._run([sys.executable, "-c", "raise SystemExit(3)"], dict(os.environ))
