@@ -115,6 +115,15 @@ RECIPES: dict[str, Recipe] = {
         "over the fit): the other side of the zoo's rate, since 3e-4 slowed the imitation and the velocities alike",
         ("--model.init_args.lr_encoder=0.002", "--model.init_args.lr_heads=0.002"),
     ),
+    "lr2e-3-warmup": Recipe(
+        "lr2e-3 with a linear warm-up over the first 5 % of the steps (from 1 % of the peak; then the cosine): "
+        "lr2e-3 alone killed φ in its first 250 steps",
+        (
+            "--model.init_args.lr_encoder=0.002",
+            "--model.init_args.lr_heads=0.002",
+            "--model.init_args.lr_schedule=warmup-cosine",
+        ),
+    ),
     "paths2x": Recipe(
         "the zoo config on twice the paper's training demonstrations (476 paths per task instead of 238: the "
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",
@@ -878,7 +887,8 @@ def main(argv: list[str] | None = None) -> int:
         "--recipe",
         default="zoo",
         choices=list(RECIPES),
-        help="; ".join(f"{k}: {v.about}" for k, v in RECIPES.items()),
+        # argparse %-formats help strings: a recipe that says "5 %" must not break --help
+        help="; ".join(f"{k}: {v.about}" for k, v in RECIPES.items()).replace("%", "%%"),
     )
     parser.add_argument(
         "--out", type=Path, default=ROOT / "runs" / "demo-oracles", help="datasets, fits, logs"

@@ -77,7 +77,8 @@ class AutoEncoder(RepresentationModule):
         state_dim: S, the size of ``[φ(o_{t-1}), φ(o_t)]`` (:class:`RepresentationModule`); the code of one frame
             has S/2 dimensions (paper: 8 or 24).
         lr: Adam learning rate of encoder and decoder.
-        lr_schedule: ``constant`` or ``cosine`` (annealed to 0 over the run, per step).
+        lr_schedule: ``constant``, ``cosine`` (annealed to 0 over the run, per step) or ``warmup-cosine`` (the
+            cosine after a linear warm-up over the first 5 % of the steps).
         obs_shape: ``(H, W, 3)`` of the uint8 frames.
         n_logged_images: frames shown in the TensorBoard reconstruction grid.
         init_seed: seed of the initialisation (``None``: the global RNG).

@@ -65,7 +65,8 @@ class MultiHeadSRLfD(RepresentationModule):
         action_dim: size of the action (Reacher: 2 torques).
         lr_encoder: Adam learning rate of φ (paper: 1e-4).
         lr_heads: Adam learning rate of the heads (paper: 1e-3).
-        lr_schedule: ``constant`` (the paper) or ``cosine`` (both rates annealed to 0 over the run, per step).
+        lr_schedule: ``constant`` (the paper), ``cosine`` (both rates annealed to 0 over the run, per step) or
+            ``warmup-cosine`` (the cosine after a linear warm-up over the first 5 % of the steps).
         weight_decay: decoupled (AdamW) weight decay of φ and the heads, per unit learning rate; 0 (the paper):
             plain Adam.
         obs_shape: ``(H, W, 3)`` of the uint8 observations.

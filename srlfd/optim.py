@@ -6,10 +6,18 @@ from typing import Any
 
 import torch
 
-__all__ = ["LR_SCHEDULES", "adam_with_schedule"]
+__all__ = ["LR_SCHEDULES", "WARMUP_FRACTION", "adam_with_schedule", "cosine_schedule"]
 
-LR_SCHEDULES = ("constant", "cosine")
-"""Learning-rate schedules: ``constant`` (the paper) or ``cosine`` (decay to 0 over the run, per step)."""
+LR_SCHEDULES = ("constant", "cosine", "warmup-cosine")
+"""Learning-rate schedules: ``constant`` (the paper), ``cosine`` (decay to 0 over the run, per step) or
+``warmup-cosine`` (a linear warm-up over the first :data:`WARMUP_FRACTION` of the steps, then the cosine)."""
+
+WARMUP_FRACTION = 0.05
+"""Share of a ``warmup-cosine`` run's optimizer steps spent ramping every rate linearly from
+:data:`WARMUP_START` × its peak up to the peak (300 of a 6 000-step fit)."""
+
+WARMUP_START = 0.01
+"""Where a warm-up starts, as a fraction of the peak rate (``LinearLR`` needs a positive start)."""
 
 
 def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> Any:
@@ -18,7 +26,10 @@ def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> An
     ``cosine`` anneals every group's rate from its peak to 0 over the trainer's total optimizer steps
     (``trainer.estimated_stepping_batches``, i.e. ``max_epochs x steps_per_epoch`` or ``max_steps``), stepping
     every iteration: the standard fix for a short budget, where a constant large rate leaves the last iterations
-    bouncing around the optimum instead of settling into it. Returns what ``configure_optimizers`` returns.
+    bouncing around the optimum instead of settling into it. ``warmup-cosine`` first ramps every rate up over
+    :data:`WARMUP_FRACTION` of the steps: Adam's first updates, taken with barely estimated second moments, are
+    the ones that can switch off every ReLU of a conv encoder at a high peak rate. Returns what
+    ``configure_optimizers`` returns.
 
     A group with a positive ``weight_decay`` makes it AdamW (decoupled decay: each step multiplies the weights by
     ``1 − lr·weight_decay``); with none, plain Adam (AdamW at 0 decay is the same update).
@@ -33,9 +44,27 @@ def adam_with_schedule(module: Any, params: Any, lr: float, schedule: str) -> An
         return opt
     total = module.trainer.estimated_stepping_batches
     if not (0 < total < float("inf")):
-        raise ValueError("lr_schedule='cosine' needs a finite run: set trainer max_epochs or max_steps")
-    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(total), eta_min=0.0)
+        raise ValueError(f"lr_schedule={schedule!r} needs a finite run: set trainer max_epochs or max_steps")
+    sched = cosine_schedule(opt, int(total), warmup=schedule == "warmup-cosine")
     return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step", "frequency": 1}}
+
+
+def cosine_schedule(opt: torch.optim.Optimizer, total: int, warmup: bool = False) -> Any:
+    """A per-step scheduler annealing ``opt``'s rates to 0 over ``total`` steps, after a linear warm-up over
+    ``max(1, round(WARMUP_FRACTION · total))`` of them when ``warmup`` (the cosine then spans the rest)."""
+    if not warmup:
+        return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=total, eta_min=0.0)
+    ramp = max(1, round(WARMUP_FRACTION * total))
+    return torch.optim.lr_scheduler.SequentialLR(
+        opt,
+        [
+            torch.optim.lr_scheduler.LinearLR(
+                opt, start_factor=WARMUP_START, end_factor=1.0, total_iters=ramp
+            ),
+            torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, total - ramp), eta_min=0.0),
+        ],
+        milestones=[ramp],
+    )
 
 
 def native_bf16(accelerator: str = "auto") -> bool:

@@ -610,3 +610,14 @@ def test_a_failed_step_stops_the_study_with_one_line():
     benchmark's own subprocess call; the study now ends on one line naming the exit status."""
     with pytest.raises(SystemExit, match="the step above exited 3"):
         demo_oracles._run([sys.executable, "-c", "raise SystemExit(3)"], dict(os.environ))
+
+
+def test_help_lists_every_recipe(capsys):
+    # a recipe's description with a "%" once crashed argparse's help formatting
+    with pytest.raises(SystemExit) as stop:
+        demo_oracles.main(["--help"])
+    assert stop.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for name in demo_oracles.RECIPES:
+        assert f"{name}:" in out
+    assert "first 5 % of the steps" in out

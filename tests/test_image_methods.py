@@ -311,3 +311,36 @@ def test_srlfd_weight_decay_makes_it_adamw_on_both_groups():
     assert [g["lr"] for g in opt.param_groups] == [1e-4, 1e-3]
     with pytest.raises(ConfigError, match="weight_decay must be >= 0"):
         MultiHeadSRLfD(state_dim=16, tasks=TASKS, weight_decay=-1.0)
+
+
+def test_srlfd_warmup_cosine_ramps_both_rates_then_anneals_them():
+    from types import SimpleNamespace
+
+    from srlfd.models.srlfd import MultiHeadSRLfD
+    from srlfd.optim import WARMUP_FRACTION
+
+    model = MultiHeadSRLfD(
+        state_dim=16, tasks=TASKS, lr_encoder=2e-3, lr_heads=2e-3, lr_schedule="warmup-cosine"
+    )
+    total = 400
+    model.trainer = SimpleNamespace(estimated_stepping_batches=total)
+    out = model.configure_optimizers()
+    opt, sched = out["optimizer"], out["lr_scheduler"]["scheduler"]
+    assert out["lr_scheduler"]["interval"] == "step"
+    ramp = round(WARMUP_FRACTION * total)
+    rates = []
+    for _ in range(total):
+        rates.append([g["lr"] for g in opt.param_groups])
+        opt.step()
+        sched.step()
+    first, peak, last = rates[0][0], rates[ramp][0], rates[-1][0]
+    assert first == pytest.approx(2e-5)  # starts at 1 % of the peak, not at the peak
+    phi = [r[0] for r in rates]
+    assert all(a < b for a, b in zip(phi[:ramp], phi[1 : ramp + 1], strict=True))  # rises every step
+    assert peak == pytest.approx(2e-3) and max(r[0] for r in rates) == pytest.approx(2e-3)
+    assert all(a >= b for a, b in zip(phi[ramp:-1], phi[ramp + 1 :], strict=True))  # then only falls
+    assert last < 1e-6
+    assert all(e == h for e, h in rates)  # φ and the heads share the schedule
+    # the plain cosine starts at the peak: what the warm-up changes
+    model.hparams.lr_schedule = "cosine"
+    assert model.configure_optimizers()["optimizer"].param_groups[0]["lr"] == pytest.approx(2e-3)
