@@ -330,6 +330,6 @@ class DeadEncoderStop(L.Callback):
         if bool((state == state[0]).all()):
             raise SrlfdError(
                 f"the encoder died {where}: it gives {frames.shape[0]} different validation frames the same state "
-                "(every ReLU off; it cannot recover). Start again with another --seed_everything or a lower "
-                "learning rate"
+                "(every ReLU off; it cannot recover). Start again with another --seed_everything, a lower "
+                "learning rate or a warm-up (--model.init_args.lr_schedule=warmup-cosine)"
             )
