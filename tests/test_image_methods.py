@@ -290,7 +290,11 @@ def test_dead_encoder_stops_the_fit_with_the_fix(demos, death):
         trainer.fit(model, dm)
         assert trainer.current_epoch == 2
         return
-    match = "encoder died after 2 steps.*--seed_everything.*warmup-cosine" if death == "relu" else "not finite.*diverged"
+    match = (
+        "encoder died after 2 steps.*--seed_everything.*warmup-cosine"
+        if death == "relu"
+        else "not finite.*diverged"
+    )
     with pytest.raises(SrlfdError, match=match):
         trainer.fit(model, dm)
 
