@@ -124,6 +124,15 @@ RECIPES: dict[str, Recipe] = {
             "--model.init_args.lr_schedule=warmup-cosine",
         ),
     ),
+    "lr4e-3-warmup": Recipe(
+        "lr2e-3-warmup at twice the peak, 4e-3 (the same warm-up and cosine): whether the gain of 2e-3 over 1e-3 "
+        "goes on",
+        (
+            "--model.init_args.lr_encoder=0.004",
+            "--model.init_args.lr_heads=0.004",
+            "--model.init_args.lr_schedule=warmup-cosine",
+        ),
+    ),
     "paths2x": Recipe(
         "the zoo config on twice the paper's training demonstrations (476 paths per task instead of 238: the "
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",

@@ -553,3 +553,16 @@ def test_report_flags_tracker_runs_that_have_not_ended(tmp_path: Path) -> None:
         "ballistic/position/seed0",
         "ballistic/srlfd-s4-k6/seed1",
     ]
+
+
+def test_tracker_takes_every_learning_rate_schedule(tmp_path: Path) -> None:
+    """`srlfd transfer tracker --lr-schedule` offers every schedule srlfd.optim builds (it used to list only
+    constant and cosine, so warmup-cosine was refused by argparse), and the run records the one it used."""
+    from srlfd.schedules import LR_SCHEDULES
+
+    for schedule in LR_SCHEDULES:
+        out = tmp_path / schedule
+        argv = ["transfer", "tracker", "--encoder", "ground-truth", "--budget", "smoke", "--out", str(out)]
+        assert main([*argv, "--lr-schedule", schedule]) == 0, schedule
+        summary = json.loads(next(out.rglob("summary.json")).read_text())
+        assert summary["lr_schedule"] == schedule

@@ -30,6 +30,7 @@ from typing import Any
 
 from srlfd.ballistic_budgets import TRACKER_BUDGETS, TrackerBudget  # defined once there (no torch import)
 from srlfd.errors import SrlfdError
+from srlfd.schedules import LR_SCHEDULES
 
 ENCODER_CARD_KEYS = ("name", "method", "experiment", "dataset_id", "sha256", "path", "shadows")
 """Card fields a run's summary records about a registry encoder: which file was loaded (``path``, ``sha256``) and
@@ -57,7 +58,8 @@ class TrackerConfig:
         epochs: override: maximum epochs.
         patience: override: early-stopping patience (epochs).
         lr: override: Adam learning rate.
-        lr_schedule: override: learning-rate schedule, constant or cosine (anneals to 0 over the run).
+        lr_schedule: override: learning-rate schedule: constant, cosine (anneals to 0 over the run) or
+            warmup-cosine (a linear warm-up over the first 5 % of the iterations, then the cosine).
         standardize: override: standardise the tracker's input states (quick: on; paper: off).
         train_law: override: the tracker's training paths: validation (v0 = 20, alpha0 in [25, 55] deg) or oracles
             (the oracles' family, v0 in [10, 30], alpha0 in [20, 70] deg).
@@ -78,7 +80,7 @@ class TrackerConfig:
     epochs: int | None = None
     patience: int | None = None
     lr: float | None = None
-    lr_schedule: str | None = field(default=None, metadata={"choices": ("constant", "cosine")})
+    lr_schedule: str | None = field(default=None, metadata={"choices": LR_SCHEDULES})
     standardize: bool | None = None
     train_law: str | None = field(default=None, metadata={"choices": TRAIN_LAWS})
     hidden: int = 32
@@ -114,6 +116,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         kind = str(f.type).replace(" | None", "")
         # None means "the budget's value" (the help says so): only a real default is worth printing
         text = helps[f.name] if f.default is None else f"{helps[f.name]} (default: {f.default})"
+        text = text.replace("%", "%%")  # argparse %-formats help strings
         if kind == "bool":
             parser.add_argument(
                 flag, action=argparse.BooleanOptionalAction, default=argparse.SUPPRESS, help=text
