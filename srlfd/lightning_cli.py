@@ -15,6 +15,9 @@ On top of LightningCLI:
 * a progress bar (Lightning's) unless ``--quiet`` / ``--no-progress``, under CI, or when stderr is not a
   terminal (:func:`srlfd.runs.progress_enabled`; a config's explicit ``trainer.enable_progress_bar`` wins over
   the automatic choice, ``--quiet`` over both);
+* a bad key, value or config file is one line, ``srlfd fit: error: …`` with the key and the innermost reason,
+  instead of jsonargparse's 40-line usage and nested union report (``JSONARGPARSE_DEBUG=true`` raises the full
+  error);
 * every ``fit`` records a TensorBoard HParams session (phase, method, experiment, state_dim, k, seed, budget,
   lr, precision) and, at its end, the monitored validation metric's final and best values as scalars
   ``final/<monitor>`` and ``best/<monitor>`` (HParams metric columns).
@@ -23,9 +26,11 @@ On top of LightningCLI:
 from __future__ import annotations
 
 import importlib
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import lightning.pytorch as L
 import torch
@@ -48,6 +53,44 @@ TRAINER_DEFAULTS = {
 }
 PREDICTIONS_FILE = "predictions.pt"
 """Where ``srlfd predict`` writes its outputs, under the run's log folder."""
+
+
+_NOISE = (
+    "Does not validate against any of the Union subtypes",
+    "Subtypes:",
+    "Errors:",
+    "Given value type:",
+    "Expected a <class 'NoneType'>",
+    "Given value: NestedArg(",
+)
+"""Lines of jsonargparse's nested error reports that say nothing the user can act on: every srlfd key is an
+``X | None`` union, so each report lists the union and the ``None`` branch's failure beside the real one."""
+
+
+def concise_error(message: str) -> str:
+    """jsonargparse's (often nested, multi-line) parse error as one line: the key, then the reasons that are not
+    union bookkeeping, e.g. ``Parser key "model": Problem with given class_path '…MultiHeadSRLfD': Option 'bogus'
+    is not accepted``."""
+    lines = [ln.strip().lstrip("-").strip() for ln in message.splitlines()]
+    kept = [ln for ln in lines if ln and not ln.startswith(_NOISE)]
+    if not kept:
+        return message.strip()
+    out = kept[0]
+    for line in kept[1:]:
+        out += (" " if out.endswith(":") else "; ") + line
+    return out
+
+
+class SrlfdArgumentParser(LightningArgumentParser):
+    """LightningCLI's parser with one-line errors (:func:`concise_error`), like every other ``srlfd`` command."""
+
+    def error(self, message: str, ex: Exception | None = None) -> NoReturn:
+        if not self.exit_on_error or os.environ.get("JSONARGPARSE_DEBUG"):
+            super().error(message, ex)
+        parser = getattr(ex, "subcommand_parser", None) or self
+        prog = parser.prog.replace(" [options]", "")
+        sys.stderr.write(f"{prog}: error: {concise_error(message)} (`{prog} --help` lists every key)\n")
+        self.exit(2)
 
 
 @dataclass
@@ -73,6 +116,8 @@ class SrlfdCLI(LightningCLI):
     def __init__(self, args: list[str] | None = None, run: bool = True) -> None:
         super().__init__(
             model_class=RepresentationModule,
+            parser_class=SrlfdArgumentParser,
+            parser_kwargs={"prog": "srlfd"},  # not sys.argv[0], which is __main__.py under `python -m srlfd`
             subclass_mode_model=True,
             subclass_mode_data=True,
             trainer_defaults=TRAINER_DEFAULTS,

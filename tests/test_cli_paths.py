@@ -355,6 +355,30 @@ def test_tasks_mismatch_is_one_line(tmp_path: Path, capsys) -> None:
 
 
 @pytest.mark.parametrize(
+    ("extra", "named"),
+    [
+        (["--model.init_args.bogus=3"], "Option 'bogus' is not accepted"),
+        (["--trainer.max_epochs=abc"], 'Parser key "trainer.max_epochs"'),
+        (["--no-such-flag=1"], "unrecognized arguments: --no-such-flag"),
+        (["--config", "missing.yaml"], "File does not exist"),
+        (["--model=srlfd.models.NoSuchMethod"], "NoSuchMethod"),
+    ],
+    ids=["unknown-init-arg", "bad-type", "unknown-flag", "missing-config", "unknown-class"],
+)
+def test_a_bad_fit_key_is_one_line(extra: list[str], named: str, tmp_path: Path, capsys) -> None:
+    """A mistyped key, value or path is one line naming it and the reason, not jsonargparse's 40-line usage
+    and nested union report (what `srlfd fit` printed before)."""
+    args = ["fit", "--config", str(REACHER / "srlfd-reacher-s16.yaml"), *extra]
+    with pytest.raises(SystemExit) as stop:
+        main(args)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("srlfd fit: error: ") and named in err and "usage:" not in err
+    assert "Expected a <class 'NoneType'>" not in err  # the union's None branch is noise
+
+
+@pytest.mark.parametrize(
     ("build", "message"),
     [
         (lambda: RecurrentSRLfD(lr_schedule="nope"), "lr_schedule"),
