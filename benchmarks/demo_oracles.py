@@ -816,6 +816,58 @@ def plot_knn(path: Path, state_dim: int = 48) -> Path:
     return path
 
 
+def _fit_curves(
+    experiment: str, state_dim: int, steps: int
+) -> list[tuple[str, list[int], list[float], bool]]:
+    """``(label, steps, validation losses, is the zoo config)`` of every committed SRLfD fit of the analytic
+    oracle's demonstrations of ``experiment`` at ``state_dim`` and ``steps`` that kept its curves
+    (``pretrain.csv``), labelled with its recipe, final val/loss and KNN-MSE on the zoo's frames."""
+    import csv
+
+    out = []
+    for r in results():
+        key = (r["experiment"], r["oracle"], r["state_dim"], r["steps"], _method(r))
+        curves = Study.of(r).kept / "pretrain.csv"
+        if key != (experiment, "analytic", state_dim, steps, "srlfd") or not curves.is_file():
+            continue
+        with curves.open() as f:
+            rows = [row for row in csv.DictReader(f) if row.get("val/loss")]
+        label = f"{_recipe(r)}: val/loss {r['val_loss']:.3f}, KNN-MSE {r['common_quality']['knn_mse']:.3f}"
+        x = [int(row["step"]) + 1 for row in rows]  # Lightning logs the step before it, 249 for the 250th
+        out.append((label, x, [float(row["val/loss"]) for row in rows], _recipe(r) == "zoo"))
+    return out
+
+
+def plot_fits(path: Path, state_dim: int = 48, steps: int = 6000) -> Path:
+    """Validation loss against the step of every committed SRLfD fit of the analytic oracle's demonstrations at
+    ``state_dim`` and ``steps`` (the zoo config, bold, and each recipe: rate, schedule, seed, data,
+    regularisation), one panel per experiment, log scale (:func:`_fit_curves`). Writes and returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(EXPERIMENTS), figsize=(13, 4.6), squeeze=False, sharey=True)
+    for ax, experiment in zip(axes[0], EXPERIMENTS, strict=True):
+        curves = _fit_curves(experiment, state_dim, steps)
+        for label, x, y, zoo in curves:
+            ax.plot(x, y, color="k" if zoo else None, lw=2.2 if zoo else 1.2, label=label)
+        if not curves:
+            ax.text(0.5, 0.5, "no committed fit", ha="center", transform=ax.transAxes)
+            continue
+        ax.set_yscale("log")
+        ax.set_xlabel("optimisation step")
+        ax.set_title(f"{experiment}: SRLfD-{state_dim}, {steps} steps, analytic demonstrations", fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("validation loss (imitation MSE)")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 SAME_ENCODER = "= shipped (same encoder)"
 """Difference cell of a study whose encoder is the shipped one (the zoo shipped it): its runs are not set against
 themselves."""
@@ -945,17 +997,27 @@ def main(argv: list[str] | None = None) -> int:
         help="write the KNN-MSE on the zoo's frames of every SRLfD fit at --state-dim (studies and fits stopped "
         "mid-run) beside the shipped SRLfD and PCA of that size, one panel per experiment (PNG)",
     )
+    parser.add_argument(
+        "--plot-fits",
+        type=Path,
+        default=None,
+        help="write the validation-loss curves of every SRLfD fit of the analytic demonstrations at --state-dim "
+        "and --steps (the zoo config and every recipe), each labelled with its KNN-MSE, one panel per "
+        "experiment (PNG)",
+    )
     args = parser.parse_args(argv)
     if (
         not args.oracle
         and not args.report
         and args.plot is None
         and args.plot_knn is None
+        and args.plot_fits is None
         and not args.ship
         and args.checkpoint is None
     ):
         parser.error(
-            "give --oracle NAME (one study), --ship, --checkpoint PATH, --report, --plot PATH and/or --plot-knn PATH"
+            "give --oracle NAME (one study), --ship, --checkpoint PATH, --report, --plot PATH, --plot-knn PATH "
+            "and/or --plot-fits PATH"
         )
     if args.checkpoint is not None:
         if not args.checkpoint.is_file():
@@ -991,6 +1053,8 @@ def main(argv: list[str] | None = None) -> int:
         print(", ".join(f"wrote {p}" for p in written) or "no study has SAC runs yet: nothing to plot")
     if args.plot_knn is not None:
         print(f"wrote {plot_knn(args.plot_knn, args.state_dim)}")
+    if args.plot_fits is not None:
+        print(f"wrote {plot_fits(args.plot_fits, args.state_dim, args.steps)}")
     return 0
 
 

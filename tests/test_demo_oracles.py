@@ -621,3 +621,34 @@ def test_help_lists_every_recipe(capsys):
     for name in demo_oracles.RECIPES:
         assert f"{name}:" in out
     assert "first 5 % of the steps" in out
+
+
+def test_fit_curves_plot_every_analytic_srlfd_fit_of_the_size_and_length(tmp_path, monkeypatch):
+    """``--plot-fits``: the committed curves of the analytic oracle's SRLfD fits at the size and length, one per
+    recipe, labelled with the fit's KNN-MSE; other sizes, lengths, oracles and methods, and fits that kept no
+    curves, are left out."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path)
+    base = {"experiment": "reacher", "oracle": "analytic", "state_dim": 48, "steps": 6000, "val_loss": 0.05}
+    studies = {
+        "zoo": {},
+        "lr2e-3-warmup": {"recipe": "lr2e-3-warmup"},
+        "other size": {"state_dim": 16},
+        "other oracle": {"oracle": "sac"},
+        "ae": {"method": "ae"},
+        "no curves": {"recipe": "seed1"},
+    }
+    for i, (name, extra) in enumerate(studies.items()):
+        r = {**base, **extra, "common_quality": {"knn_mse": 1.0 + i / 10}}
+        s = Study.of(r)
+        s.result.write_text(json.dumps(r))
+        if name != "no curves":
+            s.kept.mkdir(parents=True)
+            (s.kept / "pretrain.csv").write_text("step,time/wall_s,val/loss\n249,1.0,0.3\n499,2.0,0.2\n")
+    curves = demo_oracles._fit_curves("reacher", 48, 6000)
+    assert sorted((label, x, y, zoo) for label, x, y, zoo in curves) == [
+        ("lr2e-3-warmup: val/loss 0.050, KNN-MSE 1.100", [250, 500], [0.3, 0.2], False),
+        ("zoo: val/loss 0.050, KNN-MSE 1.000", [250, 500], [0.3, 0.2], True),
+    ]
+    assert demo_oracles._fit_curves("reacher-noisy", 48, 6000) == []
+    out = demo_oracles.plot_fits(tmp_path / "fig" / "fits.png", 48, 6000)
+    assert out.is_file() and out.stat().st_size > 10_000
