@@ -730,15 +730,22 @@ def _by_length(studies: list[tuple[str, str, Any]], shipped: dict) -> list[tuple
     ]
 
 
-def plot(path: Path) -> list[Path]:
+def plot(path: Path, state_dim: int | None = None, method: str | None = None) -> list[Path]:
     """SAC learning curves of every study with SAC runs beside the shipped SRLfD and PCA of its size (one panel
     per experiment, mean and 95 % bootstrap band over seeds), one figure per SAC length: ``path`` for the zoo's,
-    ``{stem}-sac40k.png`` beside it for 40 000 steps. Returns the files written (none if no study has SAC runs)."""
+    ``{stem}-sac40k.png`` beside it for 40 000 steps. ``state_dim`` / ``method`` keep only the studies of that
+    size / method (and the shipped encoders they are set against), so that a figure stays readable. Returns the
+    files written (none if no study has SAC runs)."""
     by_length: dict[int, tuple[list[Any], list[str]]] = {}
     for experiment in EXPERIMENTS:
-        studies, shipped = _transfer_cells(
-            experiment, [r for r in results() if r["experiment"] == experiment]
-        )
+        rs = [
+            r
+            for r in results()
+            if r["experiment"] == experiment
+            and state_dim in (None, r["state_dim"])
+            and method in (None, _method(r))
+        ]
+        studies, shipped = _transfer_cells(experiment, rs)
         for label, _, cell in _by_length(studies, shipped):
             cells, names = by_length.setdefault(cell.timesteps, ([], []))
             cells.append(cell)
@@ -987,8 +994,9 @@ def main(argv: list[str] | None = None) -> int:
         "--plot",
         type=Path,
         default=None,
-        help="write the SAC learning curves of the studies with SAC runs (PNG; another SAC length than the "
-        "zoo's goes to PATH's stem plus -sac40k etc.)",
+        help="write the SAC learning curves of the studies of --state-dim and --method with SAC runs, beside "
+        "the shipped encoders they are set against (PNG; another SAC length than the zoo's goes to PATH's stem "
+        "plus -sac40k etc.)",
     )
     parser.add_argument(
         "--plot-knn",
@@ -1049,7 +1057,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.report:
         print(report(), end="")
     if args.plot is not None:
-        written = plot(args.plot)
+        written = plot(args.plot, args.state_dim, args.method)
         print(", ".join(f"wrote {p}" for p in written) or "no study has SAC runs yet: nothing to plot")
     if args.plot_knn is not None:
         print(f"wrote {plot_knn(args.plot_knn, args.state_dim)}")

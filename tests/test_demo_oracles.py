@@ -652,3 +652,18 @@ def test_fit_curves_plot_every_analytic_srlfd_fit_of_the_size_and_length(tmp_pat
     assert demo_oracles._fit_curves("reacher-noisy", 48, 6000) == []
     out = demo_oracles.plot_fits(tmp_path / "fig" / "fits.png", 48, 6000)
     assert out.is_file() and out.stat().st_size > 10_000
+
+
+def test_plot_keeps_only_the_studies_of_the_size_and_method_asked(tmp_path, monkeypatch):
+    """``--plot PATH --state-dim S --method M`` draws the studies of that size and method and the shipped encoders
+    they are set against, nothing of another size (the unfiltered figure had ~20 curves per panel)."""
+    if not any((demo_oracles.RESULTS / "sac").glob("*-s16-*/*/*/seed*.json")):
+        pytest.skip("no committed SAC runs of an S = 16 study")
+    drawn: list[str] = []
+    monkeypatch.setattr(demo_oracles, "plot_curves", lambda cells, out, names: drawn.extend(names))
+    demo_oracles.plot(tmp_path / "curves.png", 48, "srlfd")
+    assert drawn and all("-s48" in name for name in drawn)
+    assert not any(name.startswith(("ae-", "vae-")) for name in drawn)
+    drawn.clear()
+    demo_oracles.plot(tmp_path / "curves.png")
+    assert any("-s16" in name for name in drawn)
