@@ -55,6 +55,7 @@ from srlfd.reproduce.reacher import (
     write_fit_curves,
 )
 from srlfd.reproduce.reacher_cli import folder_tag
+from srlfd.runs import resume_args
 from srlfd.stats import bootstrap_diff
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -392,12 +393,13 @@ def study(s: Study, out: Path) -> dict[str, Any]:
             raise SystemExit(
                 f"this study's fit runs in another invocation ({holder}); rerun when it has ended"
             )
+        logs = (s.folder(out) / f"pretrain-{s.tag}").resolve()
         try:
             _run(
                 [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
                  f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
-                 f"--trainer.logger.init_args.save_dir={(s.folder(out) / f'pretrain-{s.tag}').resolve()}",
-                 *RECIPES[s.recipe].overrides],
+                 f"--trainer.logger.init_args.save_dir={logs}", *RECIPES[s.recipe].overrides,
+                 *resume_args(logs)],  # an interrupted fit continues from its last.ckpt
                 _env(SRLFD_REGISTRY=str(registry)),
             )  # fmt: skip
         finally:

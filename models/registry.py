@@ -69,6 +69,9 @@ PAPER_STATE_DIMS: dict[str, tuple[int, ...]] = {
 REACHER_TASKS = 16
 """K, the Reacher oracles (one head per oracle; the demonstration datasets ``srlfd/<experiment>-k16-*``)."""
 
+LAST_EVERY = 50
+"""Optimisation steps between two ``last.ckpt`` of a Reacher fit (a few MB each; ~30 s of fit on one thread)."""
+
 #: mini-batch of a Reacher data mode, per (data mode, training): (``ReacherDemoDataModule`` argument, value)
 _BATCH: dict[tuple[str, str], tuple[str, int]] = {
     ("pairs", "steps"): ("batch_per_task", 64),
@@ -168,6 +171,13 @@ class MethodSpec:
             data_args.update({key: value, "steps_per_epoch": schedule.steps_per_epoch})
             # A fixed cosine budget, no early stopping: the schedule itself ends the run on the plateau.
             trainer["max_epochs"] = schedule.max_epochs
+            # A periodic last.ckpt: `--ckpt_path last` resumes an interrupted fit within LAST_EVERY steps.
+            callbacks.append(
+                {
+                    "class_path": "lightning.pytorch.callbacks.ModelCheckpoint",
+                    "init_args": {"save_last": True, "save_top_k": 0, "every_n_train_steps": LAST_EVERY},
+                }
+            )
         elif self.training == "one-pass":
             key, value = _BATCH[(self.data, self.training)]
             data_args[key] = value

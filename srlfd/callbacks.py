@@ -19,6 +19,7 @@ __all__ = [
     "DeadEncoderStop",
     "ExportEncoder",
     "QualityCurve",
+    "check_resume_matches",
     "export_checkpoint",
     "load_checkpoint_module",
     "load_checkpoint_module_and_step",
@@ -49,6 +50,11 @@ class ExportEncoder(L.Callback):
     ``overwrite`` is refused, so a collision never costs a training run. The best checkpoint is the one the
     trainer's ``ModelCheckpoint`` selected; without one the final weights are exported. Validation metrics on the
     card are re-measured on the exported weights. Only rank 0 writes.
+
+    A fit resumed from a checkpoint (``--ckpt_path last``) must be the same fit: the checkpoint's model and data
+    hyperparameters are compared with the run's (:func:`check_resume_matches`, a one-line error on any
+    difference). The card's ``fit_wall_s`` then counts every part of the fit (this callback's state travels in
+    the checkpoint) and ``resumed_at_steps`` says where it was resumed.
     """
 
     def __init__(
@@ -67,6 +73,8 @@ class ExportEncoder(L.Callback):
         self.config_yaml: str | None = None  # set by the CLI: the exact config that produced the run
         self.exported_path: Path | None = None
         self._t0: float | None = None
+        self._wall_before = 0.0  # seconds of fit before the checkpoint this run resumed from
+        self._resumed: list[int] = []  # global steps this fit was resumed at, oldest first
 
     def target(self, pl_module: Any) -> tuple[str, Path]:
         """``(name, folder)`` this callback exports to."""
@@ -90,6 +98,30 @@ class ExportEncoder(L.Callback):
                 f"(ExportEncoder(overwrite=True)), or keep both with {CLI_FLAGS['name']}"
             )
 
+    def fit_wall_s(self) -> float | None:
+        """Seconds of fit so far, the parts before a resume included (``None`` before ``fit`` starts)."""
+        return None if self._t0 is None else self._wall_before + time.perf_counter() - self._t0
+
+    def state_dict(self) -> dict[str, Any]:
+        wall = self.fit_wall_s()
+        return {
+            "fit_wall_s": wall if wall is not None else self._wall_before,
+            "resumed_at_steps": self._resumed,
+        }
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._wall_before = float(state_dict.get("fit_wall_s") or 0.0)
+        # on_load_checkpoint (called first) appended this resume's step
+        self._resumed = [*state_dict.get("resumed_at_steps", []), *self._resumed]
+
+    def on_load_checkpoint(
+        self, trainer: L.Trainer, pl_module: L.LightningModule, checkpoint: dict[str, Any]
+    ) -> None:
+        if self.skips(trainer):
+            return
+        check_resume_matches(checkpoint, pl_module, getattr(trainer, "datamodule", None))
+        self._resumed.append(int(checkpoint.get("global_step", 0)))
+
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()
         if not self.skips(trainer):
@@ -111,8 +143,10 @@ class ExportEncoder(L.Callback):
             "epochs": trainer.current_epoch,
             "global_step": trainer.global_step,
             "precision": str(trainer.precision),
-            "fit_wall_s": round(time.perf_counter() - self._t0, 1) if self._t0 else None,
+            "fit_wall_s": None if (wall := self.fit_wall_s()) is None else round(wall, 1),
         }
+        if self._resumed:
+            extra["resumed_at_steps"] = list(self._resumed)
         dm = getattr(trainer, "datamodule", None)
         metrics: dict[str, float] = {}
         if dm is not None and hasattr(dm, "val_dataloader"):
@@ -131,6 +165,51 @@ class ExportEncoder(L.Callback):
         note = shadow_note(self.exported_path)
         if note:
             print(note)
+
+
+#: hyperparameters that say how a fit runs, not what it fits: a resume may change them
+RUNTIME_HPARAMS = frozenset({"num_workers", "workers", "val_batch_size"})
+
+
+def _public(hparams: Any) -> dict[str, Any]:
+    """Hyperparameters that define the fit: without the bookkeeping keys LightningCLI adds (``_class_path``,
+    ``_instantiator``) and without :data:`RUNTIME_HPARAMS`."""
+    return {
+        str(k): v
+        for k, v in dict(hparams or {}).items()
+        if not str(k).startswith("_") and str(k) not in RUNTIME_HPARAMS
+    }
+
+
+def check_resume_matches(checkpoint: dict[str, Any], pl_module: Any, datamodule: Any = None) -> None:
+    """Refuse to resume a fit from a ``checkpoint`` written by another configuration.
+
+    ``--ckpt_path last`` picks up whatever ``last.ckpt`` the run folder holds; if it came from a fit with other
+    model or data hyperparameters (another learning rate, another dataset), continuing it would export a
+    mixture under this run's card. Raises :class:`~srlfd.errors.SrlfdError` naming the first differences.
+    """
+    pairs = [("model", checkpoint.get("hyper_parameters"), getattr(pl_module, "hparams", None))]
+    if datamodule is not None and "datamodule_hyper_parameters" in checkpoint:
+        pairs.append(
+            ("data", checkpoint["datamodule_hyper_parameters"], getattr(datamodule, "hparams", None))
+        )
+    diffs: list[str] = []
+    for part, saved, now in pairs:
+        if saved is None or now is None:
+            continue
+        old, new = _public(saved), _public(now)
+        diffs += [
+            f"{part}.{k} {old.get(k, '(unset)')!r} → {new.get(k, '(unset)')!r}"
+            for k in sorted(old.keys() | new.keys())
+            if old.get(k) != new.get(k)
+        ]
+    if diffs:
+        shown = "; ".join(diffs[:3]) + (f"; and {len(diffs) - 3} more" if len(diffs) > 3 else "")
+        raise SrlfdError(
+            f"cannot resume: the checkpoint was written by another configuration ({shown}); resume with the "
+            "same config, or start a new run (delete its last.ckpt, or log elsewhere with "
+            "--trainer.logger.init_args.version=NAME)"
+        )
 
 
 def shadow_note(card_path: Path) -> str | None:
@@ -252,7 +331,7 @@ class QualityCurve(L.Callback):
     """After every validation epoch, log representation quality (:mod:`srlfd.quality`) and wall time.
 
     Logs ``quality/{knn_mse, knn_probe_r2, linear_probe_r2}``, ``quality/knn_probe_r2_{target}`` and
-    ``time/wall_s`` (seconds since ``fit`` started) at the current step, so validation loss and quality can be
+    ``time/wall_s`` (seconds of fit so far, a resumed fit's earlier parts included) at the current step, so validation loss and quality can be
     plotted against wall time. Costs one encoding of ``max_fit + max_eval`` frame pairs per epoch; add it for
     recipe studies: ``srlfd fit --config … --trainer.callbacks+=srlfd.callbacks.QualityCurve``.
 
@@ -265,6 +344,13 @@ class QualityCurve(L.Callback):
         self.max_fit = max_fit
         self.max_eval = max_eval
         self._t0 = time.perf_counter()
+        self._wall_before = 0.0  # seconds of fit before the checkpoint a resumed run started from
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"wall_s": self._wall_before + time.perf_counter() - self._t0}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        self._wall_before = float(state_dict.get("wall_s") or 0.0)
 
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()
@@ -281,7 +367,7 @@ class QualityCurve(L.Callback):
         metrics.update(
             {f"quality/knn_probe_r2_{t}": float(v) for t, v in q["knn_probe_r2_per_target"].items()}
         )
-        metrics["time/wall_s"] = time.perf_counter() - self._t0
+        metrics["time/wall_s"] = self._wall_before + time.perf_counter() - self._t0
         for logger in trainer.loggers:
             logger.log_metrics(metrics, step=trainer.global_step)
 

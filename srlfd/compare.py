@@ -140,18 +140,34 @@ def read_scalars(run_path: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 
 
 def scalar_wall_times(run_path: Path, tag: str) -> dict[int, float]:
-    """Seconds from a run folder's first event to each write of ``tag``, by step (the latest write wins; ``{}``
-    without it): the wall time of runs that did not log one (a resumed run's includes the time it was stopped)."""
+    """Seconds of run from a run folder's first event to each write of ``tag``, by step (the latest write wins;
+    ``{}`` without it): the wall time of runs that did not log one.
+
+    Each process writes its own event file, so a run resumed from a checkpoint has one file per part; the time
+    between one part's last event and the next part's first (the run stopped) is not counted.
+    """
     from tensorboard.backend.event_processing import event_accumulator as ea
 
-    acc = ea.EventAccumulator(str(run_path), size_guidance={ea.SCALARS: 0})
-    acc.Reload()
-    if tag not in acc.Tags().get(ea.SCALARS, []):
-        return {}
-    t0 = acc.FirstEventTimestamp()
-    return {
-        int(ev.step): float(ev.wall_time - t0) for ev in sorted(acc.Scalars(tag), key=lambda e: e.wall_time)
-    }
+    parts = []
+    for f in sorted(run_path.glob(EVENT_GLOB)):
+        if not f.is_file():
+            continue
+        acc = ea.EventAccumulator(str(f), size_guidance={ea.SCALARS: 0})
+        acc.Reload()
+        try:
+            first = acc.FirstEventTimestamp()
+        except ValueError:  # an empty file: no event at all
+            continue
+        events = [ev for t in acc.Tags().get(ea.SCALARS, []) for ev in acc.Scalars(t)]
+        last = max((ev.wall_time for ev in events), default=first)
+        parts.append((first, last, acc.Scalars(tag) if tag in acc.Tags().get(ea.SCALARS, []) else []))
+    out: dict[int, float] = {}
+    before = 0.0  # seconds run by the earlier parts
+    for first, last, writes in sorted(parts, key=lambda p: p[0]):
+        for ev in sorted(writes, key=lambda e: e.wall_time):
+            out[int(ev.step)] = before + float(ev.wall_time - first)
+        before += float(last - first)
+    return out
 
 
 def find_run_dirs(rundir: Path) -> list[Path]:

@@ -41,6 +41,7 @@ __all__ = [
     "make_logger",
     "progress_enabled",
     "quiet_lightning",
+    "resume_args",
     "run_dir",
     "run_hparams",
     "sb3_logger",
@@ -271,6 +272,16 @@ def sb3_logger(
         if isinstance(fmt, TensorBoardOutputFormat):
             _write_hparams(fmt.writer, params, path.parent.name)
     return logger
+
+
+def resume_args(log_root: Path) -> list[str]:
+    """``["--ckpt_path=last"]`` when an ``srlfd fit`` logging below ``log_root`` left a ``last.ckpt`` there (it was
+    interrupted), else ``[]``: runners pass it so a rerun continues the fit instead of starting it again.
+
+    Lightning then picks the run's own ``last.ckpt``, and :class:`srlfd.callbacks.ExportEncoder` refuses one
+    written by another configuration.
+    """
+    return ["--ckpt_path=last"] if any(Path(log_root).rglob("checkpoints/last*.ckpt")) else []
 
 
 PROGRESS_ENV = "SRLFD_PROGRESS"

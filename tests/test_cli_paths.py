@@ -14,12 +14,13 @@ from pathlib import Path
 import lightning as L
 import pytest
 import torch
+from tiny_reacher import tiny_datamodule
 
 import srlfd.registry
 from srlfd.callbacks import ExportEncoder
 from srlfd.cli import main
 from srlfd.datamodules.ballistic import VAL_Y0, BallisticDataModule
-from srlfd.datamodules.reacher import ReacherDemoDataModule, synthetic_demos
+from srlfd.datamodules.reacher import synthetic_demos
 from srlfd.errors import SrlfdError
 from srlfd.models.recurrent import RecurrentSRLfD
 from srlfd.registry import load_encoder, registry_paths, user_registry
@@ -214,16 +215,7 @@ def test_export_of_reacher_fit_checkpoints(config: str, demos, tmp_path: Path) -
     if config.startswith("srlfd"):
         args.append("--model.init_args.tasks=2")
     cli = SrlfdCLI(args=args, run=False)
-    dm = ReacherDemoDataModule.from_arrays(
-        *demos,
-        dataset="synthetic/reacher-k2-train-v0",
-        tasks=2,
-        mode=cli.datamodule.mode,
-        batch_per_task=4,
-        image_batch_size=24,
-        val_batch_size=16,
-        steps_per_epoch=2,
-    )
+    dm = tiny_datamodule(demos, cli.datamodule.mode)
     cli.trainer.fit(cli.model, datamodule=dm)
     last = tmp_path / "last.ckpt"
     cli.trainer.save_checkpoint(last)

@@ -35,6 +35,11 @@ trainer:
       monitor: val/loss
       mode: min
       filename: best
+  - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+    init_args:
+      save_last: true
+      save_top_k: 0
+      every_n_train_steps: 50
   - class_path: srlfd.callbacks.ExportEncoder
     init_args:
       budget: zoo-v2

@@ -72,6 +72,7 @@ from srlfd.registry import (
     shipped_zoo,
     update_card,
 )
+from srlfd.runs import resume_args
 from srlfd.stats import bootstrap_diff, bootstrap_mean, iqm, verdict
 from srlfd.transfer.sac_config import RUN_PLACE_FIELDS, SacConfig, run_dir_for
 
@@ -258,6 +259,8 @@ def plan(
                 args.append(f"--data.init_args.dataset={train_dataset(budget, e)}")
             # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
             args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
+            # an interrupted fit left its last.ckpt: continue it instead of starting again
+            args += resume_args(runs / "pretrain" / e / f"{m}-s{s}") if skip is None else []
             fit_label[(m, e, s)] = name
             jobs.append(
                 Job(
