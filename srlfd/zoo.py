@@ -11,7 +11,8 @@ from typing import Any
 from srlfd._subcommands import print_table
 from srlfd.budgets import steps_tag
 
-#: quality / metric keys shown in the table, in order (absent ones print as "—")
+#: quality / metric keys shown in the table, in order (absent ones print as "—"; a column no listed card has is
+#: left out)
 TABLE_METRICS = (
     "val/tracking_error",
     "val/loss",
@@ -110,11 +111,20 @@ def _row(card: dict[str, Any]) -> list[str]:
     return [card["name"], card["method"], card["experiment"], str(card["state_dim"]), *cells]
 
 
+def table(cards: list[dict[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    """The header and rows of ``srlfd zoo list``: every :data:`TABLE_METRICS` column that at least one of
+    ``cards`` fills (a Reacher listing has no ballistic tracking error, and the reverse)."""
+    header = ["name", "method", "experiment", "state", *TABLE_METRICS]
+    rows = [_row(c) for c in cards]
+    keep = [i for i in range(len(header)) if i < 4 or any(r[i] != "—" for r in rows)]
+    return [header[i] for i in keep], [[r[i] for i in keep] for r in rows]
+
+
 def markdown_table(cards: list[dict[str, Any]]) -> str:
     """The cards as the README's zoo table (``srlfd zoo list --markdown``), one row per card, newline-terminated."""
-    header = ["name", "method", "experiment", "state", *TABLE_METRICS]
+    header, rows = table(cards)
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join(" --- " for _ in header) + "|"]
-    lines += ["| " + " | ".join(_row(c)) + " |" for c in cards]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
     return "\n".join(lines) + "\n"
 
 
@@ -191,8 +201,7 @@ def run(args: argparse.Namespace) -> int:
     if args.markdown:
         print(markdown_table(cards), end="")
         return 0
-    header = ["name", "method", "experiment", "state", *TABLE_METRICS]
-    rows = [_row(c) for c in cards]
+    header, rows = table(cards)
     if not rows:
         print("no encoders found (search path: $SRLFD_REGISTRY, ./checkpoints, the shipped zoo)")
         return 0

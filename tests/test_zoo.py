@@ -227,3 +227,17 @@ def test_ship_writes_cards_without_lookup_fields(tmp_path, monkeypatch):
     assert rr.ship_to_zoo(tmp_path / "reg") == ["x-reacher-s16"]
     card = json.loads((zoo / "x-reacher-s16.json").read_text())
     assert card["name"] == "x-reacher-s16" and not set(card) & set(LOOKUP_FIELDS)
+
+
+def test_zoo_list_leaves_out_columns_no_listed_card_has(capsys):
+    """A Reacher listing printed two columns of dashes (the ballistic tracker's error and Δx probe); now a column
+    is shown when one listed card fills it."""
+    from srlfd.cli import main
+
+    assert main(["zoo", "list", "srlfd-reacher-s*"]) == 0
+    header = capsys.readouterr().out.splitlines()[0].split()
+    assert "knn_mse" in header and "transfer" in header
+    assert "val/tracking_error" not in header and "probe_r2_dx" not in header
+    assert main(["zoo", "list", "srlfd-ballistic-*"]) == 0
+    header = capsys.readouterr().out.splitlines()[0].split()
+    assert "val/tracking_error" in header and "knn_mse" not in header
