@@ -143,8 +143,10 @@ def scalar_wall_times(run_path: Path, tag: str) -> dict[int, float]:
     """Seconds of run from a run folder's first event to each write of ``tag``, by step (the latest write wins;
     ``{}`` without it): the wall time of runs that did not log one.
 
-    Each process writes its own event file, so a run resumed from a checkpoint has one file per part; the time
-    between one part's last event and the next part's first (the run stopped) is not counted.
+    Each process writes its own event file. A run resumed from a checkpoint has one file per part: a part that
+    starts at step ``s`` continues from the earlier parts' last event before ``s``, so neither the time the run lay
+    stopped nor the steps it redid are counted; a part that starts again from the first step (a fresh run in the
+    same folder) replaces the earlier ones.
     """
     from tensorboard.backend.event_processing import event_accumulator as ea
 
@@ -158,16 +160,20 @@ def scalar_wall_times(run_path: Path, tag: str) -> dict[int, float]:
             first = acc.FirstEventTimestamp()
         except ValueError:  # an empty file: no event at all
             continue
-        events = [ev for t in acc.Tags().get(ea.SCALARS, []) for ev in acc.Scalars(t)]
-        last = max((ev.wall_time for ev in events), default=first)
-        parts.append((first, last, acc.Scalars(tag) if tag in acc.Tags().get(ea.SCALARS, []) else []))
-    out: dict[int, float] = {}
-    before = 0.0  # seconds run by the earlier parts
-    for first, last, writes in sorted(parts, key=lambda p: p[0]):
-        for ev in sorted(writes, key=lambda e: e.wall_time):
-            out[int(ev.step)] = before + float(ev.wall_time - first)
-        before += float(last - first)
-    return out
+        tags = acc.Tags().get(ea.SCALARS, [])
+        events = [
+            (int(ev.step), float(ev.wall_time - first), t == tag) for t in tags for ev in acc.Scalars(t)
+        ]
+        if events:
+            parts.append((first, sorted(events, key=lambda e: e[1])))
+    # (step, seconds of run, whether it is a write of tag) of every part so far
+    timeline: list[tuple[int, float, bool]] = []
+    for _, events in sorted(parts, key=lambda p: p[0]):
+        start = min(step for step, _, _ in events)
+        before = max((w for step, w, _ in timeline if step < start), default=0.0)
+        timeline = [e for e in timeline if e[0] < start]  # the steps this part redid
+        timeline += [(step, before + w, is_tag) for step, w, is_tag in events]
+    return {step: w for step, w, is_tag in sorted(timeline, key=lambda e: e[1]) if is_tag}
 
 
 def find_run_dirs(rundir: Path) -> list[Path]:

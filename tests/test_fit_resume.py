@@ -147,3 +147,23 @@ def test_wall_times_of_a_resumed_run_leave_out_the_stop(tmp_path):
     assert sorted(wall) == [1, 2, 3, 4]
     assert wall[2] - wall[1] >= 0.15 and wall[4] - wall[3] >= 0.15
     assert 0 <= wall[3] - wall[2] < 0.5  # not the 1.5 s stop
+
+
+def test_wall_times_of_a_run_started_again_in_its_folder_are_its_own(tmp_path):
+    """A fit killed before its first last.ckpt starts again from step 0 in the same folder: its curve's wall time
+    must not include the dead run's."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from srlfd.compare import scalar_wall_times
+
+    for steps in ((1, 2), (1, 2, 3)):
+        w = SummaryWriter(str(tmp_path))
+        for i, step in enumerate(steps):
+            if i:
+                time.sleep(0.2)
+            w.add_scalar("val/loss", 1.0 / step, step)
+        w.close()
+        time.sleep(1.0)
+    wall = scalar_wall_times(tmp_path, "val/loss")
+    assert sorted(wall) == [1, 2, 3]
+    assert wall[1] < 0.15 and 0.15 <= wall[2] < 0.6 and wall[3] - wall[2] >= 0.15
