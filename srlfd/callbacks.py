@@ -331,8 +331,8 @@ class QualityCurve(L.Callback):
     """After every validation epoch, log representation quality (:mod:`srlfd.quality`) and wall time.
 
     Logs ``quality/{knn_mse, knn_probe_r2, linear_probe_r2}``, ``quality/knn_probe_r2_{target}`` and
-    ``time/wall_s`` (seconds of fit so far, a resumed fit's earlier parts included) at the current step, so validation loss and quality can be
-    plotted against wall time. Costs one encoding of ``max_fit + max_eval`` frame pairs per epoch; add it for
+    ``time/wall_s`` (seconds of fit so far, a resumed fit's earlier parts included) at the current step, so
+    validation loss and quality can be plotted against wall time. Costs one encoding of ``max_fit + max_eval`` frame pairs per epoch; add it for
     recipe studies: ``srlfd fit --config … --trainer.callbacks+=srlfd.callbacks.QualityCurve``.
 
     Args:
