@@ -861,6 +861,23 @@ def test_an_interrupted_sac_run_resumes_from_its_last_evaluation(tmp_path, monke
     assert (folder / "progress-upto50.csv").is_file() and (folder / "progress.csv").is_file()
 
 
+def test_a_resumed_run_killed_before_its_next_evaluation_resumes_again(tmp_path, monkeypatch, capsys):
+    """Bug: the resumed run's summary dropped the checkpoint until its next evaluation, so a second interruption
+    in between (a raw-pixels evaluation is ~20 min away) started the run over from step 0."""
+    cfg = _resume_cfg(tmp_path)
+    folder = sac.run_dir_for(cfg)
+    for stop in (75, 90):  # the second stop comes before the evaluation at 100
+        with monkeypatch.context() as m:
+            _interrupt_at(m, stop)
+            with pytest.raises(KeyboardInterrupt):
+                sac.train(cfg)
+    assert json.loads((folder / "summary.json").read_text())["checkpoint"] == {"timesteps": 50, "buffer": 49}
+    summary = sac.train(cfg)
+    assert capsys.readouterr().err.count("resuming the interrupted run at step 50 of 120") == 2
+    assert summary["resumed_from"] == [50, 50] and summary["timesteps_done"] == 120
+    assert [e["timesteps"] for e in summary["eval"]] == [50, 100, 120]
+
+
 def test_a_run_is_not_resumed_with_other_settings_or_with_no_resume(tmp_path, monkeypatch, capsys):
     cfg = _resume_cfg(tmp_path)
     folder = sac.run_dir_for(cfg)

@@ -348,6 +348,8 @@ def train(cfg: SacConfig) -> dict[str, Any]:
         "eval": [],
         "resumed_from": [*(prev.get("resumed_from") or []), start_steps] if prev else [],
     }
+    if prev:  # its files stay on disk until the next evaluation: a resume killed before then resumes again
+        summary["checkpoint"] = prev["checkpoint"]
 
     def write(history: list[dict[str, float]], status: str = "running") -> None:
         wall = time.perf_counter() - t0
