@@ -128,21 +128,26 @@ def test_runners_resume_only_an_interrupted_fit(tmp_path, monkeypatch):
     assert all("--ckpt_path=last" not in f.argv for label, f in again.items() if label != j.label)
 
 
-def test_wall_times_of_a_resumed_run_leave_out_the_stop(tmp_path):
-    """A run without ``time/wall_s`` gets its wall time from the event files; a resumed run has one file per
-    part, and the time it lay stopped between them is not fit time."""
+def _write_parts(folder: Path, parts: tuple[tuple[int, ...], ...], stop: float) -> None:
+    """One event file per part (a process each), ``val/loss`` at its steps 0.2 s apart, ``stop`` s between parts."""
     from torch.utils.tensorboard import SummaryWriter
 
-    from srlfd.compare import scalar_wall_times
-
-    for steps in ((1, 2), (3, 4)):  # two parts: the run stopped after step 2, resumed for steps 3 and 4
-        w = SummaryWriter(str(tmp_path))
+    for steps in parts:
+        w = SummaryWriter(str(folder))
         for i, step in enumerate(steps):
             if i:
                 time.sleep(0.2)
             w.add_scalar("val/loss", 1.0 / step, step)
         w.close()
-        time.sleep(1.5)  # stopped
+        time.sleep(stop)
+
+
+def test_wall_times_of_a_resumed_run_leave_out_the_stop(tmp_path):
+    """A run without ``time/wall_s`` gets its wall time from the event files; a resumed run has one file per
+    part, and the time it lay stopped between them is not fit time."""
+    from srlfd.compare import scalar_wall_times
+
+    _write_parts(tmp_path, ((1, 2), (3, 4)), stop=1.5)  # stopped after step 2, resumed for steps 3 and 4
     wall = scalar_wall_times(tmp_path, "val/loss")
     assert sorted(wall) == [1, 2, 3, 4]
     assert wall[2] - wall[1] >= 0.15 and wall[4] - wall[3] >= 0.15
@@ -152,18 +157,9 @@ def test_wall_times_of_a_resumed_run_leave_out_the_stop(tmp_path):
 def test_wall_times_of_a_run_started_again_in_its_folder_are_its_own(tmp_path):
     """A fit killed before its first last.ckpt starts again from step 0 in the same folder: its curve's wall time
     must not include the dead run's."""
-    from torch.utils.tensorboard import SummaryWriter
-
     from srlfd.compare import scalar_wall_times
 
-    for steps in ((1, 2), (1, 2, 3)):
-        w = SummaryWriter(str(tmp_path))
-        for i, step in enumerate(steps):
-            if i:
-                time.sleep(0.2)
-            w.add_scalar("val/loss", 1.0 / step, step)
-        w.close()
-        time.sleep(1.0)
+    _write_parts(tmp_path, ((1, 2), (1, 2, 3)), stop=1.0)
     wall = scalar_wall_times(tmp_path, "val/loss")
     assert sorted(wall) == [1, 2, 3]
     assert wall[1] < 0.15 and 0.15 <= wall[2] < 0.6 and wall[3] - wall[2] >= 0.15
