@@ -68,12 +68,14 @@ STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 
 
 class Recipe(NamedTuple):
-    """One ``--recipe``: what it is, the ``srlfd fit`` overrides it adds to the zoo config, and the training
-    demonstrations' paths per task (the paper's 238 unless the recipe changes the data)."""
+    """One ``--recipe``: what it is, the ``srlfd fit`` overrides it adds to the zoo config, the training
+    demonstrations' paths per task (the paper's 238 unless the recipe changes the data), and the methods whose
+    config takes its overrides (every method unless it names some: ``beta`` is the VAE's alone)."""
 
     about: str
     overrides: tuple[str, ...]
     train_paths: int = PAPER_PATHS[0]
+    methods: tuple[str, ...] = ()
 
 
 RECIPES: dict[str, Recipe] = {
@@ -139,6 +141,17 @@ RECIPES: dict[str, Recipe] = {
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",
         (),
         train_paths=2 * PAPER_PATHS[0],
+    ),
+    "beta0.1": Recipe(
+        "the VAE's zoo config with the KL term weighted 0.1 instead of 1 (a β-VAE with β < 1): at β = 1 the "
+        "fitted posterior carries ~3 nats per frame, too few to place the elbow, and a smaller β lets it carry more",
+        ("--model.init_args.beta=0.1",),
+        methods=("vae",),
+    ),
+    "beta0.01": Recipe(
+        "beta0.1 with the KL term weighted 0.01: nearer the plain autoencoder, which the zoo also ships",
+        ("--model.init_args.beta=0.01",),
+        methods=("vae",),
     ),
 }
 """``--recipe`` name → :class:`Recipe`."""
@@ -372,6 +385,11 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         raise SystemExit(f"unknown recipe {s.recipe!r}: use one of {', '.join(RECIPES)}")
     if s.method not in METHODS:
         raise SystemExit(f"unknown method {s.method!r}: a study fits one of {', '.join(METHODS)}")
+    if (only := RECIPES[s.recipe].methods) and s.method not in only:
+        raise SystemExit(
+            f"--recipe {s.recipe} is for --method {' or '.join(only)} only (it overrides what {s.method}'s "
+            "config does not have)"
+        )
     registry = s.registry(out)
     if s.result.is_file():  # committed: nothing to do but fill in a spread measured after it was written
         result = json.loads(s.result.read_text())

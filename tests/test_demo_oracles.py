@@ -75,6 +75,35 @@ def test_a_recipe_adds_its_fit_overrides_and_gets_its_own_files(tmp_path, monkey
         demo_oracles.study(Study("reacher", "analytic", 48, 1000, "swa"), tmp_path / "runs")
 
 
+@pytest.mark.parametrize(
+    "recipe, method",
+    [(r, m) for r, v in demo_oracles.RECIPES.items() for m in (v.methods or ("srlfd",))],
+)
+def test_every_recipe_parses_on_the_config_it_is_for(recipe, method):
+    """Each recipe's overrides, laid over the zoo config of a method it is for, are arguments that config takes
+    (a typo in a recipe would otherwise only show up an hour into a study)."""
+    from srlfd.lightning_cli import SrlfdCLI
+
+    name = demo_oracles._zoo_name(method, "reacher", 16)
+    config = ROOT / "configs" / "reacher" / f"{name}.yaml"
+    cli = SrlfdCLI(args=["--config", str(config), *demo_oracles.RECIPES[recipe].overrides], run=False)
+    for override in demo_oracles.RECIPES[recipe].overrides:
+        key, value = override.removeprefix("--").split("=", 1)
+        if key.startswith("model.init_args."):
+            got = cli.model.hparams[key.removeprefix("model.init_args.")]
+            assert got == (value if isinstance(got, str) else type(got)(value))
+
+
+def test_a_vae_recipe_sets_beta_and_is_refused_for_other_methods(tmp_path, monkeypatch):
+    """``--method vae --recipe beta0.1`` fits the VAE's config with β = 0.1; ``--recipe beta0.1`` on SRLfD (whose
+    config has no β) stops with one line before anything runs."""
+    fit, env = _fit_call(monkeypatch, tmp_path, Study("reacher", "analytic", 16, 1000, "beta0.1", "vae"))
+    assert "--model.init_args.beta=0.1" in fit and "configs/reacher/vae-reacher-s16.yaml" in fit
+    assert env["SRLFD_REGISTRY"].endswith("registry-reacher-s16-1000-vae-beta0.1")
+    with pytest.raises(SystemExit, match="--recipe beta0.1 is for --method vae only"):
+        demo_oracles.study(Study("reacher", "analytic", 16, 1000, "beta0.1"), tmp_path / "runs")
+
+
 def test_a_study_started_twice_fits_once(tmp_path, monkeypatch):
     """The same study in two terminals: while the first one's fit runs (its claim held), the second stops with one
     line instead of fitting into the same folders; the claim is gone once the first fit ends."""
