@@ -267,6 +267,31 @@ def test_fit_curves_of_a_run_without_a_logged_wall_time_get_it_from_the_events(t
     assert walls == pytest.approx([60.0, 120.0], abs=5.0)
 
 
+def test_fit_curves_keep_the_terms_of_the_validation_loss(tmp_path):
+    """A VAE's validation loss is its reconstruction error plus β times its KL term; the curve file kept only the
+    sum, so how many nats the posterior carried over the fit was lost with the run folder. The per-head losses of
+    SRLfD stay out (K columns of little use)."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from srlfd.reproduce.reacher import write_fit_curves
+
+    run = tmp_path / "vae-s16" / "seed0"
+    w = SummaryWriter(str(run))
+    for step, (recon, kl) in [(249, (22.6, 0.4)), (499, (18.3, 6.8))]:
+        w.add_scalar("val/recon", recon, step)
+        w.add_scalar("val/kl", kl, step)
+        w.add_scalar("val/loss", recon + 0.1 * kl, step)
+        w.add_scalar("val/loss_head3", 1.0, step)
+    w.close()
+    assert write_fit_curves(run, tmp_path / "pretrain.csv")
+    rows = (tmp_path / "pretrain.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    assert {"val/recon", "val/kl", "val/loss", "time/wall_s"} <= set(header)
+    assert not any("head" in h for h in header)
+    last = dict(zip(header, rows[-1].split(","), strict=True))
+    assert (int(last["step"]), float(last["val/kl"])) == (499, pytest.approx(6.8))
+
+
 def test_pretraining_figure_draws_each_fit_in_one_colour_and_names_every_fit(tmp_path, monkeypatch):
     """Each panel restarted matplotlib's colour cycle and only the last panel had a legend, so a fit without
     read-outs had no name and the read-out panels' colours meant other fits than the loss panel's."""

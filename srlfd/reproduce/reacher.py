@@ -454,14 +454,14 @@ def _save_fit_curves(job: Job, runs: Path) -> None:
 
 
 def write_fit_curves(run_dir: Path, dest: Path) -> bool:
-    """The TensorBoard scalars of the fit logged in ``run_dir`` (validation loss, quality, wall time per
-    epoch; not the per-head losses) as a small CSV at ``dest``, one row per logged step. ``False`` (and nothing
-    written) when the run logged no ``val/loss``."""
+    """The TensorBoard scalars of the fit logged in ``run_dir`` (validation loss and its terms, such as the
+    VAE's ``val/recon`` and ``val/kl``; quality; wall time per epoch; not the per-head losses) as a small CSV at
+    ``dest``, one row per logged step. ``False`` (and nothing written) when the run logged no ``val/loss``."""
     scalars = read_scalars(run_dir)
     if "time/wall_s" not in scalars and "val/loss" in scalars:  # a fit without the QualityCurve callback
         wall = scalar_wall_times(run_dir, "val/loss")
         scalars["time/wall_s"] = (np.array(list(wall), dtype=np.int64), np.array(list(wall.values())))
-    keep = sorted(t for t in scalars if t.startswith(("val/loss", "quality/", "time/")) and "head" not in t)
+    keep = sorted(t for t in scalars if t.startswith(("val/", "quality/", "time/")) and "head" not in t)
     if "val/loss" not in keep:
         return False
     steps = sorted({int(s) for t in keep for s in scalars[t][0]})
