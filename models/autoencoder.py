@@ -159,8 +159,8 @@ class VAE(AutoEncoder):
     The exported encoder is φ itself (a plain :class:`ConvEncoder`): the posterior MEAN, deterministic.
 
     Args:
-        beta: weight of the KL term, in nats per frame (1 = the VAE of Kingma & Welling, the zoo's; > 1 = β-VAE;
-            < 1 lets the posterior carry more: on the Reacher frames β = 1 keeps ~3.4 nats, β = 0.1 ~15).
+        beta: weight of the KL term, dimensionless (1 = the VAE of Kingma & Welling, the zoo's; > 1 = β-VAE; < 1
+            lets the posterior carry more: on the Reacher frames β = 1 keeps ~3.4 nats per frame, β = 0.1 9–15).
         (others as :class:`AutoEncoder`)
     """
 
