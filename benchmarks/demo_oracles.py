@@ -42,7 +42,7 @@ import numpy as np
 
 from srlfd import claims
 from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
-from srlfd.demos import PAPER_PATHS, dataset_id
+from srlfd.demos import PAPER_PATHS, PAPER_TASKS, dataset_id
 from srlfd.registry import card_text
 from srlfd.reproduce.reacher import (
     MIN_SEEDS_FOR_INTERVALS,
@@ -69,13 +69,15 @@ STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 
 class Recipe(NamedTuple):
     """One ``--recipe``: what it is, the ``srlfd fit`` overrides it adds to the zoo config, the training
-    demonstrations' paths per task (the paper's 238 unless the recipe changes the data), and the methods whose
-    config takes its overrides (every method unless it names some: ``beta`` is the VAE's alone)."""
+    demonstrations' paths per task (the paper's 238 unless the recipe changes the data), the number of tasks K
+    (goals, the paper's 16 unless the recipe changes them) and the methods whose config takes its overrides (every
+    method unless it names some: ``beta`` is the VAE's alone)."""
 
     about: str
     overrides: tuple[str, ...]
     train_paths: int = PAPER_PATHS[0]
     methods: tuple[str, ...] = ()
+    tasks: int = PAPER_TASKS
 
 
 RECIPES: dict[str, Recipe] = {
@@ -141,6 +143,19 @@ RECIPES: dict[str, Recipe] = {
         "zoo's 238 plus 238 more of the same oracle and goals, from other starts; the validation split unchanged)",
         (),
         train_paths=2 * PAPER_PATHS[0],
+    ),
+    "tasks32": Recipe(
+        "SRLfD's zoo config on 32 tasks (goals) instead of the paper's 16, 238 paths each, with 32 instead of 64 "
+        "transitions per task per step (the same 1 024 per step, the paper's rule that a step's batch does not "
+        "grow with K): the bang-bang oracle needs the velocity near each goal's switching surface, and twice "
+        "the goals put twice as many of them in the arm's space",
+        (
+            f"--model.init_args.tasks={2 * PAPER_TASKS}",
+            f"--data.init_args.tasks={2 * PAPER_TASKS}",
+            "--data.init_args.batch_per_task=32",
+        ),
+        methods=("srlfd",),
+        tasks=2 * PAPER_TASKS,
     ),
     "beta0.1": Recipe(
         "the VAE's zoo config with the KL term weighted 0.1 instead of 1 (a β-VAE with β < 1): at β = 1 the "
@@ -285,10 +300,12 @@ def common_dataset(experiment: str) -> str:
     return own_dataset(experiment, "analytic")
 
 
-def own_dataset(experiment: str, oracle: str, train_paths: int = PAPER_PATHS[0]) -> str:
-    """The training id of ``oracle``'s demonstrations with ``train_paths`` paths per task (the paper's 238 and
-    the analytic oracle: the common one)."""
-    return dataset_id(experiment, 16, "train", train_paths, PAPER_PATHS[1], oracle)
+def own_dataset(
+    experiment: str, oracle: str, train_paths: int = PAPER_PATHS[0], tasks: int = PAPER_TASKS
+) -> str:
+    """The training id of ``oracle``'s demonstrations of ``tasks`` goals with ``train_paths`` paths per task (the
+    paper's 16 × 238 and the analytic oracle: the common one)."""
+    return dataset_id(experiment, tasks, "train", train_paths, PAPER_PATHS[1], oracle)
 
 
 def _env(**extra: str) -> dict[str, str]:
@@ -398,11 +415,12 @@ def study(s: Study, out: Path) -> dict[str, Any]:
             s.result.write_text(json.dumps(result, indent=2) + "\n")
         keep_encoder(s, out)  # results from before the copy
         return result
-    train_paths = RECIPES[s.recipe].train_paths
-    dataset = own_dataset(s.experiment, s.oracle, train_paths)
+    train_paths, tasks = RECIPES[s.recipe].train_paths, RECIPES[s.recipe].tasks
+    dataset = own_dataset(s.experiment, s.oracle, train_paths, tasks)
     _run(
         [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", s.experiment, "--oracle", s.oracle,
-         "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]), "--no-progress"],
+         "--tasks", str(tasks), "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]),
+         "--no-progress"],
         _env(),
     )  # fmt: skip
     if not (registry / f"{s.name}.json").is_file():

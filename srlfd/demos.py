@@ -57,6 +57,7 @@ __all__ = [
     "dataset_info",
     "SPLITS",
     "PAPER_PATHS",
+    "PAPER_TASKS",
     "parse_dataset_id",
     "minari_root",
     "oracle_slug",
@@ -71,6 +72,8 @@ NAMESPACE = "srlfd"
 EXPERIMENTS = ("reacher", "reacher-noisy")
 #: paths per task (train, val) of the paper's datasets, the only sizes stored under the plain ids
 PAPER_PATHS = (238, 60)
+#: tasks K (goals) of the paper's datasets
+PAPER_TASKS = 16
 _ID_RE = re.compile(
     r"srlfd/(?P<experiment>reacher(?:-noisy)?)-k(?P<tasks>[0-9]+)"
     r"(?:-p(?P<train>[0-9]+)v(?P<val>[0-9]+))?(?:-(?P<oracle>(?!p[0-9])[A-Za-z][A-Za-z0-9_]*))?-(?P<split>train|val)-v0"
@@ -254,7 +257,7 @@ def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
 
 def demo_command(
     experiment: str = "reacher",
-    tasks: int = 16,
+    tasks: int = PAPER_TASKS,
     train_paths: int = 238,
     val_paths: int = 60,
     oracle: str = "analytic",

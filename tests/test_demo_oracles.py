@@ -130,8 +130,8 @@ def test_a_study_started_twice_fits_once(tmp_path, monkeypatch):
 
 def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monkeypatch):
     """``--recipe paths2x``: the demonstrations are generated with twice the paper's training paths per task and
-    the validation split unchanged, the fit reads that dataset (its validation split is the zoo's), and the zoo
-    recipe keeps the paper's 238 + 60."""
+    the validation split unchanged, the fit reads that dataset (its validation split is the zoo's); ``--recipe
+    tasks32`` generates 32 tasks and fits 32 heads on them; the zoo recipe keeps the paper's 16 × (238 + 60)."""
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
     calls: list[list[str]] = []
 
@@ -144,16 +144,24 @@ def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monke
             raise Stop
 
     monkeypatch.setattr(demo_oracles, "_run", fake_run)
-    for recipe, paths, dataset in (
-        ("paths2x", 476, "srlfd/reacher-k16-p476v60-train-v0"),
-        ("zoo", 238, "srlfd/reacher-k16-train-v0"),
+    for recipe, tasks, paths, dataset in (
+        ("paths2x", 16, 476, "srlfd/reacher-k16-p476v60-train-v0"),
+        ("tasks32", 32, 238, "srlfd/reacher-k32-train-v0"),
+        ("zoo", 16, 238, "srlfd/reacher-k16-train-v0"),
     ):
         calls.clear()
         with pytest.raises(Stop):
             demo_oracles.study(Study("reacher", "analytic", 48, 1000, recipe), tmp_path / "runs")
         demos, fit = calls
-        assert demos[demos.index("--train-paths") + 1 :][:3] == [str(paths), "--val-paths", "60"]
+        assert demos[demos.index("--tasks") + 1 :][:5] == [
+            str(tasks),
+            "--train-paths",
+            str(paths),
+            "--val-paths",
+            "60",
+        ]
         assert f"--data.init_args.dataset={dataset}" in fit
+        assert (f"--model.init_args.tasks={tasks}" in fit) == (tasks != 16)
     assert (
         demo_oracles.own_dataset("reacher-noisy", "analytic", 476)
         == "srlfd/reacher-noisy-k16-p476v60-train-v0"

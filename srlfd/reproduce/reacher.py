@@ -59,7 +59,7 @@ from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, steps_tag
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
 from srlfd.compare import read_scalars, scalar_wall_times
-from srlfd.demos import dataset_id, oracle_slug
+from srlfd.demos import PAPER_TASKS, dataset_id, oracle_slug
 from srlfd.errors import RegistryError, SrlfdError
 from srlfd.models.registry import method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
@@ -204,7 +204,7 @@ def oracle_log_name(budget: Budget) -> str:
 
 def train_dataset(budget: Budget, experiment: str) -> str:
     """The demonstration dataset the budget's encoders of ``experiment`` are fitted on (its training id)."""
-    return dataset_id(experiment, 16, "train", *budget.demo_paths, oracle=budget.oracle)
+    return dataset_id(experiment, PAPER_TASKS, "train", *budget.demo_paths, oracle=budget.oracle)
 
 
 def _fit_skip(name: str, registry: Path, own_demos: bool = False) -> str | None:
