@@ -144,6 +144,11 @@ RECIPES: dict[str, Recipe] = {
         (),
         train_paths=2 * PAPER_PATHS[0],
     ),
+    "fp32": Recipe(
+        "the zoo config in full float32 instead of bf16 autocast where the CPU runs bf16 natively: the state's "
+        "velocity is the small difference of two frames' codes, and bf16 keeps ~3 significant digits of each",
+        ("--trainer.precision=32-true",),
+    ),
     "tasks32": Recipe(
         "SRLfD's zoo config on 32 tasks (goals) instead of the paper's 16, 238 paths each, with 32 instead of 64 "
         "transitions per task per step (the same 1 024 per step, the paper's rule that a step's batch does not "
