@@ -258,8 +258,8 @@ def check_dataset_metadata(did: str, metadata: dict[str, Any] | None) -> None:
 def demo_command(
     experiment: str = "reacher",
     tasks: int = PAPER_TASKS,
-    train_paths: int = 238,
-    val_paths: int = 60,
+    train_paths: int = PAPER_PATHS[0],
+    val_paths: int = PAPER_PATHS[1],
     oracle: str = "analytic",
     workers: int = 1,
     seed: int = 0,
