@@ -70,14 +70,16 @@ STEPS_PER_EPOCH = 250  # the zoo configs' data.steps_per_epoch
 class Recipe(NamedTuple):
     """One ``--recipe``: what it is, the ``srlfd fit`` overrides it adds to the zoo config, the training
     demonstrations' paths per task (the paper's 238 unless the recipe changes the data), the number of tasks K
-    (goals, the paper's 16 unless the recipe changes them) and the methods whose config takes its overrides (every
-    method unless it names some: ``beta`` is the VAE's alone)."""
+    (goals, the paper's 16 unless the recipe changes them), the methods whose config takes its overrides (every
+    method unless it names some: ``beta`` is the VAE's alone) and the oracles of more demonstrations of the same
+    goals whose tasks follow the study oracle's (``data.extra_datasets``; their heads come after its heads)."""
 
     about: str
     overrides: tuple[str, ...]
     train_paths: int = PAPER_PATHS[0]
     methods: tuple[str, ...] = ()
     tasks: int = PAPER_TASKS
+    extra_oracles: tuple[str, ...] = ()
 
 
 RECIPES: dict[str, Recipe] = {
@@ -161,6 +163,19 @@ RECIPES: dict[str, Recipe] = {
         ),
         methods=("srlfd",),
         tasks=2 * PAPER_TASKS,
+    ),
+    "mixsac": Recipe(
+        "SRLfD's zoo config on the study oracle's demonstrations of the paper's 16 goals plus the SAC oracle's of "
+        "the same goals, 32 heads (the SAC ones 16–31), 32 transitions per task per step (the same 1 024 per step "
+        "as tasks32): the SAC oracle's unsaturated actions make φ keep the speed, the analytic oracle's keep the "
+        "frames and the state the zoo's SAC transfers best from",
+        (
+            f"--model.init_args.tasks={2 * PAPER_TASKS}",
+            f"--data.init_args.tasks={2 * PAPER_TASKS}",
+            "--data.init_args.batch_per_task=32",
+        ),
+        methods=("srlfd",),
+        extra_oracles=("sac",),
     ),
     "beta0.1": Recipe(
         "the VAE's zoo config with the KL term weighted 0.1 instead of 1 (a β-VAE with β < 1): at β = 1 the "
@@ -420,14 +435,20 @@ def study(s: Study, out: Path) -> dict[str, Any]:
             s.result.write_text(json.dumps(result, indent=2) + "\n")
         keep_encoder(s, out)  # results from before the copy
         return result
-    train_paths, tasks = RECIPES[s.recipe].train_paths, RECIPES[s.recipe].tasks
+    recipe = RECIPES[s.recipe]
+    train_paths, tasks = recipe.train_paths, recipe.tasks
     dataset = own_dataset(s.experiment, s.oracle, train_paths, tasks)
-    _run(
-        [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", s.experiment, "--oracle", s.oracle,
-         "--tasks", str(tasks), "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]),
-         "--no-progress"],
-        _env(),
-    )  # fmt: skip
+    extra = [own_dataset(s.experiment, o, train_paths, tasks) for o in recipe.extra_oracles]
+    for oracle in (s.oracle, *recipe.extra_oracles):
+        _run(
+            [sys.executable, "-m", "srlfd.cli", "demos", "reacher", "--experiment", s.experiment, "--oracle",
+             oracle, "--tasks", str(tasks), "--train-paths", str(train_paths), "--val-paths", str(PAPER_PATHS[1]),
+             "--no-progress"],
+            _env(),
+        )  # fmt: skip
+    data_args = [f"--data.init_args.dataset={dataset}"] + (
+        [f"--data.init_args.extra_datasets={json.dumps(extra)}"] if extra else []
+    )
     if not (registry / f"{s.name}.json").is_file():
         lock = s.folder(out) / f"pretrain-{s.tag}.claim"  # the same study started twice fits once
         if (holder := claims.claim(lock)) is not None:
@@ -438,8 +459,8 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         try:
             _run(
                 [sys.executable, "-m", "srlfd.cli", "fit", "--config", f"configs/reacher/{s.name}.yaml",
-                 f"--data.init_args.dataset={dataset}", f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
-                 f"--trainer.logger.init_args.save_dir={logs}", *RECIPES[s.recipe].overrides,
+                 *data_args, f"--trainer.max_epochs={s.steps // STEPS_PER_EPOCH}",
+                 f"--trainer.logger.init_args.save_dir={logs}", *recipe.overrides,
                  *resume_args(logs)],  # an interrupted fit continues from its last.ckpt
                 _env(SRLFD_REGISTRY=str(registry)),
             )  # fmt: skip
@@ -461,6 +482,7 @@ def study(s: Study, out: Path) -> dict[str, Any]:
         "common_quality": representation_quality(encoder, *common),
         SPREAD: _spread_on(encoder, common[1]),
         "own_dataset": dataset,
+        **({"extra_datasets": extra} if extra else {}),
         "pca_own_dataset_quality": _pca_on_own_frames(s.experiment, s.oracle, s.state_dim, dataset),
         "command": s.command,
     }

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from srlfd.demos import DemoArrays, check_dataset_metadata, id_command
+from srlfd.demos import DemoArrays, check_dataset_metadata, concat_demos, id_command
 from srlfd.errors import SrlfdError
 
 __all__ = [
@@ -298,7 +298,11 @@ class ReacherDemoDataModule(L.LightningDataModule):
             oracles than the analytic one: ``srlfd/{experiment}-k{K}-{oracle}-train-v0``, e.g. ``-sac-``). The
             datasets' metadata (experiment, tasks, split, paths per task, oracle) must be what the id promises.
         val_dataset: validation dataset id; default: ``dataset`` with ``-train-`` replaced by ``-val-``.
-        tasks: K, the number of oracles / heads; must match the dataset.
+        extra_datasets: more training dataset ids whose tasks follow ``dataset``'s, in order (each one's
+            validation split is its id with ``-train-`` replaced by ``-val-``): e.g. ``dataset`` the analytic
+            oracle's 16 goals and ``[srlfd/reacher-k16-sac-train-v0]`` the SAC oracle's, 32 heads in all, the SAC
+            ones 16–31. Default: none (the paper: one dataset).
+        tasks: K, the number of oracles / heads; must match the dataset (with ``extra_datasets``, their sum).
         batch_per_task: transitions per head in every pairs-mode step (paper: 64).
         mode: ``"pairs"`` (SRLfD, ``(o_{t-1}, o_t, a_t, k)``) or ``"images"`` (AE, VAE, PCA: frames only).
         steps_per_epoch: optimisation steps per epoch. Pairs mode: required length of an epoch (default 1000);
@@ -316,6 +320,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
         self,
         dataset: str = "srlfd/reacher-k16-train-v0",
         val_dataset: str | None = None,
+        extra_datasets: Sequence[str] = (),
         tasks: int = 16,
         batch_per_task: int = 64,
         mode: str = "pairs",
@@ -345,6 +350,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
         self.save_hyperparameters()
         self.dataset_id = dataset
         self.val_dataset_id = val_dataset or val_dataset_id(dataset)
+        self.extra_datasets = tuple(extra_datasets)
         self.tasks = tasks
         self.batch_per_task = batch_per_task
         self.mode = mode
@@ -361,12 +367,25 @@ class ReacherDemoDataModule(L.LightningDataModule):
 
     @classmethod
     def from_arrays(
-        cls, train: DemoArrays, val: DemoArrays, dataset: str = "arrays/reacher-train", **kwargs: Any
+        cls,
+        train: DemoArrays,
+        val: DemoArrays,
+        dataset: str = "arrays/reacher-train",
+        extra: Sequence[tuple[DemoArrays, DemoArrays]] = (),
+        **kwargs: Any,
     ) -> ReacherDemoDataModule:
         """Build from in-memory :class:`~srlfd.demos.DemoArrays` (tests, notebooks, :func:`synthetic_demos`);
-        ``dataset`` is only the id put on the card."""
-        dm = cls(dataset=dataset, val_dataset=kwargs.pop("val_dataset", dataset + "-val"), **kwargs)
-        dm._arrays = {"train": train, "val": val}
+        ``dataset`` is only the id put on the card; ``extra`` are more ``(train, val)`` pairs whose tasks follow
+        (as ``extra_datasets``, under the ids ``arrays/extra<i>-train-v0``)."""
+        dm = cls(
+            dataset=dataset,
+            val_dataset=kwargs.pop("val_dataset", dataset + "-val"),
+            extra_datasets=[f"arrays/extra{i}-train-v0" for i in range(len(extra))],
+            **kwargs,
+        )
+        dm._arrays = {dm.dataset_id: train, dm.val_dataset_id: val}
+        for i, (tr, va) in enumerate(extra):
+            dm._arrays |= {f"arrays/extra{i}-train-v0": tr, f"arrays/extra{i}-val-v0": va}
         return dm
 
     # --- loading ------------------------------------------------------------------------------------------------
@@ -396,24 +415,46 @@ class ReacherDemoDataModule(L.LightningDataModule):
                 f"{name} holds images of shape {shape} but the config expects {self.image_shape}; "
                 "set data.image_shape (and the model's obs_shape) to match, or regenerate the dataset"
             )
-        meta_tasks = (getattr(arrays, "metadata", None) or {}).get("tasks")
-        if meta_tasks is not None and int(meta_tasks) != self.tasks:
+
+    def _check_tasks(self, parts: Sequence[Any], names: Sequence[str]) -> None:
+        """Refuse datasets whose task count (from their metadata) is not the config's ``tasks``."""
+        found: list[Any] = [(getattr(a, "metadata", None) or {}).get("tasks") for a in parts]
+        if any(t is None for t in found):
+            return  # in-memory arrays without metadata: _Split checks the task ids themselves
+        declared = [int(t) for t in found]
+        total = sum(declared)
+        if total == self.tasks:
+            return
+        if len(parts) == 1:
             raise SrlfdError(
-                f"{name} was generated with {meta_tasks} tasks but the config says tasks={self.tasks}; "
+                f"{names[0]} was generated with {total} tasks but the config says tasks={self.tasks}; "
                 "set data.tasks and model.tasks to match"
             )
+        held = " + ".join(f"{t} ({n})" for t, n in zip(declared, names, strict=True))
+        raise SrlfdError(
+            f"the datasets hold {held} = {total} tasks but the config says tasks={self.tasks}; "
+            f"set data.tasks and model.tasks to {total}"
+        )
 
     def setup(self, stage: str | None = None) -> None:
         if stage == "test":
             raise SrlfdError(NO_TEST_SPLIT)
         if self.train_split is not None:
             return  # loaded once, kept for every later fit/validate/test call
-        ids = {"train": self.dataset_id, "val": self.val_dataset_id}
-        arrays = {split: self._arrays.get(split) or self._load(ids[split]) for split in ("train", "val")}
-        for split in ("train", "val"):
-            self._check(arrays[split], ids[split])
-        self.train_split = _Split.from_arrays(arrays["train"], self.tasks, ids["train"])
-        self.val_split = _Split.from_arrays(arrays["val"], self.tasks, ids["val"])
+        ids = {
+            "train": [self.dataset_id, *self.extra_datasets],
+            "val": [self.val_dataset_id, *(val_dataset_id(d) for d in self.extra_datasets)],
+        }
+        arrays: dict[str, Any] = {}
+        for split, names in ids.items():
+            parts = [self._arrays[d] if d in self._arrays else self._load(d) for d in names]
+            for a, d in zip(parts, names, strict=True):
+                self._check(a, d)
+            self._check_tasks(parts, names)
+            arrays[split] = concat_demos(parts) if len(parts) > 1 else parts[0]
+        label = {split: " + ".join(names) for split, names in ids.items()}
+        self.train_split = _Split.from_arrays(arrays["train"], self.tasks, label["train"])
+        self.val_split = _Split.from_arrays(arrays["val"], self.tasks, label["val"])
         self.metadata = dict(getattr(arrays["train"], "metadata", None) or {})
 
     # --- loaders --------------------------------------------------------------------------------------------------
@@ -491,6 +532,8 @@ class ReacherDemoDataModule(L.LightningDataModule):
     def describe(self) -> dict[str, Any]:
         """Sizes for logs and notes."""
         out: dict[str, Any] = {"dataset_id": self.dataset_id, "val_dataset_id": self.val_dataset_id}
+        if self.extra_datasets:
+            out["extra_dataset_ids"] = list(self.extra_datasets)
         for name, s in (("train", self.train_split), ("val", self.val_split)):
             if s is not None:
                 out[f"{name}_frames"] = int(s.pixels.shape[0])

@@ -110,12 +110,15 @@ class RepresentationModule(L.LightningModule):
     def card_fields(self) -> dict[str, Any]:
         """Fields this method contributes to its registry card (extend in subclasses)."""
         dm = getattr(self.trainer, "datamodule", None) if self._trainer is not None else None
-        return {
+        fields = {
             "method": self.method,
             "experiment": self.experiment,
             "dataset_id": getattr(dm, "dataset_id", None),
             "hparams": dict(self.hparams),
         }
+        if extra := getattr(dm, "extra_datasets", ()):
+            fields["extra_dataset_ids"] = list(extra)
+        return fields
 
     def quality_metrics(self) -> dict[str, Any]:
         """Representation-quality read-outs measured at export, for the card's ``quality``.

@@ -324,6 +324,8 @@ def export_checkpoint(
     dm_hparams = ckpt.get("datamodule_hyper_parameters") or {}
     if isinstance(dm_hparams, dict) and isinstance(dm_hparams.get("dataset"), str):
         extra["dataset_id"] = dm_hparams["dataset"]  # the card of a fit-time export says the same
+        if extras := dm_hparams.get("extra_datasets"):
+            extra["extra_dataset_ids"] = list(extras)
     return export_module(module, name=name, registry=registry, overwrite=overwrite, extra=extra)
 
 

@@ -38,7 +38,7 @@ import shutil
 import time
 import uuid
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,8 @@ from srlfd.errors import SrlfdError
 
 __all__ = [
     "DemoArrays",
+    "concat_demos",
+    "demo_tasks",
     "load_demos",
     "dataset_id",
     "generate_demos",
@@ -351,6 +353,44 @@ def load_demos(did: str) -> DemoArrays:
     if i != n_obs:
         raise SrlfdError(f"dataset {did!r} holds {i} observations, its metadata says {n_obs}: regenerate it")
     return out
+
+
+def demo_tasks(arrays: DemoArrays) -> int:
+    """The number of tasks K of ``arrays``: its metadata's ``tasks``, else one more than its largest task id."""
+    meta = arrays.metadata.get("tasks") if arrays.metadata else None
+    return int(meta) if meta is not None else int(np.max(arrays.task)) + 1
+
+
+def concat_demos(parts: Sequence[DemoArrays]) -> DemoArrays:
+    """One split made of several datasets' splits, their tasks numbered one after the other: the tasks of
+    ``parts[i]`` get the ids that follow those of ``parts[:i]`` (e.g. the analytic and the SAC oracle's
+    demonstrations of the same 16 goals give 32 tasks, the SAC ones 16–31), each path kept whole.
+
+    The metadata is the first part's with ``tasks`` the total and ``parts`` every part's own metadata."""
+    if not parts:
+        raise SrlfdError("concat_demos needs at least one dataset")
+    if len(parts) == 1:
+        return parts[0]
+    shapes = {p.pixels.shape[1:] for p in parts}
+    if len(shapes) > 1:
+        raise SrlfdError(
+            f"the datasets hold frames of different shapes {sorted(shapes)}: regenerate them alike"
+        )
+    counts = [demo_tasks(p) for p in parts]
+    task_offsets = np.cumsum([0, *counts[:-1]])
+    frame_offsets = np.cumsum([0, *(len(p) for p in parts[:-1])])
+    return DemoArrays(
+        pixels=np.concatenate([p.pixels for p in parts]),
+        state=np.concatenate([p.state for p in parts]),
+        actions=np.concatenate([p.actions for p in parts]),
+        has_action=np.concatenate([p.has_action for p in parts]),
+        task=np.concatenate([p.task + o for p, o in zip(parts, task_offsets, strict=True)]),
+        goal=np.concatenate([p.goal for p in parts]),
+        episode_start=np.concatenate(
+            [p.episode_start + o for p, o in zip(parts, frame_offsets, strict=True)]
+        ),
+        metadata={**parts[0].metadata, "tasks": int(sum(counts)), "parts": [dict(p.metadata) for p in parts]},
+    )
 
 
 # ---------------------------------------------------------------------------------------------- generation

@@ -167,6 +167,17 @@ def test_a_data_recipe_generates_and_fits_its_own_demonstrations(tmp_path, monke
         == "srlfd/reacher-noisy-k16-p476v60-train-v0"
     )
     assert Study("reacher", "analytic", 48, 6000, "paths2x").result.name.endswith("-paths2x.json")
+    # --recipe mixsac: the SAC oracle's demonstrations of the same 16 goals too, their 16 tasks after the
+    # analytic oracle's, 32 heads
+    calls.clear()
+    with pytest.raises(Stop):
+        demo_oracles.study(Study("reacher-noisy", "analytic", 48, 1000, "mixsac"), tmp_path / "runs")
+    analytic, sac, fit = calls
+    assert analytic[analytic.index("--oracle") + 1] == "analytic" and sac[sac.index("--oracle") + 1] == "sac"
+    assert all(c[c.index("--tasks") + 1] == "16" for c in (analytic, sac))
+    assert "--data.init_args.dataset=srlfd/reacher-noisy-k16-train-v0" in fit
+    assert '--data.init_args.extra_datasets=["srlfd/reacher-noisy-k16-sac-train-v0"]' in fit
+    assert "--model.init_args.tasks=32" in fit and "--data.init_args.tasks=32" in fit
 
 
 def test_a_method_fits_its_own_zoo_config_into_its_own_files(tmp_path, monkeypatch):

@@ -109,6 +109,51 @@ def test_quality_data_bounded_and_aligned(demos):
     assert q["prev_state"].shape == q["state"].shape
 
 
+def test_extra_datasets_tasks_follow_the_first_datasets(demos):
+    """Two datasets, 3 + 2 tasks: the second one's tasks are served as heads 3 and 4, with its own transitions
+    (its paths kept whole: a path's first step still uses its own o_0 as o_{t-1}); validation covers both."""
+    other = synthetic_demos(2, 2, 4, size=32, seed=7), synthetic_demos(2, 1, 4, size=32, seed=8)
+    dm = ReacherDemoDataModule.from_arrays(
+        *demos, extra=[other], tasks=K + 2, image_shape=(32, 32, 3), batch_per_task=5, steps_per_epoch=2
+    )
+    dm.setup("fit")
+    b = next(iter(dm.train_dataloader()))
+    assert b["obs"].shape == (K + 2, 5, 32, 32, 3) and b["task"].tolist() == list(range(K + 2))
+    train2 = other[0]
+    pix2 = torch.from_numpy(train2.pixels)
+    starts2 = set(train2.episode_start.tolist())
+    for k in (K, K + 1):
+        for j in range(5):
+            hits = torch.nonzero((pix2 == b["obs"][k, j]).flatten(1).all(1)).squeeze(1).tolist()
+            i = next(i for i in hits if train2.task[i] == k - K and train2.has_action[i])
+            torch.testing.assert_close(b["action"][k, j], torch.from_numpy(train2.actions[i]))
+            torch.testing.assert_close(b["prev"][k, j], pix2[i if i in starts2 else i - 1])
+    val_tasks = [int(v["task"]) for v in dm.val_dataloader()]
+    assert set(val_tasks) == set(range(K + 2))
+    assert sum(v["obs"].shape[1] for v in dm.val_dataloader()) == int(
+        demos[1].has_action.sum() + other[1].has_action.sum()
+    )
+    assert dm.describe()["extra_dataset_ids"] == ["arrays/extra0-train-v0"]
+    with pytest.raises(
+        SrlfdError, match=r"3 \(arrays/reacher-train\) \+ 2 .* = 5 tasks .* tasks=3; set data.tasks"
+    ):
+        ReacherDemoDataModule.from_arrays(*demos, extra=[other], tasks=K, image_shape=(32, 32, 3)).setup()
+
+
+def test_concat_demos_numbers_tasks_and_paths_one_after_the_other(demos):
+    from srlfd.demos import concat_demos
+
+    a, b = demos[0], synthetic_demos(2, 1, 4, size=32, seed=9)
+    c = concat_demos([a, b])
+    assert len(c) == len(a) + len(b) and c.n_paths == a.n_paths + b.n_paths
+    np.testing.assert_array_equal(c.task[len(a) :], b.task + K)
+    np.testing.assert_array_equal(c.episode_start[a.n_paths :], b.episode_start + len(a))
+    np.testing.assert_array_equal(c.pixels[len(a) :], b.pixels)
+    assert c.metadata["tasks"] == K + 2 and len(c.metadata["parts"]) == 2
+    with pytest.raises(SrlfdError, match="different shapes"):
+        concat_demos([a, synthetic_demos(2, 1, 4, size=16, seed=9)])
+
+
 def test_errors_name_the_fix(demos):
     train, val = demos
     with pytest.raises(SrlfdError, match=r"image_shape"):
