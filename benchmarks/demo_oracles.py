@@ -167,12 +167,14 @@ RECIPES: dict[str, Recipe] = {
     "mixsac": Recipe(
         "SRLfD's zoo config on the study oracle's demonstrations of the paper's 16 goals plus the SAC oracle's of "
         "the same goals, 32 heads (the SAC ones 16–31), 32 transitions per task per step (the same 1 024 per step "
-        "as tasks32): the SAC oracle's unsaturated actions make φ keep the speed, the analytic oracle's keep the "
-        "frames and the state the zoo's SAC transfers best from",
+        "as tasks32), and lr2e-3-warmup's warm-up before the zoo's 1e-3 cosine (without it the noisy images' "
+        "seed-0 fit died in its first 250 steps): the SAC oracle's unsaturated actions make φ keep the speed, "
+        "the analytic oracle's keep the frames and the state the zoo's SAC transfers best from",
         (
             f"--model.init_args.tasks={2 * PAPER_TASKS}",
             f"--data.init_args.tasks={2 * PAPER_TASKS}",
             "--data.init_args.batch_per_task=32",
+            "--model.init_args.lr_schedule=warmup-cosine",
         ),
         methods=("srlfd",),
         extra_oracles=("sac",),
