@@ -377,15 +377,16 @@ class ReacherDemoDataModule(L.LightningDataModule):
         """Build from in-memory :class:`~srlfd.demos.DemoArrays` (tests, notebooks, :func:`synthetic_demos`);
         ``dataset`` is only the id put on the card; ``extra`` are more ``(train, val)`` pairs whose tasks follow
         (as ``extra_datasets``, under the ids ``arrays/extra<i>-train-v0``)."""
+        extra_ids = [f"arrays/extra{i}-train-v0" for i in range(len(extra))]
         dm = cls(
             dataset=dataset,
             val_dataset=kwargs.pop("val_dataset", dataset + "-val"),
-            extra_datasets=[f"arrays/extra{i}-train-v0" for i in range(len(extra))],
+            extra_datasets=extra_ids,
             **kwargs,
         )
         dm._arrays = {dm.dataset_id: train, dm.val_dataset_id: val}
-        for i, (tr, va) in enumerate(extra):
-            dm._arrays |= {f"arrays/extra{i}-train-v0": tr, f"arrays/extra{i}-val-v0": va}
+        for did, (tr, va) in zip(extra_ids, extra, strict=True):
+            dm._arrays |= {did: tr, val_dataset_id(did): va}
         return dm
 
     # --- loading ------------------------------------------------------------------------------------------------
@@ -451,7 +452,7 @@ class ReacherDemoDataModule(L.LightningDataModule):
             for a, d in zip(parts, names, strict=True):
                 self._check(a, d)
             self._check_tasks(parts, names)
-            arrays[split] = concat_demos(parts) if len(parts) > 1 else parts[0]
+            arrays[split] = concat_demos(parts)  # one dataset: itself
         label = {split: " + ".join(names) for split, names in ids.items()}
         self.train_split = _Split.from_arrays(arrays["train"], self.tasks, label["train"])
         self.val_split = _Split.from_arrays(arrays["val"], self.tasks, label["val"])
