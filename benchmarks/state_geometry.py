@@ -8,6 +8,11 @@ an invertible linear map of the same numbers (same information, other distances)
 encoder's SAC result of the zoo budget (``results/reacher-zoo/``, final success rate over its seeds) and the
 Spearman rank correlation of each KNN-MSE with SAC over the encoders.
 
+What the state holds, whatever the layout, is a fourth number: the R² of a trained MLP read-out of each velocity
+(``srlfd.quality.mlp_probe_r2``, fitted on the card's 20 000 training pairs, scored on the validation pairs). An MLP
+can undo any invertible linear map, so where the two layouts' KNN-MSE disagree it says whether the velocity is in
+the state at all.
+
 A third number per encoder, the **near-twin spread** (:func:`near_twin_spread`), says how noisy φ is at the scale
 of one step: the φ distance between two frames of almost the same arm, in units of a one-step move. A velocity is
 read from ``φ(o_t) − φ(o_{t−1})``, so whatever moves φ between near-identical arms blurs it.
@@ -21,7 +26,7 @@ Frames: the zoo's validation split of ``srlfd/{experiment}-k16-train-v0`` (the c
 ``srlfd demos reacher --experiment E`` creates it, ~5 min per experiment on one core). Results go to
 ``results/state-geometry/{experiment}.json``; ``--report`` prints the tables of the committed ones
 (``docs/notes/reacher-pretraining.md`` shows them). Not part of ``python -m benchmarks`` (no ``bench_`` prefix):
-~1 min per experiment on one core, after the frames.
+~6 min per experiment on one core, after the frames (most of it the MLP read-outs, ~20 s per encoder).
 """
 
 from __future__ import annotations
@@ -35,7 +40,14 @@ from typing import Any
 import numpy as np
 
 from srlfd.envs.reacher import LINK_LENGTHS, fingertip
-from srlfd.quality import TARGET_NAMES, dataset_quality_data, encode_states, knn_mse_per_target, probe_targets
+from srlfd.quality import (
+    TARGET_NAMES,
+    dataset_quality_data,
+    encode_states,
+    knn_mse_per_target,
+    mlp_probe_r2,
+    probe_targets,
+)
 from srlfd.registry import list_encoders, load_encoder
 from srlfd.reproduce.reacher import load_results
 
@@ -120,8 +132,15 @@ def _both_layouts(z: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
     return {f"knn_mse_{k}": dict(zip(TARGET_NAMES, v, strict=True)) for k, v in per.items()}
 
 
+def _mlp(z_fit: np.ndarray, y_fit: np.ndarray, z: np.ndarray, y: np.ndarray) -> dict[str, dict[str, float]]:
+    """``{"mlp_r2": {target: R²}}`` of :func:`srlfd.quality.mlp_probe_r2` fitted on ``(z_fit, y_fit)``."""
+    return {"mlp_r2": dict(zip(TARGET_NAMES, mlp_probe_r2(z_fit, y_fit, z, y)[1], strict=True))}
+
+
 def _line(name: str, row: dict[str, Any]) -> str:
-    return f"  {name}: " + ", ".join(f"{k} {sum(row[f'knn_mse_{k}'].values()):.3f}" for k in LAYOUTS)
+    mlp = " / ".join(f"{row['mlp_r2'][v]:.3f}" for v in VELOCITIES)
+    knn = ", ".join(f"{k} {sum(row[f'knn_mse_{k}'].values()):.3f}" for k in LAYOUTS)
+    return f"  {name}: {knn}, MLP R² θ̇1 / θ̇2 {mlp}"
 
 
 def sac_finals(results: Path = ZOO_RESULTS) -> dict[str, list[float]]:
@@ -133,14 +152,17 @@ def sac_finals(results: Path = ZOO_RESULTS) -> dict[str, list[float]]:
     return out
 
 
-def measure(experiment: str, max_eval: int = 10_000) -> dict[str, Any]:
-    """KNN-MSE per target in both layouts for every shipped Reacher encoder of ``experiment`` and for the
-    :data:`REFERENCES`."""
-    _, val = dataset_quality_data(f"srlfd/{experiment}-k16-train-v0", max_fit=2_000, max_eval=max_eval)
-    y = probe_targets(val["state"])
+def measure(experiment: str, max_eval: int = 10_000, max_fit: int = 20_000) -> dict[str, Any]:
+    """KNN-MSE per target in both layouts, the MLP read-out's R² and the near-twin spread, for every shipped
+    Reacher encoder of ``experiment`` and for the :data:`REFERENCES` (``max_fit`` training pairs fit the MLP,
+    ``max_eval`` validation pairs score everything: the cards' 20 000 and 10 000)."""
+    fit, val = dataset_quality_data(f"srlfd/{experiment}-k16-train-v0", max_fit=max_fit, max_eval=max_eval)
+    y, y_fit = probe_targets(val["state"]), probe_targets(fit["state"])
     rows, references = [], []
     for card in list_encoders(experiment=experiment):
-        z = encode_states(load_encoder(card["name"]), val["prev"], val["obs"])
+        encoder = load_encoder(card["name"])
+        z = encode_states(encoder, val["prev"], val["obs"])
+        z_fit = encode_states(encoder, fit["prev"], fit["obs"])
         rows.append(
             {
                 "encoder": card["name"],
@@ -148,18 +170,28 @@ def measure(experiment: str, max_eval: int = 10_000) -> dict[str, Any]:
                 "state_dim": card.get("state_dim"),
                 "sha256": card.get("sha256"),
                 **_both_layouts(z, y),
+                **_mlp(z_fit, y_fit, z, y),
                 "near_twin_spread": near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy()),
             }
         )
         print(_line(card["name"], rows[-1]), flush=True)
+    fit_refs = reference_states(fit["prev_state"].numpy(), fit["state"].numpy())
     for name, z in reference_states(val["prev_state"].numpy(), val["state"].numpy()).items():
         spread = near_twin_spread(z, val["prev_state"].numpy(), val["state"].numpy())
-        references.append({"reference": name, **_both_layouts(z, y), "near_twin_spread": spread})
+        references.append(
+            {
+                "reference": name,
+                **_both_layouts(z, y),
+                **_mlp(fit_refs[name], y_fit, z, y),
+                "near_twin_spread": spread,
+            }
+        )
         print(_line(name, references[-1]), flush=True)
     return {
         "experiment": experiment,
         "dataset": f"srlfd/{experiment}-k16-train-v0",
         "pairs": len(y),
+        "fit_pairs": len(y_fit),
         "rows": rows,
         "references": references,
     }
@@ -187,10 +219,11 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
             + " | θ̇1 / θ̇2 | KNN-MSE "
             + LAYOUTS["obs_delta"]
             + " | θ̇1 / θ̇2 "
-            "| near-twin spread (steps) | SAC final success (20k steps) |"
+            "| MLP read-out R² θ̇1 / θ̇2 | near-twin spread (steps) | SAC final success (20k steps) |"
         )
-        out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+        out.append("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         pairs: dict[str, list[tuple[float, float]]] = {k: [] for k in LAYOUTS}
+        mlp_pairs: list[tuple[float, float]] = []
         rows = r["rows"] + r.get("references", [])
         for row in sorted(rows, key=lambda x: sum(x["knn_mse_prev_obs"].values())):
             sac = finals.get(row.get("sha256") or "")
@@ -200,6 +233,10 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
                 cells += [f"{sum(t.values()):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]
                 if sac:
                     pairs[k].append((sum(t.values()), float(np.mean(sac))))
+            mlp = row.get("mlp_r2")
+            cells.append("—" if mlp is None else " / ".join(f"{mlp[v]:.3f}" for v in VELOCITIES))
+            if mlp is not None and sac:
+                mlp_pairs.append((float(np.mean([mlp[v] for v in VELOCITIES])), float(np.mean(sac))))
             spread = row.get("near_twin_spread")
             cells.append("—" if spread is None else f"{spread:.3f}")
             cells.append(f"{np.mean(sac):.3f} (n={len(sac)})" if sac else "—")
@@ -212,6 +249,12 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
                 + "; ".join(f"{LAYOUTS[k]} {v:.2f}" for k, v in rho.items())
                 + "\n"
             )
+        if len(mlp_pairs) > 2:
+            out.append(
+                "Spearman rank correlation of the MLP read-out's mean velocity R² with SAC's final success (+1: a "
+                f"higher R² always goes with a higher success): {spearman(*map(list, zip(*mlp_pairs, strict=True))):.2f}"
+                "\n"
+            )
     return "\n".join(out)
 
 
@@ -222,6 +265,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--experiment", nargs="+", choices=EXPERIMENTS, default=list(EXPERIMENTS))
     parser.add_argument("--max-eval", type=int, default=10_000, help="validation pairs (the cards': 10 000)")
     parser.add_argument(
+        "--max-fit",
+        type=int,
+        default=20_000,
+        help="training pairs the MLP read-out is fitted on (the cards': 20 000)",
+    )
+    parser.add_argument(
         "--report", action="store_true", help="print the tables of the committed results and stop"
     )
     args = parser.parse_args(argv)
@@ -229,7 +278,9 @@ def main(argv: list[str] | None = None) -> int:
         RESULTS.mkdir(parents=True, exist_ok=True)
         for e in args.experiment:
             print(f"[{e}]", flush=True)
-            (RESULTS / f"{e}.json").write_text(json.dumps(measure(e, args.max_eval), indent=1) + "\n")
+            (RESULTS / f"{e}.json").write_text(
+                json.dumps(measure(e, args.max_eval, args.max_fit), indent=1) + "\n"
+            )
     print(report())
     return 0
 

@@ -16,12 +16,17 @@ policy state ``[φ(o_{t-1}), φ(o_t)]`` (``2 × latent_dim``), the same input a 
 * ``knn_probe_r2``: a nonlinear read-out: a 5-nearest-neighbour regressor ``z → y`` fitted on the training sample,
   R² on the validation sample, per target (``knn_probe_r2_per_target``) and averaged. Unlike the linear probe it
   credits information a policy network can read through any smooth function of the state.
+* ``mlp_probe_r2``: a trained nonlinear read-out, a small MLP ``z → y`` fitted on the training sample (early
+  stopping on a tenth of it), R² per target on the validation sample. What the state holds, whatever its layout: an
+  invertible linear map of ``z`` leaves it (nearly) unchanged, while it can move ``knn_mse`` a lot. Not on the
+  cards (a study's read-out: ``python -m benchmarks.state_geometry``).
 * ``gt_correlation``: for each target, the largest absolute Pearson correlation with any single state dimension,
   on the validation set; the card stores their mean and the per-target values (``gt_correlation_per_target``).
 """
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import numpy as np
@@ -38,6 +43,7 @@ __all__ = [
     "knn_mse",
     "knn_mse_per_target",
     "knn_probe_r2",
+    "mlp_probe_r2",
     "gt_correlation",
     "encode_states",
     "representation_quality",
@@ -110,6 +116,64 @@ def knn_probe_r2(
     mu, sd = z_fit.mean(axis=0), z_fit.std(axis=0)
     sd = np.where(sd > 0, sd, 1.0)
     pred = KNeighborsRegressor(n_neighbors=k).fit((z_fit - mu) / sd, y_fit).predict((z_eval - mu) / sd)
+    per = r2_score(y_eval, pred, multioutput="raw_values")
+    return float(np.mean(per)), [float(v) for v in per]
+
+
+def mlp_probe_r2(
+    z_fit: np.ndarray,
+    y_fit: np.ndarray,
+    z_eval: np.ndarray,
+    y_eval: np.ndarray,
+    hidden: int = 256,
+    epochs: int = 60,
+    batch_size: int = 256,
+    lr: float = 1e-3,
+    seed: int = 0,
+) -> tuple[float, list[float]]:
+    """An MLP read-out ``z → y`` (``(N, D)`` → ``(N, T)``; two ReLU layers of ``hidden`` units, Adam at ``lr``,
+    ``epochs`` passes of ``batch_size``), features and targets standardised on the fit set. A tenth of the fit set
+    is held out and the weights of its lowest MSE are kept (early stopping). Returns the R² on the eval set:
+    (uniform mean, per-target list). Seeded by ``seed`` on a private generator: the same inputs give the same
+    numbers; one thread takes ~10–20 s for 20 000 × 48 inputs."""
+    from sklearn.metrics import r2_score
+
+    gen = torch.Generator().manual_seed(seed)
+    mu, sd = z_fit.mean(axis=0), z_fit.std(axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    y_mu, y_sd = y_fit.mean(axis=0), y_fit.std(axis=0)
+    y_sd = np.where(y_sd > 0, y_sd, 1.0)
+    x = torch.as_tensor((z_fit - mu) / sd, dtype=torch.float32)
+    t = torch.as_tensor((y_fit - y_mu) / y_sd, dtype=torch.float32)
+    perm = torch.randperm(len(x), generator=gen)
+    n_hold = max(1, len(x) // 10)
+    hold, train = perm[:n_hold], perm[n_hold:]
+    dims = (x.shape[1], hidden, hidden, t.shape[1])
+    layers: list[torch.nn.Module] = []
+    for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
+        lin = torch.nn.Linear(d_in, d_out)
+        bound = 1.0 / np.sqrt(d_in)  # PyTorch's default init, drawn from the private generator
+        torch.nn.init.uniform_(lin.weight, -bound, bound, generator=gen)
+        torch.nn.init.uniform_(lin.bias, -bound, bound, generator=gen)
+        layers += [lin] + ([torch.nn.ReLU()] if i < len(dims) - 2 else [])
+    net = torch.nn.Sequential(*layers)
+    opt = torch.optim.Adam(net.parameters(), lr=lr)
+    best, best_state = float("inf"), copy.deepcopy(net.state_dict())
+    for _ in range(epochs):
+        order = train[torch.randperm(len(train), generator=gen)]
+        for i in range(0, len(order), batch_size):
+            idx = order[i : i + batch_size]
+            loss = torch.nn.functional.mse_loss(net(x[idx]), t[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            held = float(torch.nn.functional.mse_loss(net(x[hold]), t[hold]))
+        if held < best:
+            best, best_state = held, copy.deepcopy(net.state_dict())
+    net.load_state_dict(best_state)
+    with torch.no_grad():
+        pred = net(torch.as_tensor((z_eval - mu) / sd, dtype=torch.float32)).numpy() * y_sd + y_mu
     per = r2_score(y_eval, pred, multioutput="raw_values")
     return float(np.mean(per)), [float(v) for v in per]
 

@@ -11,7 +11,9 @@ from srlfd.quality import (
     encode_states,
     gt_correlation,
     knn_mse,
+    knn_probe_r2,
     linear_probe_r2,
+    mlp_probe_r2,
     probe_targets,
     quality_from_module,
     representation_quality,
@@ -133,3 +135,23 @@ def test_ballistic_probe_sees_displacement_only_when_the_state_keeps_the_past() 
     only_now = ballistic_probe_r2(position, n_paths=512)
     assert min(full.values()) > 0.97  # dx = o_t - o_{t-1} is a small difference: the 1 % noise costs ~1.5 %
     assert only_now["probe_r2_x"] > 0.99 and only_now["probe_r2_dx"] < 0.9 and only_now["probe_r2_dy"] < 0.9
+
+
+def test_mlp_probe_reads_a_velocity_the_layout_hides_and_nothing_from_noise():
+    """A 1-D "arm" in the paper's layout ``[φ(o_{t−1}), φ(o_t)]``: its velocity is the small difference of two large
+    halves. The nearest-neighbour read-out loses part of it; the MLP reads it (and a nonlinear function of the
+    position) almost exactly, is deterministic for a seed, and reads nothing from pure noise."""
+    rng = np.random.default_rng(0)
+
+    def arm(n: int) -> tuple[np.ndarray, np.ndarray]:
+        pos, vel = rng.uniform(-3, 3, size=(n, 1)), rng.normal(0, 0.05, size=(n, 1))
+        return np.concatenate([pos - vel, pos], axis=1), np.concatenate([np.sin(2 * pos), vel], axis=1)
+
+    (z_fit, y_fit), (z_val, y_val) = arm(4000), arm(2000)
+    r2, per = mlp_probe_r2(z_fit, y_fit, z_val, y_val, epochs=30)
+    _, knn_per = knn_probe_r2(z_fit, y_fit, z_val, y_val)
+    assert per[1] > 0.98 and per[1] > knn_per[1] + 0.03  # measured: 0.999 vs 0.927 (60 epochs)
+    assert per[0] > 0.98
+    assert mlp_probe_r2(z_fit, y_fit, z_val, y_val, epochs=30) == (r2, per)
+    noise, _ = mlp_probe_r2(rng.normal(size=(4000, 6)), y_fit, rng.normal(size=(2000, 6)), y_val, epochs=30)
+    assert noise < 0.05

@@ -46,6 +46,8 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
         }
 
     rows = [row("a", "1", 1.0, 0.9), row("b", "2", 2.0, 0.5), row("c", "3", 3.0, 3.0)]
+    for r, (v1, v2) in zip(rows, [(0.7, 0.7), (0.81, 0.725), (0.3, 0.1)], strict=True):
+        r["mlp_r2"] = {"dtheta1": v1, "dtheta2": v2}
     ref = {k: v for k, v in row("ground truth", "", 1.5, 0.1).items() if k not in ("encoder", "sha256")}
     ref["reference"] = "ground truth"
     (tmp_path / "reacher.json").write_text(
@@ -67,8 +69,15 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
     # sorted by the cards' KNN-MSE, the reference among the encoders, in italics and without SAC
     assert [ln.split(" | ")[0] for ln in lines] == ["| a", "| *ground truth*", "| b", "| c"]
     assert lines[1].endswith("| — |") and lines[2].endswith("| 0.900 (n=2) |")
+    assert (
+        "| 0.810 / 0.725 |" in lines[2] and "| 0.810 / 0.725 |" not in lines[0]
+    )  # the MLP read-out's column
     # the reference is outside the rank correlation: the encoders alone give these
     assert "(the cards') -0.50; [φ(o_t), φ(o_t) − φ(o_{t−1})] -1.00" in text
+    assert (
+        "mean velocity R² with SAC's final success (+1: a higher R² always goes with a higher success): 1.00"
+        in text
+    )
 
 
 def test_references_are_exact_per_frame_ground_truth_in_the_papers_layout():
@@ -127,3 +136,6 @@ def test_each_result_measures_every_shipped_encoder_of_its_experiment(path):
     assert path.stem == r["experiment"]
     shipped = {c["name"]: c["sha256"] for c in list_encoders(experiment=r["experiment"])}
     assert {x["encoder"]: x["sha256"] for x in r["rows"]} == shipped
+    # every row and reference carries the MLP read-out (session 38), a velocity R² in [−∞, 1]
+    assert all(set(x["mlp_r2"]) == set(state_geometry.TARGET_NAMES) for x in r["rows"] + r["references"])
+    assert all(x["mlp_r2"]["dtheta1"] <= 1.0 for x in r["rows"] + r["references"])
