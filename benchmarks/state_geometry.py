@@ -258,6 +258,56 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
     return "\n".join(out)
 
 
+def plot(path: Path, results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> Path:
+    """SAC's final success (mean over seeds) against each read-out of every encoder, one row per committed
+    experiment, one column per read-out (the cards' KNN-MSE, the second layout's, the MLP's mean velocity R²),
+    each panel titled with its Spearman ρ. Writes and returns ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import matplotlib.ticker
+
+    finals = sac_finals(zoo)
+    order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
+    files = sorted(results.glob("*.json"), key=lambda p: (order.get(p.name, len(order)), p.name))
+    readouts = [
+        (f"KNN-MSE {LAYOUTS['prev_obs']}", lambda row: sum(row["knn_mse_prev_obs"].values())),
+        (f"KNN-MSE {LAYOUTS['obs_delta']}", lambda row: sum(row["knn_mse_obs_delta"].values())),
+        (
+            "MLP read-out R², mean of θ̇1 and θ̇2",
+            lambda row: float(np.mean([row["mlp_r2"][v] for v in VELOCITIES])),
+        ),
+    ]
+    fig, axes = plt.subplots(len(files), len(readouts), figsize=(15, 4.2 * len(files)), squeeze=False)
+    for ax_row, file in zip(axes, files, strict=True):
+        r = json.loads(file.read_text())
+        rows = [row for row in r["rows"] if finals.get(row.get("sha256") or "") and "mlp_r2" in row]
+        sac = [float(np.mean(finals[row["sha256"]])) for row in rows]
+        for ax, (label, value) in zip(ax_row, readouts, strict=True):
+            xs = [value(row) for row in rows]
+            ax.scatter(xs, sac, color="tab:blue")
+            for x, y, row in zip(xs, sac, rows, strict=True):
+                ax.annotate(row["encoder"].replace("-reacher", ""), (x, y), fontsize=7, xytext=(3, 3),
+                            textcoords="offset points")  # fmt: skip
+            if label.startswith("KNN"):  # 0.6 to 10: a log axis keeps the good encoders apart
+                ax.set_xscale("log")
+                ax.xaxis.set_major_formatter(matplotlib.ticker.ScalarFormatter())
+                ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+                ax.set_xticks([0.6, 1, 2, 4, 8])
+            ax.set_xlabel(label)
+            ax.set_ylabel("SAC final success rate (20k steps)")
+            ax.set_title(
+                f"{r['experiment']}: Spearman ρ {spearman(xs, sac):.2f}" if len(xs) > 2 else r["experiment"]
+            )
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m benchmarks.state_geometry", description=__doc__.split("\n")[0]
@@ -273,6 +323,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--report", action="store_true", help="print the tables of the committed results and stop"
     )
+    parser.add_argument(
+        "--plot",
+        type=Path,
+        metavar="PNG",
+        help="also draw SAC's success against each read-out into this file",
+    )
     args = parser.parse_args(argv)
     if not args.report:
         RESULTS.mkdir(parents=True, exist_ok=True)
@@ -282,6 +338,8 @@ def main(argv: list[str] | None = None) -> int:
                 json.dumps(measure(e, args.max_eval, args.max_fit), indent=1) + "\n"
             )
     print(report())
+    if args.plot:
+        print(f"wrote {plot(args.plot)}")
     return 0
 
 

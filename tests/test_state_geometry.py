@@ -35,7 +35,9 @@ def test_relayout_keeps_the_information_and_changes_the_distances():
     assert knn_mse(z, y) < 0.7 * knn_mse(state, y)  # measured: 0.14 vs 0.27
 
 
-def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
+def _synthetic_results(folder: Path, monkeypatch) -> None:
+    """Three encoders and one reference in ``folder/reacher.json``, SAC finals 0.6 / 0.9 / 0.1 for them."""
+
     def row(name: str, sha: str, card: float, delta: float) -> dict:
         per = lambda total: {t: total / 6 for t in ("c1", "s1", "c2", "s2", "dtheta1", "dtheta2")}  # noqa: E731
         return {
@@ -50,7 +52,7 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
         r["mlp_r2"] = {"dtheta1": v1, "dtheta2": v2}
     ref = {k: v for k, v in row("ground truth", "", 1.5, 0.1).items() if k not in ("encoder", "sha256")}
     ref["reference"] = "ground truth"
-    (tmp_path / "reacher.json").write_text(
+    (folder / "reacher.json").write_text(
         json.dumps(
             {
                 "experiment": "reacher",
@@ -62,6 +64,10 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
         )
     )
     monkeypatch.setattr(state_geometry, "sac_finals", lambda zoo: {"1": [0.6], "2": [0.9, 0.9], "3": [0.1]})
+
+
+def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
+    _synthetic_results(tmp_path, monkeypatch)
     text = state_geometry.report(tmp_path)
     lines = [
         ln for ln in text.splitlines() if ln.startswith("| ") and not ln.startswith(("| encoder", "| ---"))
@@ -78,6 +84,12 @@ def test_report_ranks_the_layouts_against_sac(tmp_path, monkeypatch):
         "mean velocity R² with SAC's final success (+1: a higher R² always goes with a higher success): 1.00"
         in text
     )
+
+
+def test_plot_draws_sac_against_every_readout(tmp_path, monkeypatch):
+    _synthetic_results(tmp_path, monkeypatch)
+    out = state_geometry.plot(tmp_path / "fig" / "geometry.png", tmp_path)
+    assert out == tmp_path / "fig" / "geometry.png" and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_references_are_exact_per_frame_ground_truth_in_the_papers_layout():
