@@ -137,9 +137,25 @@ def _mlp(z_fit: np.ndarray, y_fit: np.ndarray, z: np.ndarray, y: np.ndarray) -> 
     return {"mlp_r2": dict(zip(TARGET_NAMES, mlp_probe_r2(z_fit, y_fit, z, y)[1], strict=True))}
 
 
+def _knn(row: dict[str, Any], layout: str) -> float:
+    """A result row's total KNN-MSE in ``layout`` (a :data:`LAYOUTS` key)."""
+    return float(sum(row[f"knn_mse_{layout}"].values()))
+
+
+def _mlp_velocity(row: dict[str, Any]) -> float:
+    """A result row's MLP read-out R², averaged over the two velocities."""
+    return float(np.mean([row["mlp_r2"][v] for v in VELOCITIES]))
+
+
+def _result_files(results: Path) -> list[Path]:
+    """The committed results, in :data:`EXPERIMENTS` order (any other experiment after them, by name)."""
+    order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
+    return sorted(results.glob("*.json"), key=lambda p: (order.get(p.name, len(order)), p.name))
+
+
 def _line(name: str, row: dict[str, Any]) -> str:
     mlp = " / ".join(f"{row['mlp_r2'][v]:.3f}" for v in VELOCITIES)
-    knn = ", ".join(f"{k} {sum(row[f'knn_mse_{k}'].values()):.3f}" for k in LAYOUTS)
+    knn = ", ".join(f"{k} {_knn(row, k):.3f}" for k in LAYOUTS)
     return f"  {name}: {knn}, MLP R² θ̇1 / θ̇2 {mlp}"
 
 
@@ -209,8 +225,7 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
     (italic, no SAC, outside the rank correlation) sit among them by their KNN-MSE."""
     finals = sac_finals(zoo)
     out = []
-    order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
-    for path in sorted(results.glob("*.json"), key=lambda p: (order.get(p.name, len(order)), p.name)):
+    for path in _result_files(results):
         r = json.loads(path.read_text())
         out.append(f"**{r['experiment']}**, {r['pairs']} validation pairs of `{r['dataset']}`:\n")
         out.append(
@@ -225,18 +240,18 @@ def report(results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> str:
         pairs: dict[str, list[tuple[float, float]]] = {k: [] for k in LAYOUTS}
         mlp_pairs: list[tuple[float, float]] = []
         rows = r["rows"] + r.get("references", [])
-        for row in sorted(rows, key=lambda x: sum(x["knn_mse_prev_obs"].values())):
+        for row in sorted(rows, key=lambda x: _knn(x, "prev_obs")):
             sac = finals.get(row.get("sha256") or "")
             cells = [row["encoder"] if "encoder" in row else f"*{row['reference']}*"]
             for k in LAYOUTS:
                 t = row[f"knn_mse_{k}"]
-                cells += [f"{sum(t.values()):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]
+                cells += [f"{_knn(row, k):.3f}", " / ".join(f"{t[v]:.3f}" for v in VELOCITIES)]
                 if sac:
-                    pairs[k].append((sum(t.values()), float(np.mean(sac))))
+                    pairs[k].append((_knn(row, k), float(np.mean(sac))))
             mlp = row.get("mlp_r2")
             cells.append("—" if mlp is None else " / ".join(f"{mlp[v]:.3f}" for v in VELOCITIES))
             if mlp is not None and sac:
-                mlp_pairs.append((float(np.mean([mlp[v] for v in VELOCITIES])), float(np.mean(sac))))
+                mlp_pairs.append((_mlp_velocity(row), float(np.mean(sac))))
             spread = row.get("near_twin_spread")
             cells.append("—" if spread is None else f"{spread:.3f}")
             cells.append(f"{np.mean(sac):.3f} (n={len(sac)})" if sac else "—")
@@ -269,15 +284,11 @@ def plot(path: Path, results: Path = RESULTS, zoo: Path = ZOO_RESULTS) -> Path:
     import matplotlib.ticker
 
     finals = sac_finals(zoo)
-    order = {f"{e}.json": i for i, e in enumerate(EXPERIMENTS)}
-    files = sorted(results.glob("*.json"), key=lambda p: (order.get(p.name, len(order)), p.name))
+    files = _result_files(results)
     readouts = [
-        (f"KNN-MSE {LAYOUTS['prev_obs']}", lambda row: sum(row["knn_mse_prev_obs"].values())),
-        (f"KNN-MSE {LAYOUTS['obs_delta']}", lambda row: sum(row["knn_mse_obs_delta"].values())),
-        (
-            "MLP read-out R², mean of θ̇1 and θ̇2",
-            lambda row: float(np.mean([row["mlp_r2"][v] for v in VELOCITIES])),
-        ),
+        (f"KNN-MSE {LAYOUTS['prev_obs']}", lambda row: _knn(row, "prev_obs")),
+        (f"KNN-MSE {LAYOUTS['obs_delta']}", lambda row: _knn(row, "obs_delta")),
+        ("MLP read-out R², mean of θ̇1 and θ̇2", _mlp_velocity),
     ]
     fig, axes = plt.subplots(len(files), len(readouts), figsize=(15, 4.2 * len(files)), squeeze=False)
     for ax_row, file in zip(axes, files, strict=True):

@@ -34,7 +34,7 @@ import torch
 from torch import Tensor
 
 from srlfd.errors import ConfigError
-from srlfd.nn import FrameEncoder
+from srlfd.nn import FrameEncoder, mlp
 
 __all__ = [
     "TARGET_NAMES",
@@ -148,15 +148,11 @@ def mlp_probe_r2(
     perm = torch.randperm(len(x), generator=gen)
     n_hold = max(1, len(x) // 10)
     hold, train = perm[:n_hold], perm[n_hold:]
-    dims = (x.shape[1], hidden, hidden, t.shape[1])
-    layers: list[torch.nn.Module] = []
-    for i, (d_in, d_out) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
-        lin = torch.nn.Linear(d_in, d_out)
-        bound = 1.0 / np.sqrt(d_in)  # PyTorch's default init, drawn from the private generator
+    net = mlp(x.shape[1], (hidden, hidden), t.shape[1])
+    for lin in (m for m in net if isinstance(m, torch.nn.Linear)):
+        bound = 1.0 / np.sqrt(lin.in_features)  # PyTorch's default init, drawn from the private generator
         torch.nn.init.uniform_(lin.weight, -bound, bound, generator=gen)
         torch.nn.init.uniform_(lin.bias, -bound, bound, generator=gen)
-        layers += [lin] + ([torch.nn.ReLU()] if i < len(dims) - 2 else [])
-    net = torch.nn.Sequential(*layers)
     opt = torch.optim.Adam(net.parameters(), lr=lr)
     best, best_state = float("inf"), copy.deepcopy(net.state_dict())
     for _ in range(epochs):
