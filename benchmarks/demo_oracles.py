@@ -112,6 +112,16 @@ RECIPES: dict[str, Recipe] = {
         "same demonstrations): how far a fit's read-outs move with its seed alone",
         ("--seed_everything=1", "--data.init_args.seed=1"),
     ),
+    "warmup": Recipe(
+        "the zoo config with lr2e-3-warmup's linear warm-up over the first 5 % of the steps before the zoo's 1e-3 "
+        "cosine (mixsac's schedule on one oracle's demonstrations): the SAC oracle's seed-1 fit of the zoo "
+        "config died in its first 250 steps",
+        ("--model.init_args.lr_schedule=warmup-cosine",),
+    ),
+    "warmup-seed1": Recipe(
+        "warmup from seed 1 (φ's and the heads' initialisation and the batches' order; the same demonstrations)",
+        ("--model.init_args.lr_schedule=warmup-cosine", "--seed_everything=1", "--data.init_args.seed=1"),
+    ),
     "lr3e-4": Recipe(
         "the zoo config with φ's and the heads' peak learning rate 3e-4 instead of 1e-3 (the same cosine decay "
         "over the fit): between the paper's 1e-4 and the zoo's rate",
@@ -997,7 +1007,125 @@ def _transfer_rows(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
         header.append("shipped SRLfD − this, final")
     return ["", f"**{experiment}**, SAC on the frozen encoder (the zoo's SAC; mean over the run = mean success "
             "rate of every evaluation, the area under the learning curve):", "",
-            _row(header), _row(["---"] * len(header)), *rows]  # fmt: skip
+            _row(header), _row(["---"] * len(header)), *rows, *_knn_against_sac(experiment, rs)]  # fmt: skip
+
+
+MIN_RANKED = 4
+"""Encoders a rank correlation of :func:`knn_against_sac` needs (fewer say nothing)."""
+
+MLP_R2 = "common_mlp_r2"
+"""Result key: the MLP read-out's R² per target on the zoo's frames (``--probe``; the state-geometry column)."""
+
+
+class Ranked(NamedTuple):
+    """One encoder of :func:`knn_against_sac`: its KNN-MSE and mean MLP velocity R² on the zoo's frames (``None``
+    where not measured) and its mean final SAC success."""
+
+    knn_mse: float
+    mlp_velocity_r2: float | None
+    success: float
+
+
+def _velocity_r2(mlp: dict[str, float] | None) -> float | None:
+    from benchmarks.state_geometry import VELOCITIES
+
+    return None if mlp is None else float(np.mean([mlp[v] for v in VELOCITIES]))
+
+
+def knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[tuple[int, int, list[Ranked]]]:
+    """Within SRLfD alone: ``(state size, SAC steps, [Ranked])`` over the distinct encoders (by sha256: a study of
+    the shipped encoder counts once) of the studies ``rs`` of ``experiment`` and the shipped SRLfD of that size,
+    each with SAC runs of that length, sorted by KNN-MSE. KNN-MSE on the zoo's frames (the studies'
+    ``common_quality``, the shipped card's ``quality``: the same 10 000 pairs); the MLP read-out from
+    :data:`MLP_R2` (a study) or ``results/state-geometry/`` (a shipped encoder)."""
+    from benchmarks.state_geometry import RESULTS as GEOMETRY
+    from srlfd.registry import find_entry, read_card
+
+    _, shipped = _transfer_cells(experiment, rs)
+    geometry = GEOMETRY / f"{experiment}.json"
+    mlp = (
+        {r.get("sha256"): r.get("mlp_r2") for r in json.loads(geometry.read_text())["rows"]}
+        if geometry.is_file()
+        else {}
+    )
+    found: dict[tuple[Any, ...], tuple[float, dict[str, float] | None, Any]] = {}
+    for r in rs:
+        if _method(r) == "srlfd":
+            base = Study.of(r).sac_results()
+            for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
+                for cell in load_results(folder) if folder.is_dir() else []:
+                    key = (cell.size, cell.timesteps, *sorted(cell.encoder_sha256))
+                    found[key] = (r["common_quality"]["knn_mse"], r.get(MLP_R2), cell)
+    for (method, size, timesteps), (_, _, cell) in shipped.items():
+        if method == "srlfd":
+            card = read_card(find_entry(_zoo_name(method, experiment, size)))
+            key = (size, timesteps, *sorted(cell.encoder_sha256))
+            found[key] = (card["quality"]["knn_mse"], mlp.get(card.get("sha256")), cell)
+    groups: dict[tuple[int, int], list[Ranked]] = {}
+    for (size, timesteps, *_), (knn, r2, cell) in found.items():
+        success = float(np.mean(list(cell.finals.values())))
+        groups.setdefault((size, timesteps), []).append(Ranked(float(knn), _velocity_r2(r2), success))
+    return [(size, t, sorted(ranked)) for (size, t), ranked in sorted(groups.items())]
+
+
+def _knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
+    """The lines of :func:`knn_against_sac` with :data:`MIN_RANKED` encoders or more: Spearman's ρ of each
+    read-out with SAC and the encoders' numbers."""
+    from benchmarks.state_geometry import spearman
+
+    lines = []
+    for size, timesteps, ranked in knn_against_sac(experiment, rs):
+        if len(ranked) < MIN_RANKED:
+            continue
+        rho = spearman([e.knn_mse for e in ranked], [e.success for e in ranked])
+        line = (
+            f"\nWithin SRLfD-{size} ({len(ranked)} encoders with SAC {steps_tag(timesteps)}): Spearman's ρ of "
+            f"KNN-MSE with the final success **{rho:+.2f}** (−1: a lower KNN-MSE always goes with a higher success)"
+        )
+        probed = [e for e in ranked if e.mlp_velocity_r2 is not None]
+        if len(probed) >= MIN_RANKED:
+            rho_mlp = spearman([e.mlp_velocity_r2 for e in probed], [e.success for e in probed])
+            line += (
+                f"; of the MLP read-out's mean velocity R² over the {len(probed)} probed **{rho_mlp:+.2f}** (+1: a "
+                "higher R² always goes with a higher success)"
+            )
+        line += "; KNN-MSE (MLP R²) → success, by KNN-MSE: " + ", ".join(
+            f"{e.knn_mse:.3f}"
+            + ("" if e.mlp_velocity_r2 is None else f" ({e.mlp_velocity_r2:.3f})")
+            + f" → {e.success:.3f}"
+            for e in ranked
+        )
+        lines.append(line)
+    return lines
+
+
+def _has_sac(r: dict[str, Any]) -> bool:
+    """Whether study result ``r`` has SAC summaries of any length."""
+    base = Study.of(r).sac_results()
+    return any(f.is_dir() for f in [base, *base.parent.glob(f"{base.name}-sac[0-9]*")])
+
+
+def probe(r: dict[str, Any], out: Path) -> dict[str, float] | None:
+    """Fill in result ``r``'s :data:`MLP_R2` (the MLP read-out of ``python -m benchmarks.state_geometry``, fitted
+    on the zoo's 20 000 training pairs and scored on its 10 000 validation pairs) from its kept or exported
+    encoder, and write the result file; ``None`` when neither is there. A result that has it is left alone."""
+    from benchmarks.state_geometry import _mlp
+    from srlfd.quality import dataset_quality_data, encode_states, probe_targets
+    from srlfd.registry import load_encoder
+
+    if MLP_R2 in r:
+        return r[MLP_R2]
+    s = Study.of(r)
+    registry = s.registry(out)
+    if not (registry / f"{s.name}.json").is_file():
+        return None
+    encoder = load_encoder(s.name, registry=registry)
+    fit, val = dataset_quality_data(common_dataset(s.experiment), encoder.obs_shape)
+    z_fit = encode_states(encoder, fit["prev"], fit["obs"])
+    z = encode_states(encoder, val["prev"], val["obs"])
+    r[MLP_R2] = _mlp(z_fit, probe_targets(fit["state"]), z, probe_targets(val["state"]))["mlp_r2"]
+    s.result.write_text(json.dumps(r, indent=2) + "\n")
+    return r[MLP_R2]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1051,6 +1179,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--report", action="store_true", help="print the tables of every committed result")
     parser.add_argument(
+        "--probe",
+        action="store_true",
+        help="first measure the MLP read-out (the state-geometry column) of every committed SRLfD study at "
+        "--state-dim with SAC runs whose encoder is kept, once each (~1 min per encoder on one thread)",
+    )
+    parser.add_argument(
         "--ship",
         action="store_true",
         help="put the analytic study of --experiment/--steps/--state-dim/--method in the zoo in place of the "
@@ -1089,10 +1223,11 @@ def main(argv: list[str] | None = None) -> int:
         and args.plot_fits is None
         and not args.ship
         and args.checkpoint is None
+        and not args.probe
     ):
         parser.error(
-            "give --oracle NAME (one study), --ship, --checkpoint PATH, --report, --plot PATH, --plot-knn PATH "
-            "and/or --plot-fits PATH"
+            "give --oracle NAME (one study), --ship, --checkpoint PATH, --probe, --report, --plot PATH, "
+            "--plot-knn PATH and/or --plot-fits PATH"
         )
     if args.checkpoint is not None:
         if not args.checkpoint.is_file():
@@ -1121,6 +1256,13 @@ def main(argv: list[str] | None = None) -> int:
             Study(args.experiment, "analytic", args.state_dim, args.steps, method=args.method), args.out
         )
         print(f"shipped; the previous entry's runs are in {archive}. Now run: python tools/update_docs.py")
+    if args.probe:
+        for r in results():
+            if _method(r) == "srlfd" and r["state_dim"] == args.state_dim and _has_sac(r):
+                r2 = probe(r, args.out)
+                print(
+                    f"{Study.of(r).result.stem}: MLP R² {r2 or 'not measured (no encoder kept)'}", flush=True
+                )
     if args.report:
         print(report(), end="")
     if args.plot is not None:

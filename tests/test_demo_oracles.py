@@ -715,3 +715,58 @@ def test_plot_keeps_only_the_studies_of_the_size_and_method_asked(tmp_path, monk
     drawn.clear()
     demo_oracles.plot(tmp_path / "curves.png")
     assert any("-s16" in name for name in drawn)
+
+
+def test_knn_against_sac_ranks_each_distinct_srlfd_encoder_once(tmp_path, monkeypatch):
+    """Within SRLfD: every study encoder with SAC runs and the shipped one, each once (a study of the shipped
+    encoder is the shipped row), paired with its KNN-MSE on the zoo's frames; other methods stay out; the line
+    gives Spearman's ρ over the pairs."""
+    from types import SimpleNamespace
+
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+
+    def result(oracle, recipe, knn, method="srlfd"):
+        return {"experiment": "reacher", "oracle": oracle, "state_dim": 48, "steps": 6000, "recipe": recipe,
+                "method": method, "common_quality": {"knn_mse": knn}}  # fmt: skip
+
+    def summaries(r, sha, finals):
+        folder = Study.of(r).sac_results() / "reacher" / Study.of(r).name
+        folder.mkdir(parents=True)
+        for seed, f in enumerate(finals):
+            summary = {"status": "done", "timesteps_done": 20_000, "encoder": Study.of(r).name,
+                       "experiment": "reacher", "seed": seed, "state_dim": 48,
+                       "encoder_card": {"method": r["method"], "sha256": sha},
+                       "eval": [{"timesteps": 20_000, "success_rate": f}]}  # fmt: skip
+            (folder / f"seed{seed}.json").write_text(json.dumps(summary))
+
+    rs = [result("sac", "zoo", 0.88), result("analytic", "lr2e-3-warmup", 0.97),
+          result("analytic", "zoo", 0.98), result("analytic", "zoo", 0.90, "ae")]  # fmt: skip
+    for r, sha, finals in zip(
+        rs, ["a", "b", "shipped", "ae"], [[0.8, 0.9], [0.9, 1.0], [1.0, 1.0], [1.0, 1.0]], strict=True
+    ):
+        summaries(r, sha, finals)
+    shipped_cell = SimpleNamespace(encoder_sha256={"shipped"}, finals={0: 1.0, 1: 1.0})
+    monkeypatch.setattr(
+        demo_oracles,
+        "_transfer_cells",
+        lambda experiment, rs: (
+            [],
+            {("srlfd", 48, 20_000): ("srlfd-reacher-s48 (shipped)", "6000", shipped_cell)},
+        ),
+    )
+    monkeypatch.setattr("srlfd.registry.find_entry", lambda name: name)
+    monkeypatch.setattr("srlfd.registry.read_card", lambda entry: {"quality": {"knn_mse": 0.983}})
+    ((size, timesteps, pairs),) = demo_oracles.knn_against_sac("reacher", rs)
+    assert (size, timesteps) == (48, 20_000)
+    assert [(e.knn_mse, e.success) for e in pairs] == [(0.88, pytest.approx(0.85)), (0.97, pytest.approx(0.95)),
+                                                        (0.983, 1.0)]  # fmt: skip
+    assert [e.mlp_velocity_r2 for e in pairs] == [
+        None,
+        None,
+        None,
+    ]  # none probed: the line ranks KNN-MSE only
+    monkeypatch.setattr(demo_oracles, "MIN_RANKED", 3)
+    (line,) = demo_oracles._knn_against_sac("reacher", rs)
+    assert "SRLfD-48 (3 encoders with SAC 20k)" in line and "**+1.00**" in line
+    monkeypatch.setattr(demo_oracles, "MIN_RANKED", 4)
+    assert demo_oracles._knn_against_sac("reacher", rs) == []
