@@ -823,10 +823,14 @@ def plot(path: Path, state_dim: int | None = None, method: str | None = None) ->
             and method in (None, _method(r))
         ]
         studies, shipped = _transfer_cells(experiment, rs)
-        for label, _, cell in _by_length(studies, shipped):
+        study_cells = {id(c) for _, _, c in studies}
+        for label, steps, cell in _by_length(studies, shipped):
             cells, names = by_length.setdefault(cell.timesteps, ([], []))
             cells.append(cell)
-            names.append(f"{label}, SAC {steps_tag(cell.timesteps)}")
+            fit = (
+                f", {steps} fit steps" if id(cell) in study_cells else ""
+            )  # studies of one recipe differ in it
+            names.append(f"{label}{fit}, SAC {steps_tag(cell.timesteps)}")
     written = []
     for timesteps, (cells, names) in sorted(by_length.items()):
         out = path.with_name(f"{path.stem}{_sac_suffix(timesteps)}{path.suffix}")
@@ -1035,7 +1039,7 @@ def _velocity_r2(mlp: dict[str, float] | None) -> float | None:
 def knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[tuple[int, int, list[Ranked]]]:
     """Within SRLfD alone: ``(state size, SAC steps, [Ranked])`` over the distinct encoders (by sha256: a study of
     the shipped encoder counts once) of the studies ``rs`` of ``experiment`` and the shipped SRLfD of that size,
-    each with SAC runs of that length, sorted by KNN-MSE. KNN-MSE on the zoo's frames (the studies'
+    each with SAC runs of that length (:data:`MIN_SEEDS_FOR_INTERVALS` seeds or more), sorted by KNN-MSE. KNN-MSE on the zoo's frames (the studies'
     ``common_quality``, the shipped card's ``quality``: the same 10 000 pairs); the MLP read-out from
     :data:`MLP_R2` (a study) or ``results/state-geometry/`` (a shipped encoder)."""
     from benchmarks.state_geometry import RESULTS as GEOMETRY
@@ -1063,6 +1067,8 @@ def knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[tuple[int
             found[key] = (card["quality"]["knn_mse"], mlp.get(card.get("sha256")), cell)
     groups: dict[tuple[int, int], list[Ranked]] = {}
     for (size, timesteps, *_), (knn, r2, cell) in found.items():
+        if len(cell.finals) < MIN_SEEDS_FOR_INTERVALS:  # one or two seeds' mean is too noisy to rank
+            continue
         success = float(np.mean(list(cell.finals.values())))
         groups.setdefault((size, timesteps), []).append(Ranked(float(knn), _velocity_r2(r2), success))
     return [(size, t, sorted(ranked)) for (size, t), ranked in sorted(groups.items())]

@@ -712,6 +712,9 @@ def test_plot_keeps_only_the_studies_of_the_size_and_method_asked(tmp_path, monk
     demo_oracles.plot(tmp_path / "curves.png", 48, "srlfd")
     assert drawn and all("-s48" in name for name in drawn)
     assert not any(name.startswith(("ae-", "vae-")) for name in drawn)
+    # two studies of one oracle and recipe at other fit lengths had one legend label for two curves
+    assert len(set(drawn)) == len(drawn)
+    assert all(" fit steps, SAC " in name for name in drawn if "(shipped)" not in name)
     drawn.clear()
     demo_oracles.plot(tmp_path / "curves.png")
     assert any("-s16" in name for name in drawn)
@@ -719,8 +722,8 @@ def test_plot_keeps_only_the_studies_of_the_size_and_method_asked(tmp_path, monk
 
 def test_knn_against_sac_ranks_each_distinct_srlfd_encoder_once(tmp_path, monkeypatch):
     """Within SRLfD: every study encoder with SAC runs and the shipped one, each once (a study of the shipped
-    encoder is the shipped row), paired with its KNN-MSE on the zoo's frames; other methods stay out; the line
-    gives Spearman's ρ over the pairs."""
+    encoder is the shipped row), paired with its KNN-MSE on the zoo's frames; other methods and encoders with
+    fewer seeds than an interval needs stay out; the line gives Spearman's ρ over the pairs."""
     from types import SimpleNamespace
 
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
@@ -740,12 +743,12 @@ def test_knn_against_sac_ranks_each_distinct_srlfd_encoder_once(tmp_path, monkey
             (folder / f"seed{seed}.json").write_text(json.dumps(summary))
 
     rs = [result("sac", "zoo", 0.88), result("analytic", "lr2e-3-warmup", 0.97),
-          result("analytic", "zoo", 0.98), result("analytic", "zoo", 0.90, "ae")]  # fmt: skip
-    for r, sha, finals in zip(
-        rs, ["a", "b", "shipped", "ae"], [[0.8, 0.9], [0.9, 1.0], [1.0, 1.0], [1.0, 1.0]], strict=True
-    ):
+          result("analytic", "zoo", 0.98), result("analytic", "zoo", 0.90, "ae"),
+          result("analytic", "seed1", 0.70)]  # fmt: skip
+    seeds = [[0.8, 0.9, 0.85], [0.9, 1.0, 0.95], [1.0, 1.0, 1.0], [1.0, 1.0, 1.0], [0.2, 0.3]]
+    for r, sha, finals in zip(rs, ["a", "b", "shipped", "ae", "two seeds"], seeds, strict=True):
         summaries(r, sha, finals)
-    shipped_cell = SimpleNamespace(encoder_sha256={"shipped"}, finals={0: 1.0, 1: 1.0})
+    shipped_cell = SimpleNamespace(encoder_sha256={"shipped"}, finals={0: 1.0, 1: 1.0, 2: 1.0})
     monkeypatch.setattr(
         demo_oracles,
         "_transfer_cells",
