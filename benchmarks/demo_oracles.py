@@ -1266,9 +1266,12 @@ def main(argv: list[str] | None = None) -> int:
         for r in results():
             if _method(r) == "srlfd" and r["state_dim"] == args.state_dim and _has_sac(r):
                 r2 = probe(r, args.out)
-                print(
-                    f"{Study.of(r).result.stem}: MLP R² {r2 or 'not measured (no encoder kept)'}", flush=True
+                said = (
+                    "not measured (no encoder kept)"
+                    if r2 is None
+                    else ", ".join(f"{v} {r2[v]:.3f}" for v in ("dtheta1", "dtheta2"))
                 )
+                print(f"{Study.of(r).result.stem}: MLP read-out R² {said}", flush=True)
     if args.report:
         print(report(), end="")
     if args.plot is not None:

@@ -773,3 +773,17 @@ def test_knn_against_sac_ranks_each_distinct_srlfd_encoder_once(tmp_path, monkey
     assert "SRLfD-48 (3 encoders with SAC 20k)" in line and "**+1.00**" in line
     monkeypatch.setattr(demo_oracles, "MIN_RANKED", 4)
     assert demo_oracles._knn_against_sac("reacher", rs) == []
+
+
+def test_probe_keeps_a_measured_result_and_skips_a_study_without_its_encoder(tmp_path, monkeypatch):
+    """``--probe``: a result that has its MLP read-out is returned as it is (nothing loaded); a study whose
+    encoder is neither exported under ``--out`` nor kept gives ``None`` and its result file is not touched."""
+    monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results")
+    r = {"experiment": "reacher", "oracle": "sac", "state_dim": 48, "steps": 3000, "recipe": "warmup"}
+    measured = {**r, demo_oracles.MLP_R2: {"dtheta1": 0.9, "dtheta2": 0.8}}
+    assert demo_oracles.probe(measured, tmp_path / "runs") == {"dtheta1": 0.9, "dtheta2": 0.8}
+    assert demo_oracles.probe(dict(r), tmp_path / "runs") is None
+    assert not Study.of(r).result.exists()
+    assert not demo_oracles._has_sac(r)
+    (Study.of(r).sac_results() / "reacher").mkdir(parents=True)
+    assert demo_oracles._has_sac(r)
