@@ -296,6 +296,11 @@ class Study(NamedTuple):
         :func:`srlfd.reproduce.reacher.load_results` reads."""
         return RESULTS / "sac" / f"{self.result.stem}{_sac_suffix(timesteps)}"
 
+    def sac_folders(self) -> list[Path]:
+        """Its SAC results folders of every length that exists (the zoo's first, then ``-sac40k`` etc.)."""
+        base = self.sac_results()
+        return [f for f in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))] if f.is_dir()]
+
     def folder(self, out: Path) -> Path:
         """Its oracle's folder below ``out`` (the runs of every study of that oracle)."""
         return out / slug(self.oracle)
@@ -777,9 +782,8 @@ def _transfer_cells(experiment: str, rs: list[dict[str, Any]]) -> tuple[list[tup
 
     studies = []
     for r in rs:
-        base = Study.of(r).sac_results()
-        for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
-            for cell in load_results(folder) if folder.is_dir() else []:
+        for folder in Study.of(r).sac_folders():
+            for cell in load_results(folder):
                 label = f"{_zoo_name(_method(r), experiment, r['state_dim'])} on {_demos(r)} demonstrations"
                 studies.append((label, str(r["steps"]), cell))
     shipped = {}
@@ -1055,9 +1059,8 @@ def knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[tuple[int
     found: dict[tuple[Any, ...], tuple[float, dict[str, float] | None, Any]] = {}
     for r in rs:
         if _method(r) == "srlfd":
-            base = Study.of(r).sac_results()
-            for folder in [base, *sorted(base.parent.glob(f"{base.name}-sac[0-9]*"))]:
-                for cell in load_results(folder) if folder.is_dir() else []:
+            for folder in Study.of(r).sac_folders():
+                for cell in load_results(folder):
                     key = (cell.size, cell.timesteps, *sorted(cell.encoder_sha256))
                     found[key] = (r["common_quality"]["knn_mse"], r.get(MLP_R2), cell)
     for (method, size, timesteps), (_, _, cell) in shipped.items():
@@ -1107,8 +1110,7 @@ def _knn_against_sac(experiment: str, rs: list[dict[str, Any]]) -> list[str]:
 
 def _has_sac(r: dict[str, Any]) -> bool:
     """Whether study result ``r`` has SAC summaries of any length."""
-    base = Study.of(r).sac_results()
-    return any(f.is_dir() for f in [base, *base.parent.glob(f"{base.name}-sac[0-9]*")])
+    return bool(Study.of(r).sac_folders())
 
 
 def probe(r: dict[str, Any], out: Path) -> dict[str, float] | None:
@@ -1263,13 +1265,15 @@ def main(argv: list[str] | None = None) -> int:
         )
         print(f"shipped; the previous entry's runs are in {archive}. Now run: python tools/update_docs.py")
     if args.probe:
+        from benchmarks.state_geometry import VELOCITIES
+
         for r in results():
             if _method(r) == "srlfd" and r["state_dim"] == args.state_dim and _has_sac(r):
                 r2 = probe(r, args.out)
                 said = (
                     "not measured (no encoder kept)"
                     if r2 is None
-                    else ", ".join(f"{v} {r2[v]:.3f}" for v in ("dtheta1", "dtheta2"))
+                    else ", ".join(f"{v} {r2[v]:.3f}" for v in VELOCITIES)
                 )
                 print(f"{Study.of(r).result.stem}: MLP read-out R² {said}", flush=True)
     if args.report:
