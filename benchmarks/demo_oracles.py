@@ -16,9 +16,10 @@ summaries under
 ``results/demo-oracles/sac/{experiment}-{oracle}-s{S}-{steps}/``, ``…-sac40k/`` for 40 000 SAC steps; the fitted
 encoder itself, ~0.3 MB, and its fit's curves under ``results/demo-oracles/encoders/{result stem}/``, so the SAC
 runs and ``--ship`` do not depend on ``runs/`` surviving) and ``--report`` prints the tables of every committed result (``docs/notes/reacher-pretraining.md`` shows them).
-``--ship`` puts an analytic-oracle study's encoder in the zoo in place of the shipped one of its name (weights,
-card, SAC summaries, curves; the old entry's runs move to ``results/archive/``), once the zoo's budget
-(``srlfd.budgets.REACHER_PRETRAIN``) trains that length and the study has the shipped entry's SAC seeds.
+``--ship`` puts a study's encoder in the zoo in place of the shipped one of its name (weights, card, SAC
+summaries, curves; the old entry's runs move to ``results/archive/``), once the zoo entry's recipe
+(``srlfd.budgets.REACHER_PRETRAIN_ENTRIES``, else ``REACHER_PRETRAIN``) is the study's (oracle, length, config)
+and the study has the shipped entry's SAC seeds.
 
 Not part of ``python -m benchmarks`` (no ``bench_`` prefix): one oracle costs ~4–6 min of demonstrations; on one
 thread of an Intel Xeon with AMX-BF16 (bf16 autocast), two processes side by side, an SRLfD-48 fit takes ~0.3–0.5 s
@@ -39,11 +40,12 @@ from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
+import yaml
 
 from srlfd import claims
-from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, steps_tag
+from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, ReacherPretrain, reacher_pretrain, steps_tag
 from srlfd.demos import PAPER_PATHS, PAPER_TASKS, dataset_id
-from srlfd.registry import card_text
+from srlfd.registry import card_text, config_differences
 from srlfd.reproduce.reacher import (
     MIN_SEEDS_FOR_INTERVALS,
     execute_jobs,
@@ -259,9 +261,16 @@ class Study(NamedTuple):
         )
 
     @property
+    def entry(self) -> ReacherPretrain | None:
+        """The recipe of the zoo entry this study would replace (:func:`srlfd.budgets.reacher_pretrain`)."""
+        return reacher_pretrain(self.method, self.experiment, self.state_dim)
+
+    @property
     def shippable(self) -> bool:
-        """Whether :func:`ship` may promote it: the zoo's own demonstrations (the analytic oracle) and recipe."""
-        return (self.oracle, self.recipe) == ("analytic", "zoo")
+        """Whether :func:`ship` may promote it as far as its name says: the zoo entry's oracle and length (the
+        rest of its recipe is checked on the fit's recorded config, :func:`ship`)."""
+        entry = self.entry
+        return entry is not None and (entry.oracle, entry.steps) == (self.oracle, self.steps)
 
     @property
     def name(self) -> str:
@@ -569,43 +578,60 @@ def _zoo_length(folder: str) -> int | None:
 
 
 NOT_SHIPPABLE = (
-    "--ship promotes a study of the zoo's own demonstrations and recipe: --oracle analytic, --recipe zoo"
+    "--ship promotes a study fitted as its zoo entry's recipe says (srlfd.budgets.REACHER_PRETRAIN_ENTRIES, else "
+    "REACHER_PRETRAIN): its oracle (--oracle), length (--steps) and config (--recipe); set the entry's recipe "
+    "there and run `python -m srlfd.configs.reacher.generate` first"
 )
 """Why a study is refused by :func:`ship` (see :attr:`Study.shippable`)."""
 
 
 def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
-    """Promote study ``s`` (the analytic oracle's demonstrations, the zoo recipe) into the zoo, in place of the
-    shipped entry of its name.
+    """Promote study ``s`` into the zoo, in place of the shipped entry of its name, when it was fitted as that
+    entry's recipe says.
 
     Copies the study's exported encoder (weights and card) into ``{root}/checkpoints/``, its SAC summaries into
     the zoo's results folders of the same SAC length (``results/reacher-zoo``, ``…-zoo-40k``) and its fit curves
     to ``results/reacher-zoo/pretrain/{name}.csv``; the shipped entry's runs in every ``results/*`` folder (and
     its curves) move to ``results/archive/{name}-{old steps}-steps/`` with a README that says how to get the old
-    weights back from git. Refuses (one line, nothing changed) when the zoo's budget does not train the study's
-    length (``srlfd.budgets.REACHER_PRETRAIN``: set it and regenerate the configs first) or when the study has
-    fewer SAC seeds than the shipped entry at a length the zoo reports, or when that archive folder exists.
-    Returns the archive folder; then run ``python tools/update_docs.py`` to rebuild the cards' transfer fields,
-    tables and figures."""
-    if not s.shippable:
-        raise SystemExit(NOT_SHIPPABLE)
+    weights back from git. Where the entry's config measures its card on the zoo's frames
+    (``ExportEncoder.quality_dataset``), the shipped card's ``quality`` is the study's read-outs on them
+    (``common_quality``). Refuses (one line, nothing changed) when the study's oracle or length is not the entry's
+    (``srlfd.budgets.REACHER_PRETRAIN_ENTRIES``: set it and regenerate the configs first), when the fit's recorded
+    config differs from ``configs/reacher/{name}.yaml``, when the study has fewer SAC seeds than the shipped entry
+    at a length the zoo reports, or when that archive folder exists. Returns the archive folder; then run
+    ``python tools/update_docs.py`` to rebuild the cards' transfer fields, tables and figures."""
     experiment, state_dim, steps, method, name = s.experiment, s.state_dim, s.steps, s.method, s.name
-    schedule = REACHER_PRETRAIN[method].at(state_dim)
-    if schedule.steps != steps:
+    entry = s.entry
+    if entry is None or (entry.oracle, entry.steps) != (s.oracle, steps):
+        said = (
+            "no recipe"
+            if entry is None
+            else f"{entry.steps} steps on the {entry.oracle} oracle's demonstrations"
+        )
         raise SystemExit(
-            f"the zoo trains {method} at S = {state_dim} for {schedule.steps} steps, the study {steps}: set "
-            f"srlfd.budgets.REACHER_PRETRAIN[{method!r}] to {steps} steps at that size and run "
-            "`python -m srlfd.configs.reacher.generate` first"
+            f"the zoo trains {name} for {said}, the study {steps} on the {s.oracle} oracle's: set "
+            f"srlfd.budgets.REACHER_PRETRAIN_ENTRIES[({method!r}, {experiment!r}, {state_dim})] to its recipe and "
+            "run `python -m srlfd.configs.reacher.generate` first"
         )
     registry = s.registry(out)
     card_path = registry / f"{name}.json"
     if not card_path.is_file():
         raise SystemExit(f"the study's encoder is not in {registry}: run the study first")
+    card = json.loads(card_path.read_text())
+    config_path = root / "configs" / "reacher" / f"{name}.yaml"
+    config = yaml.safe_load(config_path.read_text())
+    differ = config_differences(card, config)
+    if differ:
+        said = "; ".join(f"{k}: {ran!r}, the config {want!r}" for k, (ran, want) in sorted(differ.items()))
+        raise SystemExit(
+            f"the study's fit is not {config_path.relative_to(root)} ({said}): set the entry's recipe in "
+            "srlfd.budgets.REACHER_PRETRAIN_ENTRIES and run `python -m srlfd.configs.reacher.generate` first"
+        )
     checkpoints = root / "checkpoints"
     old_path = checkpoints / f"{name}.json"
     old_card = json.loads(old_path.read_text()) if old_path.is_file() else {}
     old_steps = old_card.get("global_step")
-    if old_steps == steps and old_card.get("sha256") == json.loads(card_path.read_text()).get("sha256"):
+    if old_steps == steps and old_card.get("sha256") == card.get("sha256"):
         raise SystemExit(f"{name} is already this study's encoder")
     results_root = root / "results"
     moves: list[tuple[Path, Path]] = []  # (shipped study runs, zoo folder)
@@ -646,6 +672,23 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
     elif kept_curves.is_file():  # runs/ is gone: the committed copy of the fit's curves
         shutil.copy2(kept_curves, curves)
     _copy_encoder(registry, checkpoints, name, root)
+    export = next(
+        (
+            c["init_args"]
+            for c in config["trainer"]["callbacks"]
+            if c["class_path"].endswith(".ExportEncoder")
+        ),
+        {},
+    )
+    if (quality_dataset := export.get("quality_dataset")) is not None:
+        result = json.loads(s.result.read_text())
+        if result["common_dataset"] != quality_dataset:
+            raise SystemExit(
+                f"the study measured {result['common_dataset']}, the entry's card {quality_dataset}"
+            )
+        shipped = json.loads(old_path.read_text())
+        shipped.update(quality=result["common_quality"], quality_dataset=quality_dataset)
+        old_path.write_text(card_text(shipped))
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=False
     ).stdout.strip()
@@ -658,6 +701,8 @@ def ship(s: Study, out: Path, root: Path = ROOT) -> Path:
         f"(`python -m benchmarks.demo_oracles --ship --experiment {experiment} --steps {steps} --state-dim "
         f"{state_dim}"
         + (f" --method {method}" if method != "srlfd" else "")
+        + (f" --oracle {s.oracle}" if s.oracle != "analytic" else "")
+        + (f" --recipe {s.recipe}" if s.recipe != "zoo" else "")
         + "`). Its runs are kept here in "
         "the folders they had under `results/`, so those folders' reports only hold runs of the shipped "
         f"encoders. The old weights: `git show {commit or 'HEAD~1'}:checkpoints/{name}.safetensors` (and "
@@ -1241,9 +1286,16 @@ def main(argv: list[str] | None = None) -> int:
         if not args.checkpoint.is_file():
             parser.error(f"--checkpoint {args.checkpoint}: no such file (a fit's checkpoints/best.ckpt)")
         print(json.dumps(checkpoint_quality(args.checkpoint, args.experiment)), flush=True)
-    if args.ship and not all(
-        Study(args.experiment, oracle, args.state_dim, args.steps, args.recipe).shippable
-        for oracle in args.oracle or ["analytic"]
+    if args.ship and (
+        len(args.oracle) > 1
+        or not Study(
+            args.experiment,
+            (args.oracle or ["analytic"])[0],
+            args.state_dim,
+            args.steps,
+            args.recipe,
+            args.method,
+        ).shippable
     ):
         parser.error(NOT_SHIPPABLE)
     if args.sac_timesteps <= 0:
@@ -1260,8 +1312,9 @@ def main(argv: list[str] | None = None) -> int:
                 finals = [cell.finals[k] for k in sorted(cell.finals)]
                 print(f"{oracle}: SAC final success rate {format_cell(finals)}", flush=True)
     if args.ship:
+        oracle = (args.oracle or ["analytic"])[0]
         archive = ship(
-            Study(args.experiment, "analytic", args.state_dim, args.steps, method=args.method), args.out
+            Study(args.experiment, oracle, args.state_dim, args.steps, args.recipe, args.method), args.out
         )
         print(f"shipped; the previous entry's runs are in {archive}. Now run: python tools/update_docs.py")
     if args.probe:

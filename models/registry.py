@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, TypeVar, get_args
 
-from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, ReacherPretrain
+from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, ReacherPretrain, reacher_pretrain
 from srlfd.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -113,9 +113,10 @@ class MethodSpec:
         """Whether the class is one of the package's (``srlfd.models.*``), i.e. has configs under ``configs/``."""
         return self.cls.__module__.startswith("srlfd.models.")
 
-    def schedule(self, state_dim: int | None = None) -> ReacherPretrain | None:
-        """The Reacher pretraining schedule of a ``steps`` method on Reacher data (``None`` otherwise), at state
-        size ``state_dim`` when given (:meth:`ReacherPretrain.at`)."""
+    def schedule(self, experiment: str | None = None, state_dim: int | None = None) -> ReacherPretrain | None:
+        """The Reacher pretraining recipe of a ``steps`` method on Reacher data (``None`` otherwise): that of its
+        zoo entry ``{name}-{experiment}-s{state_dim}`` when both are given (:func:`srlfd.budgets.reacher_pretrain`),
+        else the method's own."""
         if self.training != "steps" or self.data == "ballistic":
             return None
         schedule = REACHER_PRETRAIN.get(self.name, self.pretrain)
@@ -125,16 +126,21 @@ class MethodSpec:
                 f"REACHER_PRETRAIN[{self.name!r}] in srlfd/budgets.py or pass pretrain=ReacherPretrain(...) "
                 "to @register_method"
             )
-        return schedule if state_dim is None else schedule.at(state_dim)
+        if experiment is None or state_dim is None:
+            return schedule
+        return reacher_pretrain(self.name, experiment, state_dim, schedule)
 
     def budget_name(self) -> str:
         """The ``budget`` its default config writes on the card: the zoo's recipe name, or ``<name>-default``
         for a method that brings its own schedule (``pretrain=``)."""
         return f"{self.name}-default" if self.pretrain is not None else REACHER_PRETRAIN_NAME
 
-    def config(self, experiment: str, state_dim: int) -> dict[str, Any]:
+    def config(
+        self, experiment: str, state_dim: int, schedule: ReacherPretrain | None = None
+    ) -> dict[str, Any]:
         """The method's default ``srlfd fit --config`` config (a LightningCLI dict) for ``experiment`` and state
-        size ``state_dim`` (S, the size of the exported state).
+        size ``state_dim`` (S, the size of the exported state); ``schedule``: another Reacher recipe than the
+        zoo entry's.
 
         Reacher experiments: the zoo recipe (schedule from :meth:`schedule`, the demonstrations
         ``srlfd/<experiment>-k16-train-v0``, best checkpoint on :attr:`monitor`, export at fit end). Ballistic:
@@ -147,13 +153,18 @@ class MethodSpec:
             )
         if self.data == "ballistic":
             return self._ballistic_config(state_dim)
-        schedule = self.schedule(state_dim)
+        if schedule is None:
+            schedule = self.schedule(experiment, state_dim)
+        # the entry's demonstrations: the analytic oracle's 16 goals unless its recipe names others
+        dataset, extra = schedule.datasets(experiment) if schedule is not None else (None, [])
+        tasks = schedule.tasks if schedule is not None else REACHER_TASKS
         model_args = self.cls.default_init_args(
-            experiment=experiment, state_dim=state_dim, schedule=schedule, tasks=REACHER_TASKS
+            experiment=experiment, state_dim=state_dim, schedule=schedule, tasks=tasks
         )
         data_args: dict[str, Any] = {
-            "dataset": f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0",
-            "tasks": REACHER_TASKS,
+            "dataset": dataset or f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0",
+            **({"extra_datasets": extra} if extra else {}),
+            "tasks": tasks,
             "seed": 0,
             "mode": self.data,
         }
@@ -168,6 +179,8 @@ class MethodSpec:
         if self.training == "steps":
             assert schedule is not None  # schedule() raised otherwise
             key, value = _BATCH[(self.data, self.training)]
+            if key == "batch_per_task" and schedule.batch_per_task is not None:
+                value = schedule.batch_per_task
             data_args.update({key: value, "steps_per_epoch": schedule.steps_per_epoch})
             # A fixed cosine budget, no early stopping: the schedule itself ends the run on the plateau.
             trainer["max_epochs"] = schedule.max_epochs
@@ -186,9 +199,11 @@ class MethodSpec:
             # Nothing to train or select: no ModelCheckpoint (it would never save), the final weights are exported.
             trainer.update(max_steps=0, num_sanity_val_steps=0)
             callbacks = []
-        callbacks.append(
-            {"class_path": "srlfd.callbacks.ExportEncoder", "init_args": {"budget": self.budget_name()}}
-        )
+        export: dict[str, Any] = {"budget": self.budget_name()}
+        common = f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0"
+        if data_args["dataset"] != common or extra:
+            export["quality_dataset"] = common  # every zoo card's read-outs on the same frames
+        callbacks.append({"class_path": "srlfd.callbacks.ExportEncoder", "init_args": export})
         trainer["logger"] = {
             "class_path": "lightning.pytorch.loggers.TensorBoardLogger",
             "init_args": {

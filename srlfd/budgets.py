@@ -1,6 +1,7 @@
 """Training budgets that several parts of the framework read: one definition each.
 
-``REACHER_PRETRAIN`` is the Reacher representation pretraining recipe. ``configs/reacher/generate.py`` writes it into
+``REACHER_PRETRAIN`` is the Reacher representation pretraining recipe of each method, and
+``REACHER_PRETRAIN_ENTRIES`` that of the zoo entries with one of their own (schedule and demonstrations). ``configs/reacher/generate.py`` writes it into
 every ``configs/reacher/*.yaml``, ``srlfd reproduce reacher`` runs those configs unchanged (no step overrides), and
 the shipped Reacher zoo was exported by them, so a card's budget, its config and a fresh reproduction agree.
 How the numbers were chosen (measured curves of validation loss and representation quality against wall time):
@@ -19,6 +20,9 @@ __all__ = [
     "ReacherPretrain",
     "REACHER_PRETRAIN",
     "REACHER_PRETRAIN_NAME",
+    "REACHER_PRETRAIN_ENTRIES",
+    "REACHER_GOALS",
+    "reacher_pretrain",
     "ReacherBudget",
     "REACHER_BUDGETS",
     "REACHER_EXPERIMENTS",
@@ -28,7 +32,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class ReacherPretrain:
-    """One image method's pretraining schedule (LightningCLI keys in brackets)."""
+    """One image method's pretraining recipe for one zoo entry: schedule and demonstrations (LightningCLI keys in
+    brackets)."""
 
     steps_per_epoch: int
     """Optimizer steps between two validations (``data.steps_per_epoch``)."""
@@ -39,20 +44,52 @@ class ReacherPretrain:
     lr_heads: float | None = None
     """Peak Adam learning rate of the SRLfD heads (``None`` for methods without heads)."""
     lr_schedule: str = "cosine"
-    """``cosine``: every rate anneals to 0 over the run, so the run ends on the validation loss's plateau."""
-    max_epochs_at: tuple[tuple[int, int], ...] = ()
-    """``(state size S, validations)`` pairs that replace ``max_epochs`` at that S: a larger state can take
-    longer to reach its plateau."""
+    """``cosine``: every rate anneals to 0 over the run, so the run ends on the validation loss's plateau;
+    ``warmup-cosine``: a linear warm-up over the first 5 % of the steps first (a fit whose first steps at the
+    peak rate switch every ReLU of φ off starts instead)."""
+    oracle: str = "analytic"
+    """Oracle of the demonstrations (``srlfd demos reacher --oracle``): ``analytic`` (the paper's
+    ``srlfd/{experiment}-k16-train-v0``) or ``sac`` (``…-k16-sac-train-v0``)."""
+    extra_oracles: tuple[str, ...] = ()
+    """Oracles of more demonstrations of the same 16 goals (``data.extra_datasets``): each adds 16 tasks, whose
+    heads follow :attr:`oracle`'s, so the model has ``16 x (1 + len(extra_oracles))`` heads."""
+    batch_per_task: int | None = None
+    """Transitions per task per step (``data.batch_per_task``; ``None``: the method's default, 64 for SRLfD)."""
 
     @property
     def steps(self) -> int:
         return self.steps_per_epoch * self.max_epochs
 
-    def at(self, state_dim: int) -> ReacherPretrain:
-        """The schedule at state size ``state_dim`` (``max_epochs`` from :attr:`max_epochs_at` where it says)."""
-        epochs = dict(self.max_epochs_at).get(state_dim)
-        return self if epochs is None else replace(self, max_epochs=epochs, max_epochs_at=())
+    @property
+    def tasks(self) -> int:
+        """K, the heads of a method with one head per task: 16 goals per demonstration dataset."""
+        return REACHER_GOALS * (1 + len(self.extra_oracles))
 
+    def datasets(self, experiment: str) -> tuple[str, list[str]]:
+        """``(training id, extra training ids)`` of ``experiment``'s demonstrations this recipe fits on."""
+        from srlfd.demos import dataset_id
+
+        return dataset_id(experiment, REACHER_GOALS, "train", oracle=self.oracle), [
+            dataset_id(experiment, REACHER_GOALS, "train", oracle=o) for o in self.extra_oracles
+        ]
+
+    @property
+    def oracles(self) -> tuple[str, ...]:
+        """Every oracle whose demonstrations the fit reads."""
+        return (self.oracle, *self.extra_oracles)
+
+    def describe(self) -> str:
+        """One line: length, schedule and demonstrations (``6000 steps, warmup-cosine from 1e-3, the analytic
+        and sac oracles' demonstrations (32 tasks)``)."""
+        demos = " and ".join(self.oracles) + (" oracles'" if self.extra_oracles else " oracle's")
+        return (
+            f"{self.steps} steps, {self.lr_schedule} from {self.lr:g}, the {demos} demonstrations "
+            f"({self.tasks} tasks)"
+        )
+
+
+REACHER_GOALS = 16
+"""Goals (tasks) of one Reacher demonstration dataset: the paper's K = 16."""
 
 REACHER_PRETRAIN_NAME = "zoo-v2"
 """The name written on the cards (``budget``) of encoders trained at :data:`REACHER_PRETRAIN`."""
@@ -71,6 +108,35 @@ REACHER_PRETRAIN: dict[str, ReacherPretrain] = {
     # state (docs/notes/reacher-pretraining.md); it is shipped anyway, so no method is given a length of its own.
     "vae": ReacherPretrain(steps_per_epoch=250, max_epochs=24, lr=1e-3),
 }
+"""Method → its recipe at every zoo entry that :data:`REACHER_PRETRAIN_ENTRIES` does not name."""
+
+REACHER_PRETRAIN_ENTRIES: dict[tuple[str, str, int], ReacherPretrain] = {
+    # On the analytic oracle's demonstrations SRLfD-48's state held the shoulder's speed worse than PCA-48's
+    # (KNN-MSE 0.98 vs 0.89 on the zoo's frames) whatever the schedule; the SAC oracle's unsaturated actions
+    # say more about speed: 3 000 steps with a warm-up reach 0.855 (a second seed 0.858), and a SAC state as
+    # good as the 6 000-step analytic fit's (docs/notes/reacher-pretraining.md).
+    ("srlfd", "reacher", 48): replace(
+        REACHER_PRETRAIN["srlfd"], max_epochs=12, lr_schedule="warmup-cosine", oracle="sac"
+    ),
+    # Under noise the SAC oracle's demonstrations alone gave a low KNN-MSE (0.925) but a worse SAC state at
+    # 40 000 SAC steps (0.928 vs 0.972); both oracles' (32 heads, the same 1 024 transitions per step) give
+    # KNN-MSE 0.938 (PCA-48: 0.953) and a SAC state as good as the analytic fit's.
+    ("srlfd", "reacher-noisy", 48): replace(
+        REACHER_PRETRAIN["srlfd"], lr_schedule="warmup-cosine", extra_oracles=("sac",), batch_per_task=32
+    ),
+}
+"""(method, experiment, state size) → the recipe of a zoo entry that has one of its own."""
+
+
+def reacher_pretrain(
+    method: str, experiment: str, state_dim: int, default: ReacherPretrain | None = None
+) -> ReacherPretrain | None:
+    """The recipe of zoo entry ``{method}-{experiment}-s{state_dim}``: its own
+    (:data:`REACHER_PRETRAIN_ENTRIES`), else the method's (:data:`REACHER_PRETRAIN`), else ``default`` (a method
+    registered with its own schedule)."""
+    return REACHER_PRETRAIN_ENTRIES.get((method, experiment, state_dim)) or REACHER_PRETRAIN.get(
+        method, default
+    )
 
 
 # ------------------------------------------------------------------------------------- the Reacher reproduction
@@ -116,10 +182,10 @@ class ReacherBudget:
     """Extra ``srlfd fit`` arguments per method (``*`` = every method); only the smoke budget uses them."""
     sac_args: tuple[str, ...] = ()
     """Extra ``srlfd transfer sac`` arguments."""
-    oracle: str = "analytic"
-    """Oracle of the demonstrations every encoder is fitted on (``srlfd demos reacher --oracle``); with any other
-    than the analytic one the datasets have ids of their own (``…-k16-sac-train-v0``) and the shipped encoders,
-    fitted on the analytic oracle's, are never reused."""
+    oracle: str | None = None
+    """Oracle of the demonstrations every encoder is fitted on with its method's recipe
+    (``srlfd demos reacher --oracle``; the datasets have ids of their own, ``…-k16-sac-train-v0``, and the
+    shipped encoders are never reused); ``None``: each encoder's zoo recipe (:func:`reacher_pretrain`)."""
 
     def encoders(self) -> list[tuple[str, int]]:
         """(method, size) of every encoder to fit, SAC configurations first."""

@@ -45,6 +45,9 @@ class ExportEncoder(L.Callback):
         budget: the budget name recorded on the card (``quick``, ``paper``, …).
         fast_dev_run: export also when the trainer runs ``fast_dev_run`` (by default such a smoke run exports
             nothing).
+        quality_dataset: measure the card's ``quality`` read-outs on this demonstration training id (and its
+            validation split) instead of the fit's own data, so encoders fitted on different demonstrations are
+            compared on the same frames; the card's ``quality_dataset`` names it.
 
     Before the first training step (``on_fit_start``) the name is checked and an existing entry without
     ``overwrite`` is refused, so a collision never costs a training run. The best checkpoint is the one the
@@ -64,8 +67,10 @@ class ExportEncoder(L.Callback):
         overwrite: bool = False,
         budget: str | None = None,
         fast_dev_run: bool = False,
+        quality_dataset: str | None = None,
     ) -> None:
         self.name = name
+        self.quality_dataset = quality_dataset
         self.registry = registry
         self.overwrite = overwrite
         self.budget = budget
@@ -160,6 +165,7 @@ class ExportEncoder(L.Callback):
             budget=self.budget,
             config=self.config_yaml,
             extra=extra,
+            quality_dataset=self.quality_dataset,
         )
         print(f"exported encoder to {self.exported_path}")
         note = shadow_note(self.exported_path)
@@ -231,13 +237,22 @@ def export_module(
     budget: str | None = None,
     config: str | None = None,
     extra: dict[str, Any] | None = None,
+    quality_dataset: str | None = None,
 ) -> Path:
-    """Save ``pl_module.encoder()`` with the method's card fields, quality metrics and provenance."""
+    """Save ``pl_module.encoder()`` with the method's card fields, quality metrics and provenance; the quality
+    read-outs on ``quality_dataset``'s frames when given (:func:`srlfd.quality.quality_on_dataset`), else on the
+    fit's own."""
     from srlfd.registry import save_encoder
 
     fields = pl_module.card_fields()
     fields["metrics"] = dict(metrics or {})
-    fields["quality"] = pl_module.quality_metrics()
+    if quality_dataset is None:
+        fields["quality"] = pl_module.quality_metrics()
+    else:
+        from srlfd.quality import quality_on_dataset
+
+        fields["quality"] = quality_on_dataset(pl_module.encoder(), quality_dataset)
+        fields["quality_dataset"] = quality_dataset
     fields["budget"] = budget
     fields["command"] = invocation()
     fields["config"] = config

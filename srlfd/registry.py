@@ -777,6 +777,33 @@ def card_text(card: Mapping[str, Any]) -> str:
     )
 
 
+def config_leaves(tree: object, prefix: str = "") -> dict[str, object]:
+    """``{"a.b.c": value}`` for every leaf of a nested config mapping (lists are leaves)."""
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out: dict[str, object] = {}
+    for key, value in tree.items():
+        out.update(config_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def config_differences(
+    card: Mapping[str, Any], config: Mapping[str, Any]
+) -> dict[str, tuple[object, object]]:
+    """``{key: (value the card's fit ran with, value in config)}`` for every leaf of LightningCLI ``config``
+    (model, data, seed, trainer; not the logger's folders or the callbacks) that the card's full ``config`` (the
+    YAML ``srlfd fit`` records) does not have: empty when the card was trained by that config as it is now."""
+    import yaml
+
+    ran = config_leaves(yaml.safe_load(str(card.get("config") or "")) or {})
+    wanted = config_leaves(dict(config))
+    return {
+        k: (ran.get(k), v)
+        for k, v in wanted.items()
+        if not k.startswith(("trainer.logger.", "trainer.callbacks")) and ran.get(k) != v
+    }
+
+
 def _card_bytes(card: Mapping[str, Any]) -> bytes:
     return card_text(card).encode()
 

@@ -50,7 +50,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     q.add_argument(
         "--dataset",
         default=None,
-        help="training dataset id, e.g. srlfd/reacher-k16-train-v0 (default: each card's own dataset_id)",
+        help="training dataset id, e.g. srlfd/reacher-k16-train-v0 (default: the frames each card's quality was "
+        "measured on: its quality_dataset, else its dataset_id)",
     )
     q.add_argument("--max-fit", type=int, default=20_000, help="training pairs the read-outs are fitted on")
     q.add_argument("--max-eval", type=int, default=10_000, help="validation pairs they are scored on")
@@ -173,7 +174,7 @@ def _quality(args: argparse.Namespace) -> int:
             raise SrlfdError(
                 f"{name} is not a Reacher frame encoder; `srlfd zoo quality` measures Reacher encoders"
             )
-        dataset = args.dataset or card.get("dataset_id")
+        dataset = args.dataset or card.get("quality_dataset") or card.get("dataset_id")
         if not dataset:
             raise SrlfdError(f"{name}'s card names no dataset_id; pass --dataset srlfd/reacher-k16-train-v0")
         key = (dataset, tuple(encoder.obs_shape))

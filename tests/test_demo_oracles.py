@@ -7,8 +7,10 @@ import os
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -382,27 +384,47 @@ def test_a_study_of_the_shipped_encoder_is_not_set_against_itself():
     )  # each curve averages to 0.75 × its final
 
 
-def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
-    """A zoo with ``srlfd-reacher-s48`` (6 000 steps, 2 SAC seeds at 20k and 40k, one normalised run, curves)
-    and a 12 000-step analytic study of it with its export and SAC runs; returns the study's ``--out``."""
+def _ship_tree(
+    root: Path,
+    study_seeds_40k: int = 2,
+    oracle: str = "analytic",
+    ran: dict[str, Any] | None = None,
+    suffix: str = "",
+) -> Path:
+    """A zoo with ``srlfd-reacher-s48`` (6 000 steps, 2 SAC seeds at 20k and 40k, one normalised run, curves),
+    its config as the zoo entry's recipe writes it now, and a 12 000-step study of it on ``oracle``'s
+    demonstrations with its export (fitted by that config, with ``ran``'s changes) and SAC runs, its folders
+    named with the recipe's ``suffix``; returns the study's ``--out``."""
+    from srlfd.configs.reacher.generate import render
 
     def put(path: Path, payload: dict) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(payload))
 
     name = "srlfd-reacher-s48"
+    text = render("srlfd", "reacher", 48)
+    (root / "configs" / "reacher").mkdir(parents=True)
+    (root / "configs" / "reacher" / f"{name}.yaml").write_text(text)
+    fit = yaml.safe_load(text)
+    for key, value in (ran or {}).items():
+        part, *keys, last = key.split(".")
+        node = fit[part]
+        for k in keys:
+            node = node[k]
+        node[last] = value
     put(
         root / "checkpoints" / f"{name}.json",
         {"sha256": "old", "global_step": 6000, "quality": {"knn_mse": 1}},
     )
     (root / "checkpoints" / f"{name}.safetensors").write_bytes(b"old")
     out = root / "runs"
-    registry = out / "analytic" / "registry-reacher-s48-12000"
+    registry = out / oracle / f"registry-reacher-s48-12000{suffix}"
     put(
         registry / f"{name}.json",
         {"sha256": "new", "global_step": 12000, "command": f"srlfd fit --config {root}/configs/reacher/"
-         f"{name}.yaml --trainer.logger.init_args.save_dir={root}/runs/analytic/pretrain-reacher-s48-12000",
-         "checkpoint": f"{root}/runs/analytic/pretrain-reacher-s48-12000/best.ckpt"},
+         f"{name}.yaml --trainer.logger.init_args.save_dir={root}/runs/{oracle}/pretrain-reacher-s48-12000",
+         "checkpoint": f"{root}/runs/{oracle}/pretrain-reacher-s48-12000/best.ckpt", "config": yaml.safe_dump(fit),
+         "quality": {"knn_mse": 2.0}},
     )  # fmt: skip
     (registry / f"{name}.safetensors").write_bytes(b"new")
     for folder in ("reacher-zoo", "reacher-zoo-40k"):
@@ -412,7 +434,7 @@ def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
     put(root / "results" / "reacher-sac-normalised" / "reacher" / name / "seed0.json", {"encoder": "old"})
     (root / "results" / "reacher-zoo" / "pretrain").mkdir(parents=True)
     (root / "results" / "reacher-zoo" / "pretrain" / f"{name}.csv").write_text("step,val/loss\n249,0.3\n")
-    study = root / "results" / "demo-oracles" / "sac" / "reacher-analytic-s48-12000"
+    study = root / "results" / "demo-oracles" / "sac" / f"reacher-{oracle}-s48-12000{suffix}"
     for suffix, seeds in (("", 2), ("-sac40k", study_seeds_40k)):
         for seed in range(seeds):
             put(Path(f"{study}{suffix}") / "reacher" / name / f"seed{seed}.json", {"encoder": "new"})
@@ -421,11 +443,14 @@ def _ship_tree(root: Path, study_seeds_40k: int = 2) -> Path:
 
 @pytest.fixture
 def zoo_at_12000(monkeypatch, tmp_path):
+    """The zoo entry srlfd-reacher-s48's recipe at 12 000 steps (its method's recipe otherwise)."""
     from dataclasses import replace
 
+    from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_ENTRIES
+
     monkeypatch.setattr(demo_oracles, "RESULTS", tmp_path / "results" / "demo-oracles")
-    srlfd_budget = replace(demo_oracles.REACHER_PRETRAIN["srlfd"], max_epochs_at=((48, 48),))
-    monkeypatch.setitem(demo_oracles.REACHER_PRETRAIN, "srlfd", srlfd_budget)
+    entry = replace(REACHER_PRETRAIN["srlfd"], max_epochs=48)
+    monkeypatch.setitem(REACHER_PRETRAIN_ENTRIES, ("srlfd", "reacher", 48), entry)
     return tmp_path
 
 
@@ -466,7 +491,7 @@ def test_ship_puts_the_study_in_the_zoo_and_archives_the_old_entry(zoo_at_12000,
 @pytest.mark.parametrize(
     ("steps", "seeds_40k", "message"),
     [
-        (6000, 2, "set srlfd.budgets.REACHER_PRETRAIN['srlfd'] to 6000 steps"),
+        (6000, 2, "for 12000 steps on the analytic oracle's demonstrations, the study 6000"),
         (12000, 1, "--sac-seeds 2 --sac-timesteps 40000"),
         (12000, 2, "exists"),
     ],
@@ -485,6 +510,41 @@ def test_ship_refuses_what_the_zoo_could_not_report_and_changes_nothing(
         demo_oracles.ship(Study("reacher", "analytic", 48, steps), out, root=root)
     assert sorted(p.relative_to(root) for p in root.rglob("*")) == before
     assert json.loads((root / "checkpoints" / "srlfd-reacher-s48.json").read_text())["sha256"] == "old"
+
+
+def test_ship_of_an_entry_on_other_demonstrations_puts_its_zoo_frame_read_outs_on_the_card(
+    zoo_at_12000, monkeypatch
+):
+    """An entry whose recipe names the SAC oracle's demonstrations: its config measures the card on the zoo's
+    frames (``quality_dataset``), so the shipped card carries the study's read-outs on them, not the export's
+    on its own frames; a study fitted otherwise than the entry's config is refused, naming the key."""
+    from dataclasses import replace
+
+    from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_ENTRIES
+
+    entry = replace(REACHER_PRETRAIN["srlfd"], max_epochs=48, oracle="sac", lr_schedule="warmup-cosine")
+    monkeypatch.setitem(REACHER_PRETRAIN_ENTRIES, ("srlfd", "reacher", 48), entry)
+    monkeypatch.setattr(demo_oracles, "write_fit_curves", lambda run, dest: True)
+    root = zoo_at_12000
+    s = Study("reacher", "sac", 48, 12000, "warmup")
+    s.result.parent.mkdir(parents=True, exist_ok=True)
+    common = {"knn_mse": 0.5, "knn_mse_per_target": {"dtheta1": 0.25}}
+    s.result.write_text(
+        json.dumps({"common_dataset": "srlfd/reacher-k16-train-v0", "common_quality": common})
+    )
+    other = root / "fitted-otherwise"
+    out = _ship_tree(other, oracle="sac", ran={"model.init_args.lr_schedule": "cosine"}, suffix="-warmup")
+    with pytest.raises(
+        SystemExit, match=r"is not configs/reacher/srlfd-reacher-s48.yaml \(model.init_args.lr_schedule"
+    ):
+        demo_oracles.ship(s, out, root=other)
+    out = _ship_tree(root, oracle="sac", suffix="-warmup")
+    demo_oracles.ship(s, out, root=root)
+    shipped = json.loads((root / "checkpoints" / "srlfd-reacher-s48.json").read_text())
+    assert shipped["sha256"] == "new" and shipped["quality"] == common
+    assert shipped["quality_dataset"] == "srlfd/reacher-k16-train-v0"
+    readme = (root / "results" / "archive" / "srlfd-reacher-s48-6000-steps" / "README.md").read_text()
+    assert "--oracle sac --recipe warmup`" in readme
 
 
 def test_an_ae_study_row_says_how_the_shipped_srlfd_fares_against_it(monkeypatch):
@@ -641,15 +701,16 @@ def test_a_study_encoder_is_kept_under_results_and_used_once_runs_is_gone(tmp_pa
     assert (kept / f"{name}.safetensors").read_text() == "kept"
 
 
-@pytest.mark.parametrize("extra", [["--oracle", "sac"], ["--recipe", "ema"]])
+@pytest.mark.parametrize("extra", [["--oracle", "sac", "--state-dim", "16"], ["--steps", "1000"]])
 def test_ship_of_a_study_the_zoo_does_not_train_is_refused_before_any_work(capsys, monkeypatch, extra):
-    """``--ship`` with another oracle's demonstrations or another recipe stops at the parser, before a study runs."""
+    """``--ship`` with another oracle's demonstrations or another length than the zoo entry's recipe stops at
+    the parser, before a study runs."""
     monkeypatch.setattr(demo_oracles, "study", lambda *a: pytest.fail("a study ran"))
     with pytest.raises(SystemExit) as stop:
         demo_oracles.main(["--ship", *extra])
     assert stop.value.code == 2
     assert demo_oracles.NOT_SHIPPABLE in capsys.readouterr().err
-    with pytest.raises(SystemExit, match="--oracle analytic, --recipe zoo"):
+    with pytest.raises(SystemExit, match=r"the zoo trains srlfd-reacher-s16 for 6000 steps on the analytic"):
         demo_oracles.ship(Study("reacher", "sac", 16, 6000), Path("runs"))
 
 

@@ -54,14 +54,17 @@ def test_config_files_match_generator():
 @pytest.mark.parametrize("name", sorted(p.name for p in CONFIG_DIR.glob("*.yaml")))
 def test_config_parses_alone(name):
     from srlfd.lightning_cli import SrlfdCLI
+    from srlfd.models.registry import get_method
 
     cli = SrlfdCLI(args=["--config", str(CONFIG_DIR / name), "--trainer.logger=false"], run=False)
     method, rest = name.split("-", 1)
     assert cli.model.method == method
     experiment, s = rest.removesuffix(".yaml").rsplit("-s", 1)
     assert cli.model.export_name() == f"{method}-{experiment}-s{s}"
-    assert cli.datamodule.dataset_id == f"srlfd/{experiment}-k16-train-v0"
-    assert cli.datamodule.val_dataset_id == f"srlfd/{experiment}-k16-val-v0"
+    schedule = get_method(method, experiment).schedule(experiment, int(s))
+    dataset, extra = schedule.datasets(experiment) if schedule else (f"srlfd/{experiment}-k16-train-v0", [])
+    assert cli.datamodule.dataset_id == dataset and list(cli.datamodule.extra_datasets) == extra
+    assert cli.datamodule.val_dataset_id == dataset.replace("-train-", "-val-")
 
 
 def _fit_cases() -> list[tuple[str, str, int]]:
@@ -117,6 +120,9 @@ def test_config_fits_and_exports(method, experiment, state_dim, demos, tmp_path,
     if "tasks" in spec.config(experiment, state_dim)["model"]["init_args"]:
         args += [f"--model.init_args.tasks={TASKS}"]
     cli = SrlfdCLI(args=args, run=False)
+    for callback in cli.trainer.callbacks:  # the synthetic frames stand in for the zoo's here
+        if getattr(callback, "quality_dataset", None):
+            callback.quality_dataset = None
     dm = _datamodule(
         demos,
         mode=cli.datamodule.mode,

@@ -227,21 +227,41 @@ def test_ballistic_random_network_fits_and_exports_with_quality(tmp_path):
         torch.testing.assert_close(a, b)
 
 
-def test_schedule_can_be_longer_at_one_state_size():
-    """A budget may give one state size more validations than the others; the configs follow the budget."""
-    long = ReacherPretrain(steps_per_epoch=250, max_epochs=12, lr=1e-3, max_epochs_at=((48, 24),))
-    assert long.at(16) is long and long.at(16).steps == 3_000
-    assert long.at(48).steps == 6_000 and long.at(48).max_epochs_at == () and long.at(48).lr == 1e-3
-    from srlfd.budgets import REACHER_PRETRAIN
+def test_a_zoo_entry_can_have_a_recipe_of_its_own(monkeypatch):
+    """An entry of REACHER_PRETRAIN_ENTRIES (length, schedule, demonstrations) replaces its method's recipe at that
+    experiment and size alone; the generated config follows it (model heads, datasets, batch, export's frames)."""
+    from dataclasses import replace
 
-    for name in ("srlfd", "ae", "vae"):
-        spec = get_method(name, "reacher")
-        for state_dim in PAPER_STATE_DIMS["reacher"]:
-            want = REACHER_PRETRAIN[name].at(state_dim).max_epochs
-            assert spec.schedule(state_dim).max_epochs == want
-            assert spec.config("reacher", state_dim)["trainer"]["max_epochs"] == want
-    assert get_method("srlfd", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
-    assert get_method("ae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
-    assert get_method("ae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
-    assert get_method("vae", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24
-    assert get_method("vae", "reacher").config("reacher", 48)["trainer"]["max_epochs"] == 24
+    from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_ENTRIES, reacher_pretrain
+
+    base = REACHER_PRETRAIN["ae"]
+    own = replace(base, max_epochs=12, lr_schedule="warmup-cosine", extra_oracles=("sac",))
+    monkeypatch.setitem(REACHER_PRETRAIN_ENTRIES, ("ae", "reacher-noisy", 16), own)
+    assert (
+        reacher_pretrain("ae", "reacher-noisy", 16) is own and reacher_pretrain("ae", "reacher", 16) is base
+    )
+    assert own.steps == 3_000 and own.tasks == 32 and own.oracles == ("analytic", "sac")
+    spec = get_method("ae", "reacher-noisy")
+    assert spec.schedule("reacher-noisy", 16) is own and spec.schedule("reacher-noisy", 48) is base
+    config = spec.config("reacher-noisy", 16)
+    assert (
+        config["trainer"]["max_epochs"] == 12
+        and config["model"]["init_args"]["lr_schedule"] == "warmup-cosine"
+    )
+    data = config["data"]["init_args"]
+    assert data["dataset"] == "srlfd/reacher-noisy-k16-train-v0" and data["tasks"] == 32
+    assert data["extra_datasets"] == ["srlfd/reacher-noisy-k16-sac-train-v0"]
+    (export,) = [c for c in config["trainer"]["callbacks"] if c["class_path"].endswith("ExportEncoder")]
+    assert export["init_args"]["quality_dataset"] == "srlfd/reacher-noisy-k16-train-v0"
+    plain = spec.config("reacher-noisy", 48)
+    assert (
+        plain["trainer"]["max_epochs"] == base.max_epochs
+        and "extra_datasets" not in plain["data"]["init_args"]
+    )
+    (export,) = [c for c in plain["trainer"]["callbacks"] if c["class_path"].endswith("ExportEncoder")]
+    assert "quality_dataset" not in export["init_args"]  # its own frames are the zoo's
+    sac = get_method("srlfd", "reacher").config(
+        "reacher", 16, replace(REACHER_PRETRAIN["srlfd"], oracle="sac")
+    )
+    assert sac["data"]["init_args"]["dataset"] == "srlfd/reacher-k16-sac-train-v0"
+    assert get_method("srlfd", "reacher").config("reacher", 16)["trainer"]["max_epochs"] == 24

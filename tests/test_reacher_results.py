@@ -365,20 +365,29 @@ def test_report_only_outside_the_checkout_says_where_it_looked(tmp_path, monkeyp
 
 def test_a_shipped_encoder_fitted_shorter_than_the_budget_is_refitted(monkeypatch, tmp_path):
     """The reproduction skips the fit of an encoder the zoo ships at this pretraining budget, but only at the length
-    the budget trains now: after the budget is lengthened for a method, its shorter shipped fits are refitted
-    (the skip compared the budget's name only, so a 3 000-step card passed for a 6 000-step budget)."""
+    and on the demonstrations its entry's recipe names now: after the budget is lengthened for a method, or an
+    entry gets demonstrations of its own, the shipped fits are refitted (the skip compared the budget's name only,
+    so a 3 000-step card passed for a 6 000-step budget)."""
     from dataclasses import replace
 
-    from srlfd.budgets import REACHER_PRETRAIN
+    from srlfd.budgets import REACHER_BUDGETS, REACHER_PRETRAIN, REACHER_PRETRAIN_ENTRIES
     from srlfd.registry import find_entry, read_card, shipped_zoo
-    from srlfd.reproduce.reacher import _fit_skip
+    from srlfd.reproduce.reacher import _fit_config, _fit_skip
+
+    def skip(name: str) -> str | None:
+        m, rest = name.split("-", 1)
+        e, s = rest.rsplit("-s", 1)
+        return _fit_skip(name, tmp_path, _fit_config(REACHER_BUDGETS["zoo"], m, e, int(s)))
 
     card = read_card(find_entry("vae-reacher-s16", registry=shipped_zoo()))
-    assert card["global_step"] == REACHER_PRETRAIN["vae"].at(16).steps
-    assert str(_fit_skip("vae-reacher-s16", tmp_path)).startswith("shipped in the zoo")
-    longer = replace(
-        REACHER_PRETRAIN["vae"], max_epochs_at=((16, 2 * REACHER_PRETRAIN["vae"].at(16).max_epochs),)
+    assert card["global_step"] == REACHER_PRETRAIN["vae"].steps
+    assert str(skip("vae-reacher-s16")).startswith("shipped in the zoo")
+    assert _fit_skip("vae-reacher-s16", tmp_path, None) is None  # a budget of its own demonstrations
+    longer = replace(REACHER_PRETRAIN["vae"], max_epochs=2 * REACHER_PRETRAIN["vae"].max_epochs)
+    monkeypatch.setitem(REACHER_PRETRAIN_ENTRIES, ("vae", "reacher", 16), longer)
+    assert skip("vae-reacher-s16") is None
+    monkeypatch.setitem(
+        REACHER_PRETRAIN_ENTRIES, ("vae", "reacher", 16), replace(REACHER_PRETRAIN["vae"], oracle="sac")
     )
-    monkeypatch.setitem(REACHER_PRETRAIN, "vae", longer)
-    assert _fit_skip("vae-reacher-s16", tmp_path) is None
-    assert str(_fit_skip("pca-reacher-s16", tmp_path)).startswith("shipped in the zoo")  # no gradient steps
+    assert skip("vae-reacher-s16") is None  # the same length on other demonstrations
+    assert str(skip("pca-reacher-s16")).startswith("shipped in the zoo")  # no gradient steps

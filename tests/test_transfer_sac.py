@@ -439,6 +439,7 @@ def test_reproduce_reacher_of_another_length_never_writes_among_the_budgets_resu
     assert (
         folder_tag("zoo", 40_000, "sac") == "zoo-40k-sac"
         and folder_tag("quick", 12_345) == "quick-12345steps"
+        and folder_tag("zoo", 20_000, "analytic") == "zoo-analytic"  # not the zoo's recipes: not its folder
     )
     assert _reproduce(["--budget", "smoke", "--timesteps", "400", "--no-ground-truth", "--dry-run"]) == 0
     out = capsys.readouterr().out
@@ -485,6 +486,37 @@ def test_reproduce_reacher_on_another_oracle_fits_everything_on_its_own_demonstr
     assert "--data.init_args.dataset=srlfd/reacher-k16-p2v1-sac-train-v0" in out
     with pytest.raises(SrlfdError, match="must start with a letter"):
         _reproduce(["--budget", "smoke", "--oracle", "p2", "--dry-run"])
+
+
+def test_reproduce_reacher_fits_each_entry_on_the_demonstrations_of_its_recipe(tmp_path, monkeypatch):
+    """The zoo budget runs every config unchanged, so an entry whose recipe names other demonstrations
+    (srlfd.budgets.REACHER_PRETRAIN_ENTRIES) gets them: the plan generates and checks each oracle a fit to run
+    reads. ``--oracle analytic`` fits every method's own recipe on that oracle's demonstrations alone."""
+    from srlfd.budgets import REACHER_PRETRAIN_ENTRIES
+    from srlfd.reproduce.reacher import BUDGETS, plan
+    from srlfd.reproduce.reacher_cli import resolve_budget
+
+    _isolated_registry(tmp_path, monkeypatch)
+    p = plan(BUDGETS["zoo"], 1, tmp_path / "r", 1, [], registry=tmp_path / "reg")
+    wanted = {("reacher", "analytic"), ("reacher-noisy", "analytic")}
+    for (m, e, s), recipe in REACHER_PRETRAIN_ENTRIES.items():
+        wanted |= {(e, o) for o in recipe.oracles}
+        (fit,) = [f for f in p.fits if f.label == f"{m}-{e}-s{s}"]
+        assert not any(a.startswith(("--data.", "--model.", "--trainer.max_epochs")) for a in fit.argv)
+    demos = {
+        (argv[argv.index("--experiment") + 1], argv[argv.index("--oracle") + 1]) for _, argv, _ in p.demos
+    }
+    assert demos == wanted and all(skip is None for _, _, skip in p.demos)
+    assert {argv[argv.index("--oracle") + 1] for _, argv, _ in p.oracle} == {o for _, o in wanted}
+    analytic = plan(resolve_budget("zoo", ["srlfd"], None, oracle="analytic"), 1, tmp_path / "a", 1, [])
+    (noisy,) = [f for f in analytic.fits if f.label == "srlfd-reacher-noisy-s48"]
+    for arg in ("--data.init_args.extra_datasets=[]", "--data.init_args.tasks=16", "--model.init_args.tasks=16",
+                "--data.init_args.batch_per_task=64", "--model.init_args.lr_schedule=cosine"):  # fmt: skip
+        assert arg in noisy.argv
+    (clean,) = [f for f in analytic.fits if f.label == "srlfd-reacher-s48"]
+    assert "--trainer.max_epochs=24" in clean.argv
+    assert "--data.init_args.dataset=srlfd/reacher-k16-train-v0" in clean.argv
+    assert {argv[argv.index("--oracle") + 1] for _, argv, _ in analytic.demos} == {"analytic"}
 
 
 def test_reproduce_reacher_orders_fits_before_their_runs_and_headline_first(tmp_path, monkeypatch):

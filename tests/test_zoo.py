@@ -20,7 +20,15 @@ from doc_blocks import doc_block
 import srlfd.ballistic_budgets as bb
 import srlfd.reproduce.ballistic as rb
 from srlfd.budgets import REACHER_PRETRAIN_NAME
-from srlfd.registry import REQUIRED_CARD_FIELDS, list_encoders, load_encoder, read_card, shipped_zoo
+from srlfd.registry import (
+    REQUIRED_CARD_FIELDS,
+    config_differences,
+    config_leaves,
+    list_encoders,
+    load_encoder,
+    read_card,
+    shipped_zoo,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ZOO = shipped_zoo()
@@ -126,14 +134,7 @@ def test_ballistic_card_provenance(name: str) -> None:
         )
 
 
-def _leaves(tree: object, prefix: str = "") -> dict[str, object]:
-    """``{"a.b.c": value}`` for every leaf of a nested YAML mapping (lists are leaves)."""
-    if not isinstance(tree, dict):
-        return {prefix: tree}
-    out: dict[str, object] = {}
-    for key, value in tree.items():
-        out.update(_leaves(value, f"{prefix}.{key}" if prefix else str(key)))
-    return out
+_leaves = config_leaves  # one flattening of a nested config (srlfd.registry's), shared with other tests
 
 
 REACHER_CARDS = [p for p in CARDS if json.loads(p.read_text()).get("budget") == REACHER_PRETRAIN_NAME]
@@ -148,12 +149,7 @@ def test_reacher_card_command_rebuilds_its_config_from_the_repo(card_path: Path)
     assert match, f"{card_path.name}: command {card['command']!r} names no configs/reacher/*.yaml"
     config = ROOT / match.group(1)
     assert config.is_file(), f"{card_path.name}: {match.group(1)} is not in the repository"
-    ours = yaml.safe_load(config.read_text())
-    ran = _leaves(yaml.safe_load(card["config"]))
-    wanted = {
-        k: v for k, v in _leaves(ours).items() if not k.startswith(("trainer.logger.", "trainer.callbacks"))
-    }
-    differ = {k: (v, ran.get(k)) for k, v in wanted.items() if ran.get(k) != v}
+    differ = config_differences(card, yaml.safe_load(config.read_text()))
     assert not differ, f"{card_path.name} was not trained by {match.group(1)} as it is now: {differ}"
 
 

@@ -105,3 +105,44 @@ def test_zoo_quality_refuses_a_ballistic_encoder(capsys):
     assert main(["zoo", "quality", "srlfd-ballistic-s4-k6"])
     err = capsys.readouterr().err
     assert "not a Reacher frame encoder" in err and len(err.splitlines()) == 1
+
+
+def test_export_measures_the_card_on_its_quality_dataset(tmp_path, capsys):
+    """``ExportEncoder(quality_dataset=…)`` (the zoo entries fitted on other demonstrations than the zoo's frames):
+    the card's read-outs are those of ``srlfd zoo quality --dataset`` on that dataset, and the card names it."""
+    pytest.importorskip("pybullet")
+    from srlfd.demos import generate_demos
+    from srlfd.registry import load_encoder
+
+    generate_demos("reacher", tasks=2, train_paths=2, val_paths=1, seed=0)
+    (other, _) = generate_demos("reacher", tasks=2, train_paths=3, val_paths=1, seed=5, oracle="analytic:0.8")
+    rc = main(
+        ["fit", "--config", str(CONFIG), "--data.init_args.dataset=srlfd/reacher-k2-p2v1-train-v0",
+         "--data.init_args.tasks=2", "--data.init_args.batch_per_task=4", "--data.init_args.steps_per_epoch=2",
+         "--model.init_args.tasks=2", "--trainer.max_epochs=1", "--trainer.accelerator=cpu",
+         f"--trainer.callbacks.quality_dataset={other}",  # the config's last callback: ExportEncoder
+         f"--trainer.logger.init_args.save_dir={tmp_path / 'runs'}"]
+    )  # fmt: skip
+    assert rc == 0
+    card = load_encoder("srlfd-reacher-s16", registry="registry").card
+    assert card["dataset_id"] == "srlfd/reacher-k2-p2v1-train-v0" and card["quality_dataset"] == other
+    capsys.readouterr()
+    assert (
+        main(["zoo", "quality", "srlfd-reacher-s16", "--registry", "registry", "--dataset", other, "--json"])
+        == 0
+    )
+    measured = json.loads(capsys.readouterr().out)["srlfd-reacher-s16"]
+    assert measured["knn_mse"] == pytest.approx(card["quality"]["knn_mse"], rel=1e-6)
+    assert main(["zoo", "quality", "srlfd-reacher-s16", "--registry", "registry", "--json"]) == 0
+    assert (
+        json.loads(capsys.readouterr().out)["srlfd-reacher-s16"]["dataset"] == other
+    )  # the card's, by default
+    own = "srlfd/reacher-k2-p2v1-train-v0"
+    assert (
+        main(["zoo", "quality", "srlfd-reacher-s16", "--registry", "registry", "--dataset", own, "--json"])
+        == 0
+    )
+    on_own = json.loads(capsys.readouterr().out)["srlfd-reacher-s16"]
+    assert on_own["knn_mse"] != pytest.approx(
+        card["quality"]["knn_mse"], rel=1e-6
+    )  # not the fit's own frames

@@ -3,16 +3,18 @@
 Every stage is a ``srlfd`` command run as a subprocess, its output a name on disk, so any stage can be re-run
 alone and an interrupted reproduction resumes where it stopped:
 
-1. oracles: ``srlfd oracle eval --oracle analytic`` checks the oracle the demos use (cheap; skipped once its
-   log exists); ``--oracle sac`` (:attr:`~srlfd.budgets.ReacherBudget.oracle`) uses another one throughout;
-2. demos: ``srlfd demos reacher --experiment E --tasks 16 …`` writes ``srlfd/{E}-k16-{train,val}-v0`` (another
-   oracle's: ``srlfd/{E}-k16-{oracle}-{train,val}-v0``, and every fit reads those; only when some encoder below
-   is missing; the command itself skips complete splits);
-3. methods: ``srlfd fit --config configs/reacher/{method}-{E}-s{S}.yaml``, unchanged: the pretraining budget is
-   the configs' (:data:`srlfd.budgets.REACHER_PRETRAIN`), the one the shipped zoo was trained at. Exports go to the
-   reproduction's registry; a fit is skipped when that registry, or the shipped zoo at this pretraining budget
-   (only with the analytic oracle, whose demonstrations the shipped encoders were fitted on), already holds the
-   encoder;
+1. oracles: ``srlfd oracle eval --oracle O`` checks each oracle whose demonstrations a fit to run reads (cheap;
+   skipped once its log exists);
+2. demos: ``srlfd demos reacher --experiment E --tasks 16 --oracle O …`` writes ``srlfd/{E}-k16-{train,val}-v0``
+   (another oracle's: ``srlfd/{E}-k16-{oracle}-{train,val}-v0``) for every oracle a fit to run reads (the command
+   itself skips complete splits);
+3. methods: ``srlfd fit --config configs/reacher/{method}-{E}-s{S}.yaml``, unchanged: the pretraining recipe is
+   the configs' (:func:`srlfd.budgets.reacher_pretrain`: the method's, or the zoo entry's own where
+   ``REACHER_PRETRAIN_ENTRIES`` names one, with its length, schedule and demonstrations), the one the shipped zoo
+   was trained at. ``--oracle O`` (:attr:`~srlfd.budgets.ReacherBudget.oracle`) instead fits every method's own
+   recipe on that oracle's demonstrations alone. Exports go to the reproduction's registry; a fit is skipped
+   when that registry, or the shipped zoo (an entry of this pretraining budget fitted for the length and on the
+   demonstrations its config names), already holds the encoder;
 4. SAC: ``srlfd transfer sac --encoder … --seed N`` per (encoder, seed).
 
 Fits and SAC runs form one job graph, run ``--jobs`` at a time with one torch thread each: a SAC run starts as
@@ -45,7 +47,7 @@ import subprocess
 import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -55,13 +57,13 @@ import srlfd.configs
 from srlfd import claims
 from srlfd.budgets import REACHER_BUDGETS as BUDGETS
 from srlfd.budgets import REACHER_EXPERIMENTS as EXPERIMENTS
-from srlfd.budgets import REACHER_PRETRAIN, REACHER_PRETRAIN_NAME, steps_tag
+from srlfd.budgets import REACHER_PRETRAIN_NAME, steps_tag
 from srlfd.budgets import SAC_ONLY_STATES as SPECIAL
 from srlfd.budgets import ReacherBudget as Budget
 from srlfd.compare import read_scalars, scalar_wall_times
 from srlfd.demos import PAPER_TASKS, dataset_id, oracle_slug
 from srlfd.errors import RegistryError, SrlfdError
-from srlfd.models.registry import method_labels
+from srlfd.models.registry import get_method, method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
 from srlfd.registry import (
     card_text,
@@ -197,24 +199,66 @@ def _group(method: str, experiment: str, size: int) -> str:
     return f"raw-pixels-s{size}" if method == "raw-pixels" else f"{method}-{experiment}-s{size}"
 
 
-def oracle_log_name(budget: Budget) -> str:
-    """The log of the budget's oracle check (its existence marks the check done)."""
-    return f"oracle-{oracle_slug(budget.oracle) or 'analytic'}.log"
+def oracle_log_name(oracle: str) -> str:
+    """The log of ``oracle``'s check (its existence marks the check done)."""
+    return f"oracle-{oracle_slug(oracle) or 'analytic'}.log"
 
 
 def train_dataset(budget: Budget, experiment: str) -> str:
-    """The demonstration dataset the budget's encoders of ``experiment`` are fitted on (its training id)."""
-    return dataset_id(experiment, PAPER_TASKS, "train", *budget.demo_paths, oracle=budget.oracle)
+    """The demonstration dataset every encoder of ``experiment`` is fitted on under a budget that names an oracle
+    (:attr:`~srlfd.budgets.ReacherBudget.oracle`; its training id)."""
+    return dataset_id(
+        experiment, PAPER_TASKS, "train", *budget.demo_paths, oracle=budget.oracle or "analytic"
+    )
 
 
-def _fit_skip(name: str, registry: Path, own_demos: bool = False) -> str | None:
+def _fit_config(budget: Budget, method: str, experiment: str, size: int) -> dict[str, Any]:
+    """The config the fit of ``method-experiment-sS`` runs: its zoo entry's (``configs/reacher/``), or under a
+    budget that names an oracle the method's own recipe on that oracle's demonstrations alone."""
+    spec = get_method(method, experiment)
+    if budget.oracle is None:
+        return spec.config(experiment, size)
+    base = spec.schedule()
+    return spec.config(experiment, size, None if base is None else replace(base, oracle=budget.oracle))
+
+
+def _config_overrides(have: dict[str, Any], want: dict[str, Any]) -> list[str]:
+    """``srlfd fit`` arguments that turn config ``have`` into ``want`` (the model's and the data's arguments and
+    the run's length; a key ``want`` lacks is reset to an empty list, as ``extra_datasets`` must be)."""
+    args: list[str] = []
+    for part in ("model", "data"):
+        a, b = have[part].get("init_args", {}), want[part].get("init_args", {})
+        for key in sorted(set(a) | set(b)):
+            if a.get(key) != b.get(key):
+                value = b.get(key, [])
+                args.append(
+                    f"--{part}.init_args.{key}={value if isinstance(value, str) else json.dumps(value)}"
+                )
+    if have["trainer"].get("max_epochs") != want["trainer"].get("max_epochs"):
+        args.append(f"--trainer.max_epochs={want['trainer']['max_epochs']}")
+    return args
+
+
+def _fit_oracles(budget: Budget, method: str, experiment: str, size: int) -> tuple[str, ...]:
+    """The oracles whose demonstrations the fit of ``method-experiment-sS`` reads."""
+    if budget.oracle is not None:
+        return (budget.oracle,)
+    schedule = get_method(method, experiment).schedule(experiment, size)
+    return ("analytic",) if schedule is None else schedule.oracles
+
+
+def _analytic_first(oracles: set[str]) -> list[str]:
+    return sorted(oracles, key=lambda o: (o != "analytic", o))
+
+
+def _fit_skip(name: str, registry: Path, config: dict[str, Any] | None = None) -> str | None:
     """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget
-    (never when ``own_demos``: the budget's oracle is not the one the shipped encoders were fitted on)."""
+    and fitted as ``config`` would fit it (its length and its demonstrations; ``None``: never the shipped one)."""
     try:
         return f"in the registry ({find_entry(name, registry=registry).parent})"
     except RegistryError:
         pass
-    if own_demos:
+    if config is None:
         return None
     try:
         card = read_card(find_entry(name, registry=shipped_zoo()))
@@ -222,9 +266,15 @@ def _fit_skip(name: str, registry: Path, own_demos: bool = False) -> str | None:
         return None
     if card.get("budget") != REACHER_PRETRAIN_NAME:
         return None
-    schedule = REACHER_PRETRAIN.get(str(card.get("method")))
-    if schedule is not None and card.get("global_step") != schedule.at(int(card["state_dim"])).steps:
-        return None  # shipped at another length than the budget trains now (the budget was lengthened since)
+    data = config["data"]["init_args"]
+    steps = data.get("steps_per_epoch", 0) * config["trainer"].get("max_epochs", 0)
+    if data.get("steps_per_epoch") and card.get("global_step") != steps:
+        return None  # shipped at another length than the budget trains now (the budget was changed since)
+    if (card.get("dataset_id"), card.get("extra_dataset_ids", [])) != (
+        data.get("dataset"),
+        data.get("extra_datasets", []),
+    ):
+        return None  # shipped fitted on other demonstrations than the entry's recipe names now
     return f"shipped in the zoo at the {REACHER_PRETRAIN_NAME} pretraining budget"
 
 
@@ -245,17 +295,21 @@ def plan(
     results = results if results is not None else runs / "results"
     logs = runs / "logs"
     jobs: list[Job] = []
-    demos_needed: set[str] = set()
+    demos_needed: dict[str, set[str]] = {}  # experiment -> oracles whose demonstrations a fit to run reads
     fit_label: dict[tuple[str, str, int], str] = {}
-    own_demos = bool(oracle_slug(budget.oracle))
+    own_demos = budget.oracle is not None
     for e in budget.experiments:
         for m, s in budget.encoders():
             name = f"{m}-{e}-s{s}"
-            skip = _fit_skip(name, registry, own_demos)
+            config = _fit_config(budget, m, e, s)
+            skip = _fit_skip(name, registry, None if own_demos else config)
             if skip is None:
-                demos_needed.add(e)
+                demos_needed.setdefault(e, set()).update(_fit_oracles(budget, m, e, s))
             args = [*budget.fit_args.get(m, ()), *budget.fit_args.get("*", ())]
-            if own_demos:  # after the budget's own, so that this id wins
+            if (
+                own_demos
+            ):  # the method's recipe on the budget's oracle, after the budget's own so that it wins
+                args += _config_overrides(get_method(m, e).config(e, s), config)
                 args.append(f"--data.init_args.dataset={train_dataset(budget, e)}")
             # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
             args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
@@ -276,28 +330,31 @@ def plan(
                     result=results / "pretrain" / f"{name}.csv",
                 )
             )
-    oracle_log = logs / oracle_log_name(budget)
+    needed = _analytic_first({o for oracles in demos_needed.values() for o in oracles})
     oracle = [
         (
-            f"oracle {budget.oracle}",
+            f"oracle {o}",
             [
                 *_srlfd(),
                 "oracle",
                 "eval",
                 "--oracle",
-                budget.oracle,
+                o,
                 "--experiment",
                 budget.experiments[0],
                 "--episodes",
                 str(budget.oracle_episodes),
             ],
-            "checked before" if oracle_log.is_file() else (None if demos_needed else "no demos needed"),
+            "checked before" if (logs / oracle_log_name(o)).is_file() else None,
         )
+        for o in needed or [budget.oracle or "analytic"]
     ]
+    if not needed:
+        oracle = [(label, argv, skip or "no demos needed") for label, argv, skip in oracle]
     train_p, val_p = budget.demo_paths
     demos = [
         (
-            f"demos {e}",
+            f"demos {e}" + (f" {o}" if oracle_slug(o) else ""),
             [
                 *_srlfd(),
                 "demos",
@@ -311,14 +368,15 @@ def plan(
                 "--val-paths",
                 str(val_p),
                 "--oracle",
-                budget.oracle,
+                o,
                 "--workers",
                 str(workers),
                 "--no-progress",
             ],
-            None if e in demos_needed else "every encoder of this experiment is trained",
+            None if o in demos_needed.get(e, ()) else "every encoder of this experiment is trained",
         )
         for e in budget.experiments
+        for o in _analytic_first(demos_needed.get(e) or {budget.oracle or "analytic"})
     ]
     # Tier 1: the headline state size (every method at the first configuration's size) and ground truth;
     # tier 2: the rest. Seed-major inside a tier, so an interrupted reproduction has every tier-1 cell at a few
@@ -1155,7 +1213,9 @@ def reproduce(
                     )
                     continue
                 log = logs / (
-                    oracle_log_name(budget) if title == "oracles" else f"{label.replace(' ', '-')}.log"
+                    oracle_log_name(label.split()[1])
+                    if title == "oracles"
+                    else f"{label.replace(' ', '-')}.log"
                 )
                 _run(label, argv, log, registry)
         todo = [j for j in p.jobs if not j.skip]

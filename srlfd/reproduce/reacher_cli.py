@@ -128,11 +128,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--oracle",
-        default="analytic",
-        help="oracle of the demonstrations every encoder is fitted on: analytic (the shipped zoo's), "
-        "analytic:POLE or sac; any other than analytic gets datasets of its own (srlfd/reacher-k16-sac-train-v0), "
-        "refits every encoder (the shipped ones are not reused) and defaults --runs and --results to "
-        "…-{budget}-{oracle}",
+        default=None,
+        help="fit every encoder with its method's recipe on this oracle's demonstrations alone: analytic, "
+        "analytic:POLE or sac (datasets of its own, srlfd/reacher-k16-sac-train-v0); refits every encoder (the "
+        "shipped ones are not reused) and defaults --runs and --results to …-{budget}-{oracle}. Default: each "
+        "encoder's zoo recipe (srlfd.budgets.REACHER_PRETRAIN_ENTRIES: the analytic oracle's demonstrations, "
+        "except where an entry names others)",
     )
     parser.add_argument("--dry-run", action="store_true", help="print the plan (commands, skips) and stop")
 
@@ -143,7 +144,7 @@ def resolve_budget(
     timesteps: int | None,
     ground_truth: bool = True,
     sac_args: list[str] | None = None,
-    oracle: str = "analytic",
+    oracle: str | None = None,
     sizes: list[int] | None = None,
     experiments: list[str] | None = None,
 ) -> ReacherBudget:
@@ -199,14 +200,14 @@ def resolve_budget(
     return budget
 
 
-def folder_tag(budget: str, timesteps: int, oracle: str = "analytic") -> str:
+def folder_tag(budget: str, timesteps: int, oracle: str | None = None) -> str:
     """The name the default ``--runs`` / ``--results`` folders end in: the budget, then the SAC length when it
-    is not the budget's (``zoo-40k``), then the oracle when it is not the analytic one (``zoo-sac``), so runs of
-    another length or on other demonstrations never land among (and overwrite) the budget's own results."""
+    is not the budget's (``zoo-40k``), then the oracle when one is named (``zoo-sac``, ``zoo-analytic``), so runs
+    of another length or on other demonstrations never land among (and overwrite) the budget's own results."""
     tag = budget
     if timesteps != REACHER_BUDGETS[budget].timesteps:
         tag += f"-{steps_tag(timesteps)}"
-    return tag + (f"-{oracle_slug(oracle)}" if oracle_slug(oracle) else "")
+    return tag if oracle is None else f"{tag}-{oracle_slug(oracle) or 'analytic'}"
 
 
 def _has_results(folder: Path) -> bool:
