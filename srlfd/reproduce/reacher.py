@@ -309,7 +309,9 @@ def plan(
             if (
                 own_demos
             ):  # the method's recipe on the budget's oracle, after the budget's own so that it wins
-                args += _config_overrides(get_method(m, e).config(e, s), config)
+                overrides = _config_overrides(get_method(m, e).config(e, s), config)
+                # the dataset id of the budget's demonstration sizes, not the config's paper sizes
+                args += [a for a in overrides if not a.startswith("--data.init_args.dataset=")]
                 args.append(f"--data.init_args.dataset={train_dataset(budget, e)}")
             # The configs log under ./runs/pretrain; a reproduction keeps everything under its own runs root.
             args.append(f"--trainer.logger.init_args.save_dir={runs / 'pretrain'}")
