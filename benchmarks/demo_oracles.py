@@ -191,6 +191,20 @@ RECIPES: dict[str, Recipe] = {
         methods=("srlfd",),
         extra_oracles=("sac",),
     ),
+    "mixsac-seed1": Recipe(
+        "mixsac from seed 1 (φ's and the heads' initialisation and the batches' order; the same demonstrations): "
+        "how far the noisy SRLfD-48 entry's KNN-MSE moves with its fit's seed",
+        (
+            f"--model.init_args.tasks={2 * PAPER_TASKS}",
+            f"--data.init_args.tasks={2 * PAPER_TASKS}",
+            "--data.init_args.batch_per_task=32",
+            "--model.init_args.lr_schedule=warmup-cosine",
+            "--seed_everything=1",
+            "--data.init_args.seed=1",
+        ),
+        methods=("srlfd",),
+        extra_oracles=("sac",),
+    ),
     "beta0.1": Recipe(
         "the VAE's zoo config with the KL term weighted 0.1 instead of 1 (a β-VAE with β < 1): at β = 1 the "
         "fitted posterior carries ~3 nats per frame, too few to place the elbow, and a smaller β lets it carry more",
