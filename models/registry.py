@@ -161,8 +161,9 @@ class MethodSpec:
         model_args = self.cls.default_init_args(
             experiment=experiment, state_dim=state_dim, schedule=schedule, tasks=tasks
         )
+        common = f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0"  # the zoo's frames
         data_args: dict[str, Any] = {
-            "dataset": dataset or f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0",
+            "dataset": dataset or common,
             **({"extra_datasets": extra} if extra else {}),
             "tasks": tasks,
             "seed": 0,
@@ -200,7 +201,6 @@ class MethodSpec:
             trainer.update(max_steps=0, num_sanity_val_steps=0)
             callbacks = []
         export: dict[str, Any] = {"budget": self.budget_name()}
-        common = f"srlfd/{experiment}-k{REACHER_TASKS}-train-v0"
         if data_args["dataset"] != common or extra:
             export["quality_dataset"] = common  # every zoo card's read-outs on the same frames
         callbacks.append({"class_path": "srlfd.callbacks.ExportEncoder", "init_args": export})

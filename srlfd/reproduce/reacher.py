@@ -67,6 +67,7 @@ from srlfd.models.registry import get_method, method_labels
 from srlfd.paths import REGISTRY_ENV, prepend_registry_folder
 from srlfd.registry import (
     card_text,
+    config_differences,
     find_entry,
     list_encoders,
     load_encoder,
@@ -253,7 +254,7 @@ def _analytic_first(oracles: set[str]) -> list[str]:
 
 def _fit_skip(name: str, registry: Path, config: dict[str, Any] | None = None) -> str | None:
     """Why encoder ``name`` needs no fit: in the reproduction's registry, or shipped at this pretraining budget
-    and fitted as ``config`` would fit it (its length and its demonstrations; ``None``: never the shipped one)."""
+    by ``config`` as it is now (:func:`srlfd.registry.config_differences`; ``None``: never the shipped one)."""
     try:
         return f"in the registry ({find_entry(name, registry=registry).parent})"
     except RegistryError:
@@ -266,15 +267,8 @@ def _fit_skip(name: str, registry: Path, config: dict[str, Any] | None = None) -
         return None
     if card.get("budget") != REACHER_PRETRAIN_NAME:
         return None
-    data = config["data"]["init_args"]
-    steps = data.get("steps_per_epoch", 0) * config["trainer"].get("max_epochs", 0)
-    if data.get("steps_per_epoch") and card.get("global_step") != steps:
-        return None  # shipped at another length than the budget trains now (the budget was changed since)
-    if (card.get("dataset_id"), card.get("extra_dataset_ids", [])) != (
-        data.get("dataset"),
-        data.get("extra_datasets", []),
-    ):
-        return None  # shipped fitted on other demonstrations than the entry's recipe names now
+    if config_differences(card, config):
+        return None  # shipped by another config than the entry's now (its length, demonstrations or schedule)
     return f"shipped in the zoo at the {REACHER_PRETRAIN_NAME} pretraining budget"
 
 
